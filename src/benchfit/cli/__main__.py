@@ -1,0 +1,5 @@
+import sys
+
+from benchfit.cli import main
+
+sys.exit(main())
