@@ -1,0 +1,203 @@
+"""Periodic steady states of the 1D system by shooting (Newton on the period map).
+
+Brute-force settling at xi1 ~ 1e-3 needs ~1000 periods; Newton on z(T) = z(0), with the
+exact Jacobian of the period map (flows times saltation matrices), needs a few.
+
+Convergence criterion: the periodicity residual max|z(T) - z(0)| is below
+``tol * max(1, max|z|)`` (default tol 1e-10). A claimed orbit is then checked twice:
+its Floquet multipliers (eigenvalues of the period map's Jacobian) must lie inside the
+unit circle (a stable, hence physical, orbit), and re-propagating it over
+``verify_periods`` more periods must keep the residual below ``100 * tol``. A point that
+fails either is returned with ``converged=False`` and a message, never as a number to trust.
+
+The stick regime has a closed form: when the stuck periodic solution (Eq. 3) needs less
+friction than mu N over the whole cycle it *is* the steady state, and no integration is done.
+"""
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from benchfit.simulate.modes import SystemParams
+from benchfit.simulate.oned import STICK, System1D, first_harmonic, sample
+
+FRICTION_LAW = "exact Coulomb (event-driven)"
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """One steady-state point at drive q and frequency Omega (nondimensional, Eq. 1).
+
+    ``amplitude`` is the first harmonic of u at the drive frequency (what a DSA reads);
+    ``peak`` is half the peak-to-peak of u (the stuck offset makes max|u| ambiguous).
+    """
+
+    q: float
+    omega: float
+    amplitude: float
+    peak: float
+    phase: float
+    regime: str  # "stick", "partial slip", "full slip"
+    slip_fraction: float
+    events_per_period: int
+    converged: bool
+    residual: float
+    iterations: int
+    floquet_max: float
+    friction_law: str = FRICTION_LAW
+    message: str = ""
+    state0: tuple = ()  # state at the section time, for continuation
+    t_section: float = 0.0
+
+    def to_dict(self):
+        d = asdict(self)
+        d["state0"] = list(self.state0)
+        return d
+
+
+def stick_steady_state(prm: SystemParams):
+    """The closed-form stuck steady state, or None when it would need more than mu N."""
+    system = System1D(prm)
+    piece = system.stick.piece(0.0)
+    fun = system.stick.friction_functional(piece, 0.0, np.zeros(2, dtype=complex), 0.0)
+    # the required friction is a pure sinusoid: its amplitude is |G|
+    f_amp = abs(fun.G)
+    if f_amp > 1.0:
+        return None
+    X = piece.X[0]
+    amp = abs(X)
+    return SteadyState(
+        q=prm.q, omega=prm.omega, amplitude=amp, peak=amp, phase=math.atan2(X.imag, X.real),
+        regime="stick", slip_fraction=0.0, events_per_period=0, converged=True, residual=0.0,
+        iterations=0, floquet_max=math.exp(-prm.zeta / (1 + prm.eps) * prm.period),
+        message=f"closed form (required friction {f_amp:.4g} of mu N)",
+        state0=tuple(piece.particular(0.0).tolist()) + (0.0, 0.0), t_section=0.0,
+    )
+
+
+def _initial_state(system: System1D, amplitude_guess):
+    """The stuck periodic state at t = 0, scaled to a guessed amplitude."""
+    piece = system.stick.piece(0.0)
+    x2 = piece.particular(0.0)
+    scale = min(1.0, amplitude_guess / abs(piece.X[0])) if amplitude_guess else 1.0
+    u, v = x2 * scale
+    return np.array([u, v, u, v])
+
+
+def _mid_slip_time(segments, t0, period):
+    """A section time inside the longest slip segment (so the section state is 4D-free)."""
+    best = None
+    for seg in segments:
+        if seg.mode != STICK and seg.h > 0 and (best is None or seg.h > best.h):
+            best = seg
+    if best is None:
+        return None
+    return best.t0 + 0.5 * best.h
+
+
+def _summarise(system, prm, segments, t_section, period):
+    C = first_harmonic(segments, prm.omega, t_section, period)
+    _, xs = sample(segments, 512, period)
+    peak = 0.5 * (xs[:, 0].max() - xs[:, 0].min())
+    slip_time = sum(s.h for s in segments if s.mode != STICK)
+    n_stick = sum(1 for s in segments if s.mode == STICK and s.h > 0)
+    frac = slip_time / period
+    if slip_time == 0.0:
+        regime = "stick"
+    elif n_stick == 0:
+        regime = "full slip"
+    else:
+        regime = "partial slip"
+    # first harmonic of u relative to cos(Omega t): u ~ Re(C e^{i Omega t})
+    return abs(C), math.atan2(C.imag, C.real), peak, regime, frac
+
+
+def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-10,
+                 max_iter=40, settle_periods=4, verify_periods=2, amplitude_guess=None):
+    """Periodic steady state of Eq. (2) at drive q and frequency omega.
+
+    ``x0`` and ``t_section`` seed the search (continuation from a neighbouring point);
+    otherwise the stuck solution scaled to ``amplitude_guess`` (default: the analytic
+    maximum response) is settled for ``settle_periods`` periods first.
+    """
+    prm = SystemParams(eps, p, xi1, xi2, q, omega)
+    closed = stick_steady_state(prm)
+    if closed is not None:
+        return closed
+    system = System1D(prm)
+    period = prm.period
+    if amplitude_guess is None:
+        from benchfit.model import max_response
+
+        amplitude_guess = max_response(q, eps, p, xi1, xi2)
+    if x0 is None:
+        x = _initial_state(system, amplitude_guess)
+        t_section = 0.0
+        if settle_periods:
+            run = system.propagate(0.0, x, settle_periods * period)
+            x, t_section = run.x, run.t
+    else:
+        x = np.array(x0, dtype=float)
+    # move the section into a slip segment so that the section state is unconstrained
+    probe = system.propagate(t_section, x, t_section + period)
+    ts = _mid_slip_time(probe.segments, t_section, period)
+    if ts is not None:
+        head = system.propagate(t_section, x, ts)
+        x, t_section = head.x, ts
+    else:
+        x, t_section = probe.x, probe.t
+
+    iterations = 0
+    residual = math.inf
+    message = ""
+    converged = False
+    J = None
+    damping_steps = 0
+    while iterations < max_iter:
+        run = system.propagate(t_section, x, t_section + period, jacobian=True)
+        r = run.x - x
+        scale = max(1.0, float(np.max(np.abs(x))))
+        new_res = float(np.max(np.abs(r))) / scale
+        if new_res > residual and damping_steps < 8 and iterations > 0:
+            # the full Newton step increased the residual: go back half-way
+            step = 0.5 * step
+            x = x_prev + step
+            damping_steps += 1
+            iterations += 1
+            continue
+        damping_steps = 0
+        residual, J = new_res, run.jacobian
+        if residual <= tol:
+            converged = True
+            break
+        try:
+            step = np.linalg.solve(J - np.eye(4), -r)
+        except np.linalg.LinAlgError:
+            message = "singular Newton matrix"
+            break
+        x_prev = x
+        x = x + step
+        iterations += 1
+    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
+    if not converged:
+        message = message or f"Newton did not reach tol {tol:g} in {max_iter} iterations"
+    elif floquet >= 1.0:
+        converged = False
+        message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
+    final = system.propagate(t_section, x, t_section + period)
+    amp, phase, peak, regime, frac = _summarise(system, prm, final.segments, t_section, period)
+    events = final.n_events
+    if converged and verify_periods:
+        check = system.propagate(final.t, final.x, final.t + verify_periods * period)
+        drift = float(np.max(np.abs(check.x - x))) / max(1.0, float(np.max(np.abs(x))))
+        if drift > 100 * tol:
+            converged = False
+            message = f"orbit not periodic over {verify_periods} more periods (drift {drift:.2e})"
+    # report the phase relative to t = 0 (the section time is a multiple of nothing in particular)
+    return SteadyState(
+        q=q, omega=omega, amplitude=amp, peak=peak, phase=phase, regime=regime,
+        slip_fraction=frac, events_per_period=events, converged=converged, residual=residual,
+        iterations=iterations, floquet_max=floquet, message=message,
+        state0=tuple(float(v) for v in x), t_section=t_section,
+    )
