@@ -107,7 +107,7 @@ class System1D:
         if lo == 0.0 and abs(fun(0.0)) >= 1.0:
             seg.h = 0.0
         else:
-            seg.h = brentq(lambda hh: fun(hh) - sign, lo, hi, xtol=1e-14, rtol=_RTOL)
+            seg.h = _root(lambda hh: fun(hh) - sign, lo, hi)
         return seg, sign
 
     def _slip_piece(self, t, x, s, t_end):
@@ -128,7 +128,7 @@ class System1D:
             if fun(lo) * s <= 0.0:
                 seg.h = 0.0
                 return seg, True
-        seg.h = brentq(fun, lo, hi, xtol=1e-14, rtol=_RTOL)
+        seg.h = _root(fun, lo, hi)
         return seg, True
 
     # -- trajectories -----------------------------------------------------------------
@@ -180,6 +180,16 @@ class System1D:
                         J = (np.eye(4) + np.outer(f_plus - f_minus, _REL_VELOCITY) / denom) @ J
             x, t, mode = x_new, t_new, new_mode
         return Propagation(x=x, mode=mode, t=t, segments=segments, jacobian=J, n_events=n_events)
+
+
+def _root(fun, lo, hi):
+    """Root of fun in [lo, hi]; the grid bracket can be off by rounding when fun ~ 0 at an end."""
+    flo, fhi = fun(lo), fun(hi)
+    if flo == 0.0:
+        return lo
+    if fhi == 0.0 or flo * fhi > 0.0:
+        return hi if abs(fhi) <= abs(flo) else lo
+    return brentq(fun, lo, hi, xtol=1e-14, rtol=_RTOL)
 
 
 def first_harmonic(segments, omega, t_start, period, component=0):

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from benchfit.simulate.modes import SystemParams
+from benchfit.simulate.modes import StickPiece, SystemParams
 from benchfit.simulate.oned import STICK, System1D, first_harmonic, sample
 
 FRICTION_LAW = "exact Coulomb (event-driven)"
@@ -58,22 +58,28 @@ class SteadyState:
 
 def stick_steady_state(prm: SystemParams):
     """The closed-form stuck steady state, or None when it would need more than mu N."""
-    system = System1D(prm)
-    piece = system.stick.piece(0.0)
-    fun = system.stick.friction_functional(piece, 0.0, np.zeros(2, dtype=complex), 0.0)
+    stick = StickPiece(prm)
+    piece = stick.piece(0.0)
+    fun = stick.friction_functional(piece, 0.0, np.zeros(2, dtype=complex), 0.0)
     # the required friction is a pure sinusoid: its amplitude is |G|
     f_amp = abs(fun.G)
     if f_amp > 1.0:
         return None
-    X = piece.X[0]
+    X = complex(piece.X[0])
     amp = abs(X)
     return SteadyState(
         q=prm.q, omega=prm.omega, amplitude=amp, peak=amp, phase=math.atan2(X.imag, X.real),
         regime="stick", slip_fraction=0.0, events_per_period=0, converged=True, residual=0.0,
         iterations=0, floquet_max=math.exp(-prm.zeta / (1 + prm.eps) * prm.period),
         message=f"closed form (required friction {f_amp:.4g} of mu N)",
-        state0=tuple(piece.particular(0.0).tolist()) + (0.0, 0.0), t_section=0.0,
+        state0=_stuck_state(piece.particular(0.0)), t_section=0.0,
     )
+
+
+def _stuck_state(x2):
+    """Full state (u, u', y, y') of the stuck motion with zero offset."""
+    u, v = (float(c) for c in x2)
+    return (u, v, u, v)
 
 
 def _initial_state(system: System1D, amplitude_guess):
@@ -98,7 +104,7 @@ def _mid_slip_time(segments, t0, period):
 
 def _summarise(system, prm, segments, t_section, period):
     C = first_harmonic(segments, prm.omega, t_section, period)
-    _, xs = sample(segments, 512, period)
+    _, xs = sample(segments, 256, period)
     peak = 0.5 * (xs[:, 0].max() - xs[:, 0].min())
     slip_time = sum(s.h for s in segments if s.mode != STICK)
     n_stick = sum(1 for s in segments if s.mode == STICK and s.h > 0)
@@ -110,7 +116,7 @@ def _summarise(system, prm, segments, t_section, period):
     else:
         regime = "partial slip"
     # first harmonic of u relative to cos(Omega t): u ~ Re(C e^{i Omega t})
-    return abs(C), math.atan2(C.imag, C.real), peak, regime, frac
+    return abs(C), math.atan2(C.imag, C.real), float(peak), regime, frac
 
 
 def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-10,
@@ -139,14 +145,15 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
             x, t_section = run.x, run.t
     else:
         x = np.array(x0, dtype=float)
-    # move the section into a slip segment so that the section state is unconstrained
-    probe = system.propagate(t_section, x, t_section + period)
-    ts = _mid_slip_time(probe.segments, t_section, period)
-    if ts is not None:
-        head = system.propagate(t_section, x, ts)
-        x, t_section = head.x, ts
-    else:
-        x, t_section = probe.x, probe.t
+    if x0 is None or abs(x[1] - x[3]) < 1e-9 * max(1.0, float(np.max(np.abs(x)))):
+        # move the section into a slip segment so that the section state is unconstrained
+        probe = system.propagate(t_section, x, t_section + period)
+        ts = _mid_slip_time(probe.segments, t_section, period)
+        if ts is not None:
+            head = system.propagate(t_section, x, ts)
+            x, t_section = head.x, ts
+        else:
+            x, t_section = probe.x, probe.t
 
     iterations = 0
     residual = math.inf
@@ -154,6 +161,8 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     converged = False
     J = None
     damping_steps = 0
+    step = np.zeros(4)
+    x_prev = x
     while iterations < max_iter:
         run = system.propagate(t_section, x, t_section + period, jacobian=True)
         r = run.x - x

@@ -1,0 +1,218 @@
+"""Frequency sweeps, the peak over frequency at a given drive, and the master curve A(q).
+
+The bench tracks the resonance: at each drive level the reading is the largest steady
+response over frequency. With friction the response curve leans to higher frequency as the
+drive rises (a hardening fold), so the largest response sits at the top of the upper branch.
+:func:`peak_over_frequency` follows the branch upwards in frequency by continuation (each
+orbit seeds the next), shortens the step where the amplitude changes quickly, and refines
+the maximum: golden-section search for an interior maximum, bisection on the fold otherwise.
+"""
+
+import math
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from benchfit.model import slip_onset_drive, stuck_resonance
+from benchfit.simulate.modes import SystemParams
+from benchfit.simulate.steady import SteadyState, steady_state, stick_steady_state
+
+
+@dataclass(frozen=True)
+class PeakResponse:
+    """Largest steady response over frequency at drive q (first harmonic and peak of u)."""
+
+    q: float
+    omega: float
+    amplitude: float
+    peak: float
+    regime: str
+    converged: bool
+    omega_tol: float
+    n_points: int
+    message: str = ""
+    friction_law: str = "exact Coulomb (event-driven)"
+    points: list = field(default_factory=list, repr=False)
+
+    def to_dict(self, with_points=False):
+        d = asdict(self)
+        if not with_points:
+            d.pop("points")
+        return d
+
+
+def _continue(prev: SteadyState, eps, p, xi1, xi2, q, omega, **kw):
+    """Steady state at a new (q, omega) seeded with a neighbouring orbit."""
+    if prev is None or prev.regime == "stick" or not prev.converged:
+        return steady_state(eps, p, xi1, xi2, q, omega, **kw)
+    phase = (prev.omega * prev.t_section) % (2 * math.pi)
+    state = np.array(prev.state0) * (q / prev.q if prev.q > 0 else 1.0)
+    res = steady_state(eps, p, xi1, xi2, q, omega, x0=state, t_section=phase / omega, **kw)
+    if not res.converged:
+        res = steady_state(eps, p, xi1, xi2, q, omega, **kw)
+    return res
+
+
+def stick_peak(eps, p, xi1, xi2, q):
+    """Peak of the stuck response over frequency (Eq. 3), if the damper stays stuck there."""
+    m, k = 1.0 + eps, 1.0 + p
+    zeta = xi1 + xi2 * math.sqrt(eps * p)
+    c = 2.0 * zeta
+    om = math.sqrt(k / m - c**2 / (2 * m**2))
+    res = stick_steady_state(SystemParams(eps, p, xi1, xi2, q, om))
+    return om, res
+
+
+def frequency_sweep(eps, p, xi1, xi2, q, omegas, **kw):
+    """Steady states along increasing frequencies, each seeded with the previous orbit."""
+    out = []
+    prev = None
+    for om in omegas:
+        prev = _continue(prev, eps, p, xi1, xi2, q, float(om), **kw)
+        out.append(prev)
+    return out
+
+
+def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, step=0.02,
+                        omega_tol=2e-5, keep_points=False, tol=1e-9):
+    """Largest steady amplitude over frequency at drive q, and where it occurs."""
+    om1 = stuck_resonance(eps, p)
+    if q <= slip_onset_drive(eps, p, xi1, xi2):
+        om, res = stick_peak(eps, p, xi1, xi2, q)
+        if res is not None:
+            return PeakResponse(q=q, omega=om, amplitude=res.amplitude, peak=res.peak,
+                                regime="stick", converged=True, omega_tol=0.0, n_points=1,
+                                message="closed form (stuck peak of Eq. 3)")
+    lo = omega_lo if omega_lo is not None else min(0.95, 0.95 * om1)
+    hi = omega_hi if omega_hi is not None else om1 + 0.3
+    kw = {"tol": tol}
+    pts = []
+    om = lo
+    prev = None
+    h = step
+    while om <= hi:
+        cur = _continue(prev, eps, p, xi1, xi2, q, om, **kw)
+        if prev is not None and h > 1e-4:
+            change = abs(cur.amplitude - prev.amplitude) / max(prev.amplitude, 1e-12)
+            if change > 0.25:
+                h *= 0.5
+                om = prev.omega + h
+                continue
+        pts.append(cur)
+        prev = cur
+        if change_small(pts):
+            h = min(step, h * 2.0)
+        om = cur.omega + h
+    return _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw)
+
+
+def change_small(pts):
+    if len(pts) < 2:
+        return False
+    a, b = pts[-2].amplitude, pts[-1].amplitude
+    return abs(b - a) / max(a, 1e-12) < 0.05
+
+
+def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
+    good = [i for i, r in enumerate(pts) if r.converged]
+    if not good:
+        return PeakResponse(q=q, omega=math.nan, amplitude=math.nan, peak=math.nan, regime="",
+                            converged=False, omega_tol=omega_tol, n_points=len(pts),
+                            message="no converged steady state on the sweep",
+                            points=pts if keep_points else [])
+    i = max(good, key=lambda k: pts[k].amplitude)
+    best = pts[i]
+    n_eval = len(pts)
+    left = pts[i - 1] if i > 0 else None
+    right = pts[i + 1] if i + 1 < len(pts) else None
+    message = ""
+    if left is not None and right is not None and right.converged and left.converged and \
+            right.amplitude > 0.7 * best.amplitude:
+        # interior maximum on a smooth branch: Brent's bounded search, warm-started
+        cache = {}
+
+        def neg_amp(om):
+            r = _continue(best, eps, p, xi1, xi2, q, float(om), **kw)
+            cache[float(om)] = r
+            return -r.amplitude if r.converged else 0.0
+
+        opt = minimize_scalar(neg_amp, bounds=(left.omega, right.omega), method="bounded",
+                              options={"xatol": omega_tol})
+        n_eval += opt.nfev
+        for r in cache.values():
+            if r.converged and r.amplitude > best.amplitude:
+                best = r
+    elif right is not None:
+        # the branch ends (fold): bisect between the last upper-branch point and the drop
+        a, b = best, right
+        while b.omega - a.omega > omega_tol:
+            mid = _continue(a, eps, p, xi1, xi2, q, 0.5 * (a.omega + b.omega), **kw)
+            n_eval += 1
+            if mid.converged and mid.amplitude >= 0.98 * a.amplitude:
+                a = mid
+            else:
+                b = mid
+        best = a
+        message = "maximum at the fold of the upper branch"
+    else:
+        message = "maximum at the end of the sweep range: widen omega_hi"
+    return PeakResponse(q=q, omega=best.omega, amplitude=best.amplitude, peak=best.peak,
+                        regime=best.regime, converged=best.converged and "end of the sweep" not in message,
+                        omega_tol=omega_tol, n_points=n_eval, message=message or best.message,
+                        points=pts if keep_points else [])
+
+
+def _peak_task(args):
+    eps, p, xi1, xi2, q, kw = args
+    return peak_over_frequency(eps, p, xi1, xi2, q, **kw)
+
+
+def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, **kw):
+    """Peak over frequency at each drive in ``qs``, using all CPU cores.
+
+    ``workers``: process count (default: the CPUs available; 1 runs in this process).
+    ``progress``: True for a progress bar on stderr, a callable(done, total), or None
+    (a bar only when stderr is a terminal).
+    """
+    qs = [float(q) for q in qs]
+    tasks = [(eps, p, xi1, xi2, q, kw) for q in qs]
+    report = _progress_callback(progress, len(tasks))
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if workers <= 1 or len(tasks) == 1:
+        out = []
+        for k, t in enumerate(tasks):
+            out.append(_peak_task(t))
+            report(k + 1)
+        return out
+    out = [None] * len(tasks)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_peak_task, t): k for k, t in enumerate(tasks)}
+        from concurrent.futures import as_completed
+
+        for done, fut in enumerate(as_completed(futures), start=1):
+            out[futures[fut]] = fut.result()
+            report(done)
+    return out
+
+
+def _progress_callback(progress, total):
+    if callable(progress):
+        return lambda done: progress(done, total)
+    show = progress if progress is not None else sys.stderr.isatty()
+    if not show:
+        return lambda done: None
+
+    def bar(done):
+        width = 30
+        filled = int(width * done / total)
+        sys.stderr.write(f"\r  master curve [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return bar

@@ -1,0 +1,77 @@
+"""The ``benchfit simulate`` command."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from benchfit.cli import main
+from tests.conftest import PAPER
+
+ARGS = ["simulate", *[f"--{k}={v}" for k, v in PAPER.items()]]
+
+
+def test_steady_point_json(capsys):
+    assert main([*ARGS, "--q", "0.15", "--omega", "1.1175128822", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out) == 1
+    pt = out[0]
+    assert set(pt) >= {"q", "omega", "amplitude", "peak"}
+    assert 1.01 * 4.0186 < pt["amplitude"] < 1.15 * 4.0186
+    assert pt["friction_law"].startswith("exact Coulomb")
+
+
+def test_peak_over_frequency_json(capsys):
+    assert main([*ARGS, "--q", "0.005", "0.15", "--workers", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [pt["q"] for pt in out] == [0.005, 0.15]
+    assert out[0]["regime"] == "stick"
+    assert out[1]["omega"] > 1.1
+
+
+def test_transient_csv(tmp_path, capsys):
+    path = tmp_path / "tr.csv"
+    assert main([*ARGS, "--q", "0.15", "--omega", "1.1175128822", "--transient-csv", str(path),
+                 "--periods", "50"]) == 0
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows[0].keys() >= {"t", "u", "y", "u_minus_y", "slipping"}
+    assert len(rows) > 50 * 60
+    assert "transient written" in capsys.readouterr().out
+
+
+def test_2d_json(capsys):
+    assert main([*ARGS, "--q", "0.3", "--dim", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out[0]["regime"] == "full slip"
+
+
+def test_unconverged_point_exit_1(capsys, monkeypatch):
+    import benchfit.simulate as sim
+    from benchfit.simulate import steady
+
+    real = steady.steady_state
+    monkeypatch.setattr(sim, "steady_state", lambda *a, **k: real(*a, **{**k, "max_iter": 1, "tol": 1e-16}))
+    assert main([*ARGS, "--q", "0.15", "--omega", "1.1175128822", "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out[0]["converged"] is False and out[0]["amplitude"] is None
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--q", "-0.1"], "q must be >= 0"),
+        (["--q", "0.1", "--omega", "0"], "omega must be > 0"),
+        (["--q", "0.1", "--workers", "0"], "--workers must be >= 1"),
+        (["--q", "x"], "expected a number"),
+        ([], "required: --q"),
+    ],
+)
+def test_bad_arguments(extra, needle):
+    proc = subprocess.run([sys.executable, "-m", "benchfit.cli", *ARGS, *extra],
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert needle in proc.stderr

@@ -1,0 +1,156 @@
+"""Verification of the exact stick-slip simulator (issue: simulator verification list)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from benchfit import model
+from benchfit.simulate import (
+    System2D,
+    circular_initial_state,
+    circular_peak,
+    circular_steady_state,
+    master_curve,
+    peak_over_frequency,
+    simulate_tanh,
+    steady_state,
+    transient,
+)
+from benchfit.simulate.energy import cycle_energy
+from benchfit.simulate.modes import SystemParams
+from benchfit.simulate.oned import System1D, first_harmonic
+from tests.conftest import PAPER
+
+OM1 = model.stuck_resonance(PAPER["eps"], PAPER["p"])
+A1 = model.slip_onset_amplitude(**PAPER)
+
+
+def test_stick_regime_matches_eq4_from_rest():
+    # integrate from rest with the event-driven solver (no closed form involved) until settled
+    q = 0.01
+    prm = SystemParams(**PAPER, q=q, omega=OM1)
+    system = System1D(prm)
+    run = system.propagate(0.0, np.zeros(4), 3000 * prm.period)
+    assert run.n_events == 0  # it never slips
+    last = system.propagate(run.t, run.x, run.t + prm.period, mode=run.mode)
+    amp = abs(first_harmonic(last.segments, OM1, run.t, prm.period))
+    assert amp == pytest.approx(model.stick_resonant_response(q, **PAPER), rel=1e-6)
+    closed = steady_state(**PAPER, q=q, omega=OM1)
+    assert closed.regime == "stick" and closed.amplitude == pytest.approx(amp, rel=1e-6)
+
+
+@pytest.mark.parametrize("q", [1.5, 2.0, 3.0])
+def test_large_motion_matches_eq9(q):
+    r = steady_state(**PAPER, q=q, omega=1.0)
+    assert r.converged, r.message
+    assert r.regime == "full slip"
+    assert r.amplitude == pytest.approx(model.large_motion_response(q, PAPER["xi1"]), rel=1e-3)
+
+
+@pytest.mark.parametrize("q", [0.05, 0.1, 0.15, 0.3, 0.45, 0.6])
+def test_partial_slip_ramps_a_few_percent_above_a1(q):
+    r = steady_state(**PAPER, q=q, omega=OM1)
+    assert r.converged, r.message
+    assert r.regime == "partial slip"
+    assert 1.01 * A1 < r.amplitude < 1.15 * A1
+    assert r.floquet_max < 1.0
+
+
+def test_partial_slip_ramp_is_monotone_in_drive():
+    amps = [steady_state(**PAPER, q=q, omega=OM1).amplitude for q in (0.05, 0.15, 0.3, 0.6)]
+    assert np.all(np.diff(amps) > 0)
+
+
+@pytest.mark.parametrize(
+    ("q", "omega", "regime"),
+    [(0.15, OM1, "partial slip"), (0.6, OM1, "partial slip"), (1.5, 1.0, "full slip"),
+     (0.03, 1.118, "partial slip"), (0.04, 1.13, "stick")],
+)
+def test_energy_balance_over_a_steady_cycle(q, omega, regime):
+    r = steady_state(**PAPER, q=q, omega=omega)
+    assert r.converged, r.message
+    assert r.regime == regime
+    e = cycle_energy(**PAPER, q=q, omega=omega, state0=r.state0, t_section=r.t_section)
+    assert (e.friction > 0) if regime != "stick" else (e.friction == 0)
+    assert e.imbalance < 1e-6
+
+
+def test_flat_topped_transient_at_q_015():
+    tr = transient(**PAPER, q=0.15, omega=OM1, n_periods=300)
+    env = tr.envelope
+    assert env[0] < 0.5 * A1  # starts from rest
+    flat = env[100:]
+    assert flat.max() - flat.min() < 1e-3 * flat.mean()  # the flat top
+    assert 1.01 * A1 < flat.mean() < 1.15 * A1
+    assert tr.slipping.any() and not tr.slipping.all()
+    assert tr.friction_law.startswith("exact Coulomb")
+
+
+def test_tanh_baseline_agrees_with_exact_solver():
+    exact = steady_state(**PAPER, q=0.15, omega=OM1)
+    reg = simulate_tanh(**PAPER, q=0.15, omega=OM1, n_periods=300)
+    assert reg.friction_law.startswith("tanh")
+    assert reg.amplitude == pytest.approx(exact.amplitude, rel=2e-3)
+
+
+def test_non_convergence_is_reported_not_hidden():
+    r = steady_state(**PAPER, q=0.15, omega=OM1, max_iter=1, tol=1e-14, settle_periods=0)
+    assert not r.converged
+    assert "did not reach" in r.message
+
+
+def test_2d_circular_drive_full_slip_with_unit_friction():
+    q = 0.3
+    sol = circular_steady_state(**PAPER, q=q, omega=OM1)
+    assert sol.regime == "full slip"
+    system = System2D(**PAPER, q=q, omega=OM1)
+    period = 2 * math.pi / OM1
+    z0 = circular_initial_state(sol)
+    tr, z_end = system.simulate(5 * period, z0=z0)
+    assert tr.slipping.all()
+    f = np.hypot(tr.fx, tr.fy)
+    np.testing.assert_allclose(f, 1.0, atol=1e-9)  # Eq. (14): |f_N| = 1 over the whole cycle
+    np.testing.assert_allclose(z_end, z0, atol=1e-6 * np.abs(z0).max())  # periodic
+    np.testing.assert_allclose(np.hypot(tr.u, tr.v), sol.amplitude, rtol=1e-7)
+
+
+def test_2d_from_rest_reaches_the_closed_form_circle():
+    q = 0.1
+    system = System2D(**PAPER, q=q, omega=OM1)
+    period = 2 * math.pi / OM1
+    tr, _ = system.simulate(600 * period)
+    sol = circular_steady_state(**PAPER, q=q, omega=OM1)
+    late = np.hypot(tr.u, tr.v)[tr.t > 550 * period]
+    assert late.mean() == pytest.approx(sol.amplitude, rel=2e-3)
+    assert tr.n_events >= 1  # it started stuck and broke loose
+
+
+def test_2d_lower_boundary_offset_against_1d():
+    # the large-motion branches are offset by 4/pi - 1 in drive (Eqs. 9 and 20)
+    offset = 4 / math.pi - 1
+    for q in (1.5, 2.0):
+        a1d = peak_over_frequency(**PAPER, q=q).amplitude
+        a2d = circular_peak(**PAPER, q=q - offset).amplitude
+        assert a2d == pytest.approx(a1d, rel=1e-2)
+
+
+def test_peak_moves_above_omega1_with_drive():
+    lo = peak_over_frequency(**PAPER, q=0.05)
+    hi = peak_over_frequency(**PAPER, q=0.6)
+    assert lo.converged and hi.converged
+    assert OM1 - 1e-3 < lo.omega < hi.omega
+    assert lo.amplitude == pytest.approx(steady_state(**PAPER, q=0.05, omega=lo.omega).amplitude, rel=1e-6)
+    # the peak over frequency is at least the response at Omega1
+    assert hi.amplitude >= steady_state(**PAPER, q=0.6, omega=OM1).amplitude
+
+
+def test_master_curve_parallel_equals_serial():
+    qs = [0.005, 0.15]
+    serial = master_curve(**PAPER, qs=qs, workers=1)
+    parallel = master_curve(**PAPER, qs=qs, workers=2)
+    for a, b in zip(serial, parallel, strict=True):
+        assert a.amplitude == pytest.approx(b.amplitude, rel=1e-12)
+    assert serial[0].regime == "stick"
+    assert serial[0].amplitude == pytest.approx(
+        model.stick_response(0.005, serial[0].omega, **PAPER), rel=1e-9)
