@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 
 @dataclass(frozen=True)
@@ -247,4 +246,20 @@ class StickPiece:
         return np.array([x[1], acc, x[3], acc])
 
     def flow_matrix(self, h):
-        return scipy.linalg.expm(self.A4 * h)
+        """Jacobian of a stick piece of length h in (u, u', y, y').
+
+        u, u' depend on (u0, u0', d0 = u0 - y0) through the 2x2 flow and the static offset
+        p d/(1 + p); y = u - d0 and y' = u'. The y0' column is zero: a perturbation of the
+        relative velocity has been removed by the saltation matrix at the stick event.
+        """
+        phi = self._base.flow_matrix(h)
+        g = (np.eye(2) - phi)[:, 0] * (self.prm.p / (1.0 + self.prm.p))
+        J = np.zeros((4, 4))
+        J[0:2, 0] = phi[:, 0] + g
+        J[0:2, 1] = phi[:, 1]
+        J[0:2, 2] = -g
+        J[2] = J[0]
+        J[2, 0] -= 1.0
+        J[2, 2] += 1.0
+        J[3] = J[1]
+        return J

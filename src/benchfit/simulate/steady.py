@@ -137,11 +137,12 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         from benchfit.model import max_response
 
         amplitude_guess = max_response(q, eps, p, xi1, xi2)
+    probe = None
     if x0 is None:
         x = _initial_state(system, amplitude_guess)
         t_section = 0.0
-        if settle_periods:
-            run = system.propagate(0.0, x, settle_periods * period)
+        if settle_periods > 1:
+            run = system.propagate(0.0, x, (settle_periods - 1) * period)
             x, t_section = run.x, run.t
     else:
         x = np.array(x0, dtype=float)
@@ -154,7 +155,6 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
             x, t_section = head.x, ts
         else:
             x, t_section = probe.x, probe.t
-
     iterations = 0
     residual = math.inf
     message = ""
@@ -163,6 +163,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     damping_steps = 0
     step = np.zeros(4)
     x_prev = x
+    run = None
     while iterations < max_iter:
         run = system.propagate(t_section, x, t_section + period, jacobian=True)
         r = run.x - x
@@ -194,11 +195,13 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     elif floquet >= 1.0:
         converged = False
         message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
-    final = system.propagate(t_section, x, t_section + period)
-    amp, phase, peak, regime, frac = _summarise(system, prm, final.segments, t_section, period)
-    events = final.n_events
+    if not converged or run is None:
+        run = system.propagate(t_section, x, t_section + period)
+    # on convergence the last Newton run is the orbit itself
+    amp, phase, peak, regime, frac = _summarise(system, prm, run.segments, t_section, period)
+    events = run.n_events
     if converged and verify_periods:
-        check = system.propagate(final.t, final.x, final.t + verify_periods * period)
+        check = system.propagate(run.t, run.x, run.t + verify_periods * period)
         drift = float(np.max(np.abs(check.x - x))) / max(1.0, float(np.max(np.abs(x))))
         if drift > 100 * tol:
             converged = False
