@@ -1,0 +1,294 @@
+"""Readers for a campaign's instrument tables: CSV, TSV or whitespace-separated text.
+
+A file may start with comment lines and a header block (instrument exports carry one);
+columns are chosen by name or by 0-based index, each with a declared unit converted once,
+here. Every file is checked, and each problem is one :class:`InputError` that names the
+file, the line or column and what was expected. Raw files are only read, never written.
+
+Nothing is dropped silently: points removed by a rule the user declared (say, above the
+detector's linear range) are returned in :attr:`Table.excluded` with their line numbers.
+"""
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from benchfit.errors import InputError
+from benchfit.ingest.units import check_unit, to_canonical
+
+
+@dataclass(frozen=True)
+class Role:
+    """One column a table kind needs: its quantity (for units) and its checks."""
+
+    quantity: str
+    required: bool = True
+    positive: bool = False
+    increasing: bool = False
+    unique: bool = False
+    default_unit: str = ""
+
+
+#: table kind -> (roles, minimum number of points)
+KINDS = {
+    "calibration": ({
+        "offset_hz": Role("frequency", unique=True, default_unit="Hz"),
+        "detector_v": Role("voltage", default_unit="V"),
+    }, 4),
+    "resonance": ({
+        "freq_hz": Role("frequency", positive=True, increasing=True, default_unit="Hz"),
+        "reading_v": Role("amplitude", positive=True, default_unit="V"),
+        "reading_err_v": Role("amplitude", required=False, positive=True, default_unit="V"),
+    }, 7),
+    "ringdown": ({
+        "time_s": Role("time", increasing=True, default_unit="s"),
+        "reading_v": Role("amplitude", positive=True, default_unit="V"),
+    }, 5),
+    "drive_sweep": ({
+        "drive_v": Role("amplitude", positive=True, unique=True, default_unit="V"),
+        "reading_v": Role("amplitude", positive=True, default_unit="V"),
+        "freq_hz": Role("frequency", required=False, positive=True, default_unit="Hz"),
+        "reading_err_v": Role("amplitude", required=False, positive=True, default_unit="V"),
+    }, 3),
+    "phase_record": ({
+        "time_s": Role("time", required=False, increasing=True, default_unit="s"),
+        "phase_v": Role("voltage", default_unit="V"),
+    }, 16),
+}
+
+DELIMITERS = {"auto": None, "comma": ",", "tab": "\t", "semicolon": ";", "whitespace": " "}
+
+
+@dataclass(frozen=True)
+class ExcludeRule:
+    """Exclude points whose ``role`` value is above (or below) ``limit`` (canonical units)."""
+
+    role: str
+    above: float | None = None
+    below: float | None = None
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """Where a table is and how to read it."""
+
+    path: Path
+    kind: str
+    columns: dict  # role -> column name (str) or 0-based index (int)
+    units: dict = field(default_factory=dict)  # role -> unit
+    delimiter: str = "auto"
+    comment: str = "#"
+    skip_rows: int = 0
+    exclude: tuple = ()
+
+
+@dataclass
+class Table:
+    """A checked table in canonical units; ``lines`` are the source line numbers (1-based)."""
+
+    kind: str
+    path: Path
+    data: pd.DataFrame
+    lines: np.ndarray
+    excluded: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.data)
+
+    def column(self, role):
+        return self.data[role].to_numpy()
+
+    def has(self, role):
+        return role in self.data.columns
+
+
+def _split(line, delim):
+    if delim == " ":
+        return line.split()
+    return [f.strip().strip('"').strip("'") for f in line.split(delim)]
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _detect_delimiter(line):
+    for d in ("\t", ",", ";"):
+        if d in line:
+            return d
+    return " "
+
+
+def read_table(spec: TableSpec) -> Table:
+    """Read and check one table; raise :class:`InputError` with file and line on any problem."""
+    if spec.kind not in KINDS:
+        raise InputError(f"{spec.path}: unknown table kind {spec.kind!r}; expected one of {', '.join(KINDS)}")
+    roles, min_points = KINDS[spec.kind]
+    where = str(spec.path)
+    _check_roles(spec, roles, where)
+    if spec.delimiter not in DELIMITERS:
+        raise InputError(f"{where}: unknown delimiter {spec.delimiter!r}; expected one of {', '.join(DELIMITERS)}")
+    try:
+        text = Path(spec.path).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{where}: file not found") from None
+    except IsADirectoryError:
+        raise InputError(f"{where}: is a directory, expected a data file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{where}: not a text file (cannot decode as UTF-8)") from None
+    except OSError as exc:
+        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
+
+    rows = []  # (line number, text) of non-comment, non-blank lines
+    comment = tuple(spec.comment) if spec.comment else ()
+    for n, raw in enumerate(text.splitlines(), start=1):
+        s = raw.strip()
+        if not s or (comment and s.startswith(comment)):
+            continue
+        rows.append((n, s))
+    rows = rows[spec.skip_rows:]
+    if not rows:
+        raise InputError(f"{where}: no data lines")
+
+    delim = DELIMITERS[spec.delimiter]
+    # the data start at the first line whose fields are all numbers
+    start = None
+    for k, (_, s) in enumerate(rows):
+        d = delim or _detect_delimiter(s)
+        fields = _split(s, d)
+        if fields and all(_is_number(f) for f in fields):
+            start = k
+            delim = d
+            break
+    if start is None:
+        raise InputError(f"{where}: no numeric data lines found")
+    header = _split(rows[start - 1][1], delim) if start > 0 else None
+    index = _resolve_columns(spec, roles, header, rows[start - 1][0] if start > 0 else None, where)
+
+    values = {role: [] for role in index}
+    lines = []
+    for n, s in rows[start:]:
+        fields = _split(s, delim)
+        for role, (col, label) in index.items():
+            if col >= len(fields):
+                raise InputError(f"{where}:{n}: expected a value in column {label}, the line has "
+                                 f"{len(fields)} fields")
+            cell = fields[col]
+            try:
+                v = float(cell)
+            except ValueError:
+                raise InputError(f"{where}:{n}: column {label}: {cell!r} is not a number") from None
+            if not math.isfinite(v):
+                raise InputError(f"{where}:{n}: column {label}: {cell} is not allowed (expected a finite number)")
+            values[role].append(v)
+        lines.append(n)
+    lines = np.array(lines)
+
+    data = {}
+    for role, vals in values.items():
+        unit = spec.units.get(role, roles[role].default_unit)
+        data[role] = to_canonical(vals, roles[role].quantity, unit, where=f"{where}: column {index[role][1]}")
+    df = pd.DataFrame(data)
+    _check_values(df, lines, roles, index, where)
+    df, lines, excluded = _apply_exclusions(df, lines, spec.exclude, where)
+    if len(df) < min_points:
+        raise InputError(f"{where}: {len(df)} usable points, at least {min_points} needed for a "
+                         f"{spec.kind} table")
+    return Table(kind=spec.kind, path=Path(spec.path), data=df.reset_index(drop=True), lines=lines,
+                 excluded=excluded)
+
+
+def _check_roles(spec, roles, where):
+    for role in spec.columns:
+        if role not in roles:
+            raise InputError(f"{where}: unknown column role {role!r} for a {spec.kind} table; "
+                             f"expected one of {', '.join(roles)}")
+    for role, r in roles.items():
+        if r.required and role not in spec.columns:
+            raise InputError(f"{where}: no column given for {role!r} (a {spec.kind} table needs "
+                             f"{', '.join(k for k, v in roles.items() if v.required)})")
+    for role, unit in spec.units.items():
+        if role not in roles:
+            raise InputError(f"{where}: unit given for unknown column role {role!r}")
+        check_unit(roles[role].quantity, unit, f"{where}: column role {role!r}")
+
+
+def _resolve_columns(spec, roles, header, header_line, where):
+    index = {}
+    for role, col in spec.columns.items():
+        if isinstance(col, bool) or not isinstance(col, (int, str)):
+            raise InputError(f"{where}: column for {role!r} must be a name or a 0-based index, got {col!r}")
+        if isinstance(col, int):
+            if col < 0:
+                raise InputError(f"{where}: column index for {role!r} must be >= 0, got {col}")
+            index[role] = (col, f"#{col}")
+            continue
+        if header is None:
+            raise InputError(f"{where}: column {col!r} chosen by name but the file has no header line")
+        if col not in header:
+            raise InputError(f"{where}:{header_line}: missing column {col!r}; the header has "
+                             f"{', '.join(repr(h) for h in header)}")
+        index[role] = (header.index(col), repr(col))
+    return index
+
+
+def _check_values(df, lines, roles, index, where):
+    for role in df.columns:
+        r = roles[role]
+        label = index[role][1]
+        v = df[role].to_numpy()
+        if r.positive:
+            bad = np.nonzero(v <= 0)[0]
+            if bad.size:
+                k = bad[0]
+                raise InputError(f"{where}:{lines[k]}: column {label}: expected a value > 0, got {v[k]:g}")
+        if r.increasing:
+            bad = np.nonzero(np.diff(v) <= 0)[0]
+            if bad.size:
+                k = bad[0] + 1
+                raise InputError(f"{where}:{lines[k]}: column {label} is not increasing ({v[k]:g} after "
+                                 f"{v[k - 1]:g}); the sweep must be in order")
+        if r.unique:
+            seen = {}
+            for k, x in enumerate(v):
+                if x in seen:
+                    raise InputError(f"{where}:{lines[k]}: column {label}: duplicated point {x:g} "
+                                     f"(also at line {lines[seen[x]]})")
+                seen[x] = k
+
+
+def _apply_exclusions(df, lines, rules, where):
+    keep = np.ones(len(df), dtype=bool)
+    excluded = []
+    for rule in rules:
+        if rule.role not in df.columns:
+            raise InputError(f"{where}: exclusion rule names column role {rule.role!r}, which this table "
+                             f"does not have")
+        v = df[rule.role].to_numpy()
+        mask = np.zeros(len(v), dtype=bool)
+        if rule.above is not None:
+            mask |= v > rule.above
+        if rule.below is not None:
+            mask |= v < rule.below
+        for k in np.nonzero(mask & keep)[0]:
+            excluded.append({"line": int(lines[k]), "role": rule.role, "value": float(v[k]),
+                             "rule": rule.reason or _describe(rule)})
+        keep &= ~mask
+    return df[keep], lines[keep], excluded
+
+
+def _describe(rule):
+    parts = []
+    if rule.above is not None:
+        parts.append(f"{rule.role} > {rule.above:g}")
+    if rule.below is not None:
+        parts.append(f"{rule.role} < {rule.below:g}")
+    return " or ".join(parts)
