@@ -1,0 +1,464 @@
+"""Global fit of the damper model to the damper-off and damper-on drive sweeps of all weights.
+
+What the bench curves determine (the 1D analytic maximum response, Eqs. 4, 5, 9, 10), with
+g = S kappa / k1 (Hz per drive volt) and, per weight, D_w = S phi_d mu N_w / k1 (Hz per unit
+of nondimensional amplitude):
+
+- damper off: df = g V / (2 xi1);
+- damper on: df = D_w A(q), q = g V / D_w; stick branch g V / (2 zeta Omega1) (every weight),
+  plateau D_w A1, large motion (g V - 4 D_w / pi) / (2 xi1).
+
+Free shared parameters: g, xi1 (with the damper-off sweep/ringdown value as a prior),
+c = xi2 sqrt(eps p) (so zeta = xi1 + c), Omega1 (with the common-mode value as a prior, or
+fixed from the configuration when no common mode was measured). Per weight: D_w, or one
+scale d with D_w = d m_w (normal load = the assembly's weight); both are fitted and compared.
+
+Identifiability, decided from the data:
+
+- In the analytic model eps, p and xi2 enter only through Omega1^2 = (1+p)/(1+eps) and
+  c = xi2 sqrt(eps p): indeed p - eps Omega1^2 = Omega1^2 - 1, so A1 = 1/hypot(Omega1^2 - 1,
+  2 c Omega1) (Eq. 5). eps therefore comes from the configuration (masses, with its
+  uncertainty); p = Omega1^2 (1 + eps) - 1 and xi2 = c / sqrt(eps p) follow.
+- Without a point past the stability boundary, the plateau fixes only D_w A1; D_w then rests
+  on the model's A1. With large-motion points D_w is measured directly, and A1 is freed as an
+  effective plateau amplitude (it absorbs the partial-slip ramp the exact dynamics show),
+  which every weight then shares.
+- A weight that never leaves the stick branch bounds D_w only from below: it is flagged.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import lmfit
+import numpy as np
+
+from benchfit.errors import InputError
+from benchfit.fits.result import FitResult, Parameter, from_lmfit
+
+FOUR_OVER_PI = 4.0 / math.pi
+G0 = 9.80665
+
+
+@dataclass(frozen=True)
+class WeightCurve:
+    """A damper-on drive sweep at one damper weight (peak tracked in frequency)."""
+
+    weight_g: float
+    drive_v: np.ndarray
+    detuning_hz: np.ndarray
+    detuning_err_hz: np.ndarray | None = None
+    freq_hz: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Prior:
+    value: float
+    stderr: float
+    source: str = ""
+
+
+@dataclass
+class DamperData:
+    """Everything the global fit uses, in hertz and volts."""
+
+    off_drive_v: np.ndarray
+    off_detuning_hz: np.ndarray
+    weights: list
+    xi1: Prior
+    omega1: Prior | None  # from the common-mode sweep; None if not measured
+    eps: Prior  # from the configuration (masses)
+    omega1_config: Prior | None = None  # from configured eps, p when no common mode
+    off_detuning_err_hz: np.ndarray | None = None
+    scale_rel_err: float = 0.0  # calibration scale uncertainty (relative) of every detuning
+
+
+def branch_amplitude(q, zeta, omega1, a1, xi1):
+    """Maximum response A(q) with the corners (q1, A1), (q3, A1) (Eqs. 4, 9, 10)."""
+    q1 = 2.0 * zeta * omega1 * a1
+    q3 = FOUR_OVER_PI + 2.0 * xi1 * a1
+    stick = q / (2.0 * zeta * omega1)
+    large = np.maximum(q - FOUR_OVER_PI, 0.0) / (2.0 * xi1)
+    return np.where(q <= q1, stick, np.where(q <= q3, a1, large))
+
+
+def model_a1(omega1, c):
+    """A1 = 1 / hypot(Omega1^2 - 1, 2 c Omega1)  (Eq. 5 with p - eps Omega1^2 = Omega1^2 - 1)."""
+    return 1.0 / np.hypot(omega1**2 - 1.0, 2.0 * c * omega1)
+
+
+def damper_on_detuning(drive_v, g, d_w, xi1, c, omega1, a1=None):
+    """df = D_w A(g V / D_w) for one weight, in Hz."""
+    a1 = model_a1(omega1, c) if a1 is None else a1
+    q = g * np.asarray(drive_v, dtype=float) / d_w
+    return d_w * branch_amplitude(q, xi1 + c, omega1, a1, xi1)
+
+
+def damper_off_detuning(drive_v, g, xi1):
+    """df = g V / (2 xi1) at the inner-conductor resonance."""
+    return g * np.asarray(drive_v, dtype=float) / (2.0 * xi1)
+
+
+@dataclass
+class DamperFit:
+    """Both fits (free D_w per weight, and D_w proportional to the weight) and what they mean."""
+
+    free: FitResult
+    proportional: FitResult | None
+    a1_free: bool
+    identifiability: dict
+    weights_g: list
+    comparison: dict = field(default_factory=dict)
+
+    def to_dict(self):
+        return {"free": self.free.to_dict(),
+                "proportional": self.proportional.to_dict() if self.proportional else None,
+                "a1_free": self.a1_free, "identifiability": self.identifiability,
+                "weights_g": self.weights_g, "comparison": self.comparison}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(free=FitResult.from_dict(d["free"]),
+                   proportional=FitResult.from_dict(d["proportional"]) if d["proportional"] else None,
+                   a1_free=d["a1_free"], identifiability=d["identifiability"], weights_g=d["weights_g"],
+                   comparison=d.get("comparison", {}))
+
+
+def _dkey(k):
+    return f"d_w{k}"
+
+
+def _validate(data: DamperData):
+    if not data.weights:
+        raise InputError("the damper fit needs at least one damper-on drive sweep")
+    seen = set()
+    for w in data.weights:
+        if not (w.weight_g > 0 and math.isfinite(w.weight_g)):
+            raise InputError(f"damper weight must be > 0 g, got {w.weight_g}")
+        if w.weight_g in seen:
+            raise InputError(f"damper weight {w.weight_g:g} g appears twice")
+        seen.add(w.weight_g)
+        for arr, name in ((w.drive_v, "drive"), (w.detuning_hz, "detuning")):
+            a = np.asarray(arr, dtype=float)
+            if a.size < 3 or not np.all(np.isfinite(a)) or np.any(a <= 0):
+                raise InputError(f"damper-on sweep at {w.weight_g:g} g: {name} values must be >= 3 finite "
+                                 f"numbers > 0")
+
+
+def _start_values(data: DamperData):
+    off_slope = float(np.median(np.asarray(data.off_detuning_hz) / np.asarray(data.off_drive_v)))
+    xi1 = data.xi1.value
+    g = 2.0 * xi1 * off_slope
+    om = data.omega1 or data.omega1_config
+    omega1 = om.value
+    # the stick branch: the lowest drives of every weight
+    low = []
+    for w in data.weights:
+        order = np.argsort(w.drive_v)
+        k = order[: max(2, len(order) // 8)]
+        low.extend(np.asarray(w.detuning_hz)[k] / np.asarray(w.drive_v)[k])
+    s_stick = float(np.median(low))
+    zeta = g / (2.0 * s_stick * omega1)
+    c = max(zeta - xi1, 1e-3 * xi1)
+    a1 = float(model_a1(omega1, c))
+    d0 = []
+    for w in data.weights:
+        v, y = np.asarray(w.drive_v, float), np.asarray(w.detuning_hz, float)
+        order = np.argsort(v)
+        v, y = v[order], y[order]
+        slope = np.gradient(np.log(y), np.log(v))
+        flat = y[slope < 0.5]
+        d0.append(float(np.median(flat)) / a1 if flat.size else 2.0 * y.max() / a1)
+    return g, xi1, c, omega1, a1, d0
+
+
+def _classify(data, g, d, xi1, c, omega1, a1):
+    """Count, per weight, the points in each regime at the given parameters."""
+    out = []
+    q1 = 2 * (xi1 + c) * omega1 * a1
+    q3 = FOUR_OVER_PI + 2 * xi1 * a1
+    for w, dw in zip(data.weights, d, strict=True):
+        q = g * np.asarray(w.drive_v, float) / dw
+        out.append({"weight_g": w.weight_g, "stick": int(np.sum(q <= q1)),
+                    "plateau": int(np.sum((q > q1) & (q <= q3))), "large_motion": int(np.sum(q > q3))})
+    return out
+
+
+def _runs_z(res):
+    """Wald-Wolfowitz runs test z-score on residual signs (strongly negative: structure)."""
+    s = np.sign(res[res != 0])
+    n1, n2 = int(np.sum(s > 0)), int(np.sum(s < 0))
+    if n1 < 2 or n2 < 2:
+        return 0.0
+    runs = 1 + int(np.sum(s[1:] != s[:-1]))
+    n = n1 + n2
+    mu = 2 * n1 * n2 / n + 1
+    var = 2 * n1 * n2 * (2 * n1 * n2 - n) / (n**2 * (n - 1))
+    return (runs - mu) / math.sqrt(var) if var > 0 else 0.0
+
+
+def _fit_once(data: DamperData, proportional, a1_free, start, omega1_vary):
+    g0, xi10, c0, om0, a10, d0 = start
+    p = lmfit.Parameters()
+    p.add("g", value=g0, min=g0 * 1e-3, max=g0 * 1e3)
+    p.add("xi1", value=xi10, min=1e-6, max=0.5)
+    p.add("c", value=c0, min=0.0, max=0.5)
+    om_prior = data.omega1 or data.omega1_config
+    p.add("omega1", value=om0, min=1.0 + 1e-6, max=10.0, vary=omega1_vary)
+    p.add("a1", value=a10, min=1e-3, max=1e4, vary=a1_free)
+    masses = [w.weight_g * 1e-3 for w in data.weights]
+    if proportional:
+        dscale = float(np.median([dw / m for dw, m in zip(d0, masses, strict=True)]))
+        p.add("d_per_kg", value=dscale, min=dscale * 1e-3, max=dscale * 1e3)
+    else:
+        for k, dw in enumerate(d0):
+            p.add(_dkey(k), value=dw, min=dw * 1e-3, max=dw * 1e3)
+
+    off_v = np.asarray(data.off_drive_v, float)
+    off_y = np.log(np.asarray(data.off_detuning_hz, float))
+    off_s = _sig(data.off_detuning_err_hz, data.off_detuning_hz)
+    curves = [(np.asarray(w.drive_v, float), np.log(np.asarray(w.detuning_hz, float)),
+               _sig(w.detuning_err_hz, w.detuning_hz)) for w in data.weights]
+
+    def dvals(pp):
+        if proportional:
+            return [pp["d_per_kg"].value * m for m in masses]
+        return [pp[_dkey(k)].value for k in range(len(masses))]
+
+    def residual(pp):
+        g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
+        a1 = pp["a1"].value if a1_free else None
+        parts = [(np.log(damper_off_detuning(off_v, g, xi1)) - off_y) / off_s]
+        for (v, ly, s), dw in zip(curves, dvals(pp), strict=True):
+            parts.append((np.log(damper_on_detuning(v, g, dw, xi1, c, om, a1)) - ly) / s)
+        # priors as extra residuals (Gaussian penalties)
+        parts.append(np.array([(xi1 - data.xi1.value) / data.xi1.stderr]))
+        if omega1_vary:
+            parts.append(np.array([(om - om_prior.value) / om_prior.stderr]))
+        return np.concatenate(parts)
+
+    result = lmfit.minimize(residual, p, method="least_squares")
+    n_prior = 1 + (1 if omega1_vary else 0)
+    return result, dvals(result.params), n_prior
+
+
+def _sig(err, y):
+    if err is None:
+        return np.ones(np.asarray(y).size)
+    return np.maximum(np.asarray(err, float) / np.asarray(y, float), 1e-9)
+
+
+def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", workers=None):
+    """Fit both parametrisations; decide what the data determine; flag what they do not.
+
+    ``model="exact"`` refits the friction scales (g, D_w) against the exact stick-slip master
+    curve (peak over frequency, :mod:`benchfit.simulate`) computed at the analytic fit's
+    shape parameters (xi1, c, Omega1 with eps from the configuration); the analytic result
+    is kept alongside for comparison.
+    """
+    if model not in ("analytic", "exact"):
+        raise InputError(f"model must be 'analytic' or 'exact', got {model!r}")
+    fit = _fit_analytic(data, fit_proportional)
+    if model == "exact":
+        fit = _refit_exact(data, fit, workers)
+    return fit
+
+
+def _fit_analytic(data: DamperData, fit_proportional):
+    _validate(data)
+    start = _start_values(data)
+    omega1_vary = data.omega1 is not None
+    if not omega1_vary and data.omega1_config is None:
+        raise InputError("no common-mode frequency measured and no eps, p in the configuration: "
+                         "Omega1 cannot be fixed")
+    # first pass with A1 tied to the model, to see which regimes the data reach
+    res0, d_fit, _ = _fit_once(data, False, False, start, omega1_vary)
+    pp = res0.params
+    regimes = _classify(data, pp["g"].value, d_fit, pp["xi1"].value, pp["c"].value, pp["omega1"].value,
+                        float(model_a1(pp["omega1"].value, pp["c"].value)))
+    large = [r for r in regimes if r["large_motion"] >= 2]
+    a1_free = bool(large)
+    start2 = (pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value,
+              float(model_a1(pp["omega1"].value, pp["c"].value)), d_fit)
+    res, d_fit, n_prior = _fit_once(data, False, a1_free, start2, omega1_vary) if a1_free else (res0, d_fit, 1 + omega1_vary)
+    free = _to_result(data, res, d_fit, False, a1_free, omega1_vary, n_prior, regimes)
+    ident = {
+        "regimes": regimes,
+        "a1": ("fitted as an effective plateau amplitude: large-motion points at "
+               + ", ".join(f"{r['weight_g']:g} g" for r in large)) if a1_free else
+              "tied to the model, A1 = 1/hypot(Omega1^2 - 1, 2 c Omega1): no weight reached large motion, "
+              "so the plateau fixes only D_w A1 and D_w inherits the model's A1 (the exact response ramps "
+              "a few percent above A1 in partial slip, so D_w is biased high by about as much)",
+        "omega1": (f"fitted with the common-mode prior {data.omega1.value:.5g} +/- {data.omega1.stderr:.2g}"
+                   if omega1_vary else "fixed from the configured eps and p (no common-mode frequency measured)"),
+        "eps_p": "eps from the configuration; p = Omega1^2 (1 + eps) - 1 and xi2 = c / sqrt(eps p) follow "
+                 "(the 1D bench curves determine only Omega1 and c = xi2 sqrt(eps p))",
+    }
+    never_slip = [r["weight_g"] for r in regimes if r["plateau"] + r["large_motion"] == 0]
+    for w in never_slip:
+        free.warnings.append(f"the {w:g} g sweep never leaves the stick branch: its friction scale is "
+                             f"bounded only from below")
+    prop = None
+    comparison = {}
+    if fit_proportional and len(data.weights) >= 2:
+        s = (res.params["g"].value, res.params["xi1"].value, res.params["c"].value,
+             res.params["omega1"].value, res.params["a1"].value, d_fit)
+        resp, dp, npr = _fit_once(data, True, a1_free, s, omega1_vary)
+        prop = _to_result(data, resp, dp, True, a1_free, omega1_vary, npr, regimes)
+        comparison = _compare(free, prop, data)
+    return DamperFit(free=free, proportional=prop, a1_free=a1_free, identifiability=ident,
+                     weights_g=[w.weight_g for w in data.weights], comparison=comparison)
+
+
+def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes):
+    notes = {}
+    if not omega1_vary:
+        notes["omega1"] = "fixed from the configuration (eps, p)"
+    if not a1_free:
+        notes["a1"] = "tied to the model (Eq. 5)"
+    name = "damper fit, D_w proportional to weight" if proportional else "damper fit, free D_w per weight"
+    fit = from_lmfit(name, "analytic maximum response, 1D (Eqs. 4, 5, 9, 10); log residuals", res, notes=notes)
+    pp = res.params
+    if not a1_free:
+        a1 = float(model_a1(pp["omega1"].value, pp["c"].value))
+        fit.params["a1"] = Parameter(a1, _a1_stderr(res), fixed=False, note="derived from Omega1 and c (Eq. 5)")
+    names = [n for n in res.var_names]
+    cov = res.covar if res.covar is not None else None
+    fit.extra["var_names"] = names
+    fit.extra["covar"] = cov.tolist() if cov is not None else None
+    fit.extra["d_w_hz"] = [float(x) for x in d_fit]
+    fit.extra["proportional"] = proportional
+    fit.extra["n_prior_terms"] = n_prior
+    resid = np.asarray(res.residual[:-n_prior]) if n_prior else np.asarray(res.residual)
+    fit.residuals = [float(r) for r in resid]
+    fit.n_used = int(resid.size)
+    z = _runs_z(resid)
+    fit.extra["runs_z"] = z
+    if z < -3:
+        fit.warnings.append(f"residual structure beyond the noise (runs test z = {z:.1f}): the analytic "
+                            f"model misses a systematic shape")
+    if not res.success:
+        fit.warnings.append(f"the fit did not converge: {res.message}")
+    return fit
+
+
+def _a1_stderr(res):
+    if res.covar is None:
+        return None
+    names = res.var_names
+    om, c = res.params["omega1"].value, res.params["c"].value
+    h = 1e-7
+    grad = np.zeros(len(names))
+    for i, n in enumerate(names):
+        if n == "omega1":
+            grad[i] = (model_a1(om + h, c) - model_a1(om - h, c)) / (2 * h)
+        elif n == "c":
+            grad[i] = (model_a1(om, c + h) - model_a1(om, max(c - h, 0))) / (c + h - max(c - h, 0))
+    return float(math.sqrt(max(grad @ res.covar @ grad, 0.0)))
+
+
+def _compare(free: FitResult, prop: FitResult, data):
+    """Is the plateau proportional to the weight (Fig. 12)? Chi-square and AIC of both fits."""
+    chi_f, chi_p = free.chisqr, prop.chisqr
+    n = free.n_used
+    k_f, k_p = free.nvarys, prop.nvarys
+    aic_f = n * math.log(chi_f / n) + 2 * k_f
+    aic_p = n * math.log(chi_p / n) + 2 * k_p
+    ratios = [d / (w.weight_g * 1e-3) for d, w in zip(free.extra["d_w_hz"], data.weights, strict=True)]
+    spread = float(np.std(ratios) / np.mean(ratios))
+    verdict = ("consistent with proportional to the weight" if aic_p <= aic_f + 2 else
+               "not proportional to the weight (the free fit is clearly better)")
+    return {"chisqr_free": chi_f, "chisqr_proportional": chi_p, "aic_free": aic_f, "aic_proportional": aic_p,
+            "d_per_kg_by_weight": ratios, "d_per_kg_spread_rel": spread, "verdict": verdict}
+
+
+def exact_shape_parameters(fit: FitResult, eps):
+    """(eps, p, xi1, xi2) of the nondimensional model behind a fit (eps from the configuration)."""
+    om, c, xi1 = fit.value("omega1"), fit.value("c"), fit.value("xi1")
+    p = om**2 * (1 + eps) - 1
+    if p <= eps:
+        raise InputError(f"fitted Omega1 = {om:.5g} with eps = {eps:g} gives p = {p:.4g} <= eps")
+    xi2 = c / math.sqrt(eps * p)
+    return eps, p, xi1, min(max(xi2, 1e-9), 0.99)
+
+
+def _refit_exact(data: DamperData, fit: DamperFit, workers):
+    from scipy.interpolate import PchipInterpolator
+
+    from benchfit.simulate import master_curve
+
+    base = fit.free
+    eps, p, xi1, xi2 = exact_shape_parameters(base, data.eps.value)
+    g0 = base.value("g")
+    d0 = base.extra["d_w_hz"]
+    qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(data.weights, d0, strict=True)])
+    q_grid = np.geomspace(qs_data.min() / 3, qs_data.max() * 3, 48)
+    curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers)
+    ok = np.array([r.converged and np.isfinite(r.amplitude) for r in curve])
+    if ok.sum() < 10:
+        base.warnings.append("exact master curve: too few converged points; the analytic fit is kept")
+        return fit
+    lq = np.log(q_grid[ok])
+    la = np.log(np.array([r.amplitude for r in curve])[ok])
+    interp = PchipInterpolator(lq, la, extrapolate=True)
+
+    def amp(q):
+        return np.exp(interp(np.log(q)))
+
+    off_v = np.asarray(data.off_drive_v, float)
+    off_y = np.log(np.asarray(data.off_detuning_hz, float))
+    off_s = _sig(data.off_detuning_err_hz, data.off_detuning_hz)
+    curves = [(np.asarray(w.drive_v, float), np.log(np.asarray(w.detuning_hz, float)),
+               _sig(w.detuning_err_hz, w.detuning_hz)) for w in data.weights]
+    masses = [w.weight_g * 1e-3 for w in data.weights]
+
+    def run(proportional):
+        pp = lmfit.Parameters()
+        pp.add("g", value=g0, min=g0 / 10, max=g0 * 10)
+        pp.add("xi1", value=xi1, vary=False)
+        pp.add("c", value=base.value("c"), vary=False)
+        pp.add("omega1", value=base.value("omega1"), vary=False)
+        if proportional:
+            dpk = float(np.median([d / m for d, m in zip(d0, masses, strict=True)]))
+            pp.add("d_per_kg", value=dpk, min=dpk / 10, max=dpk * 10)
+        else:
+            for k, dw in enumerate(d0):
+                pp.add(_dkey(k), value=dw, min=dw / 10, max=dw * 10)
+
+        def dvals(par):
+            if proportional:
+                return [par["d_per_kg"].value * m for m in masses]
+            return [par[_dkey(k)].value for k in range(len(masses))]
+
+        def residual(par):
+            g = par["g"].value
+            parts = [(np.log(damper_off_detuning(off_v, g, xi1)) - off_y) / off_s]
+            for (v, ly, sg), dw in zip(curves, dvals(par), strict=True):
+                parts.append((np.log(dw * amp(g * v / dw)) - ly) / sg)
+            return np.concatenate(parts)
+
+        res = lmfit.minimize(residual, pp, method="least_squares")
+        out = _to_result(data, res, dvals(res.params), proportional, False, False, 0, fit.identifiability["regimes"])
+        out.name += " (exact stick-slip master curve)"
+        out.model = "exact stick-slip peak response (event-driven simulator), interpolated in log-log; log residuals"
+        out.params["a1"] = Parameter(float(amp(np.array([1.0]))[0]), None, fixed=True,
+                                     note="exact response at q = 1 (no corner in the exact model)")
+        for k in ("xi1", "c", "omega1"):
+            out.params[k] = Parameter(base.value(k), base.stderr(k), fixed=True,
+                                      note="shape fixed at the analytic fit")
+        out.warnings = [w for w in out.warnings if "residual structure" not in w] + (
+            [w for w in out.warnings if "residual structure" in w])
+        out.extra["exact_curve"] = {"q": q_grid[ok].tolist(), "amplitude": np.exp(la).tolist(),
+                                    "omega": [r.omega for r, k in zip(curve, ok, strict=True) if k]}
+        out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2}
+        return out
+
+    exact_free = run(False)
+    exact_prop = run(True) if fit.proportional is not None else None
+    comparison = _compare(exact_free, exact_prop, data) if exact_prop is not None else {}
+    ident = dict(fit.identifiability)
+    ident["model"] = ("exact: friction scales refitted against the simulated master curve; the analytic fit is "
+                      "kept as 'analytic_free' for comparison")
+    out = DamperFit(free=exact_free, proportional=exact_prop, a1_free=fit.a1_free, identifiability=ident,
+                    weights_g=fit.weights_g, comparison=comparison)
+    out.comparison["analytic_free"] = fit.free.to_dict()
+    return out
