@@ -279,7 +279,10 @@ def _fit_analytic(data: DamperData, fit_proportional):
     a1_free = bool(large)
     start2 = (pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value,
               float(model_a1(pp["omega1"].value, pp["c"].value)), d_fit)
-    res, d_fit, n_prior = _fit_once(data, False, a1_free, start2, omega1_vary) if a1_free else (res0, d_fit, 1 + omega1_vary)
+    if a1_free:
+        res, d_fit, n_prior = _fit_once(data, False, True, start2, omega1_vary)
+    else:
+        res, n_prior = res0, 1 + int(omega1_vary)
     free = _to_result(data, res, d_fit, False, a1_free, omega1_vary, n_prior, regimes)
     ident = {
         "regimes": regimes,
@@ -440,8 +443,11 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         out = _to_result(data, res, dvals(res.params), proportional, False, False, 0, fit.identifiability["regimes"])
         out.name += " (exact stick-slip master curve)"
         out.model = "exact stick-slip peak response (event-driven simulator), interpolated in log-log; log residuals"
-        out.params["a1"] = Parameter(float(amp(np.array([1.0]))[0]), None, fixed=True,
-                                     note="exact response at q = 1 (no corner in the exact model)")
+        a1m = float(model_a1(base.value("omega1"), base.value("c")))
+        q_mid = math.sqrt(2 * (xi1 + base.value("c")) * base.value("omega1") * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
+        out.params["a1"] = Parameter(float(amp(np.array([q_mid]))[0]), None, fixed=True,
+                                     note=f"exact plateau: the response at q = {q_mid:.3g}, the geometric centre "
+                                          "of the damping-effective range (q1, q3)")
         for k in ("xi1", "c", "omega1"):
             out.params[k] = Parameter(base.value(k), base.stderr(k), fixed=True,
                                       note="shape fixed at the analytic fit")
