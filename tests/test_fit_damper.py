@@ -13,8 +13,7 @@ from scipy.optimize import brentq
 
 from benchfit.errors import InputError
 from benchfit.fits.damper import DamperFit, fit_damper
-from benchfit.projection import Cavity, Constants, Measured, project, weight_results
-from benchfit.projection import rf
+from benchfit.projection import Cavity, Constants, Measured, project, rf, weight_results
 from benchfit.simulate import peak_over_frequency
 from tests.campaigns import TRUTH, campaign
 

@@ -1,0 +1,283 @@
+"""Load and validate a campaign YAML in full before anything is computed.
+
+Every error is one :class:`ConfigError` line naming the file, the key path (and the YAML
+line where known) and what was expected; an unknown key suggests the nearest valid one.
+Paths are resolved relative to the config file and must exist.
+"""
+
+import difflib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from benchfit.config.schema import CAMPAIGN, SCHEMA_VERSION, Field, Section
+from benchfit.errors import ConfigError
+from benchfit.ingest.readers import KINDS, ExcludeRule, TableSpec
+from benchfit.ingest.units import UNITS
+
+
+class _LineLoader(yaml.SafeLoader):
+    """SafeLoader that remembers the line of every mapping key."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    mapping = yaml.SafeLoader.construct_mapping(loader, node, deep=True)
+    lines = {}
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise ConfigError(f"line {key_node.start_mark.line + 1}: duplicated key {key!r}")
+        seen.add(key)
+        lines[key] = key_node.start_mark.line + 1
+    loader.lines[id(mapping)] = lines
+    return mapping
+
+
+_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """A validated campaign: the normalised settings and the typed pieces built from them."""
+
+    path: Path
+    settings: dict  # normalised, defaults filled, paths resolved (as strings)
+    tables: dict  # name -> TableSpec ("calibration", "resonance", "ringdown", "drive_sweep", "common_mode",
+    #               "damper_<weight>g")
+    weights_g: tuple
+
+    @property
+    def name(self):
+        return self.settings["campaign"]["name"]
+
+    @property
+    def runs_dir(self):
+        return Path(self.settings["output"]["runs_dir"])
+
+
+class _Ctx:
+    def __init__(self, path, lines):
+        self.path = path
+        self.lines = lines
+
+    def fail(self, keypath, msg, obj=None, key=None):
+        line = ""
+        if obj is not None and key is not None:
+            n = self.lines.get(id(obj), {}).get(key)
+            if n:
+                line = f" (line {n})"
+        where = ".".join(keypath) if keypath else "(top level)"
+        raise ConfigError(f"{self.path}: {where}{line}: {msg}")
+
+
+def load_config(path) -> CampaignConfig:
+    """Read, validate and normalise a campaign configuration file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the config file ({exc})") from None
+    loader = _LineLoader(text)
+    loader.lines = {}
+    try:
+        data = loader.get_single_data()
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: {where}YAML syntax error: {problem}") from None
+    finally:
+        loader.dispose()
+    ctx = _Ctx(path, loader.lines)
+    if not isinstance(data, dict):
+        ctx.fail([], "expected a mapping of settings (key: value) at the top level")
+    if "schema_version" in data and data["schema_version"] != SCHEMA_VERSION:
+        ctx.fail(["schema_version"], f"this benchfit reads schema_version {SCHEMA_VERSION}, got "
+                 f"{data['schema_version']!r}", data, "schema_version")
+    settings = _section(ctx, CAMPAIGN, data, [], path.parent)
+    tables, weights = _tables(ctx, settings)
+    _cross_checks(ctx, settings, data)
+    return CampaignConfig(path=path.resolve(), settings=settings, tables=tables, weights_g=weights)
+
+
+def _suggest(key, valid):
+    close = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.5)
+    return f"; did you mean {close[0]!r}?" if close else f"; valid keys: {', '.join(valid)}"
+
+
+def _section(ctx, sec: Section, data, keypath, base):
+    if not isinstance(data, dict):
+        ctx.fail(keypath, f"expected a mapping, got {type(data).__name__}")
+    out = {}
+    if sec.free_keys is not None:
+        for k, v in data.items():
+            if sec.allowed_free_keys and k not in sec.allowed_free_keys:
+                ctx.fail(keypath + [str(k)], f"unknown key {k!r}" + _suggest(k, sec.allowed_free_keys), data, k)
+            out[k] = _field(ctx, sec.free_keys, v, keypath + [str(k)], base, data, k)
+        return out
+    for k in data:
+        if k not in sec.fields:
+            ctx.fail(keypath + [str(k)], f"unknown key {k!r}" + _suggest(k, sec.fields), data, k)
+    if sec.one_of:
+        present = [g for g in sec.one_of if any(k in data for k in g)]
+        if len(present) != 1:
+            names = " or ".join("/".join(g) for g in sec.one_of)
+            ctx.fail(keypath, f"expected exactly one of {names}" + (f", got {len(present)}" if present else ""))
+    for k, spec in sec.fields.items():
+        kp = keypath + [k]
+        if k not in data:
+            if isinstance(spec, Section):
+                if spec.required:
+                    ctx.fail(kp, "missing required section")
+                out[k] = None if not spec.list_of else []
+                if not spec.list_of and spec.fields and not spec.required and spec.free_keys is None:
+                    # optional section with defaults: fill them if no field is required
+                    if not any(getattr(f, "required", False) for f in spec.fields.values()):
+                        out[k] = _section(ctx, spec, {}, kp, base)
+                if spec.free_keys is not None:
+                    out[k] = {}
+                continue
+            if spec.required:
+                ctx.fail(kp, f"missing required key ({spec.doc})")
+            out[k] = spec.default
+            continue
+        v = data[k]
+        if isinstance(spec, Section):
+            if spec.list_of:
+                if not isinstance(v, list):
+                    ctx.fail(kp, f"expected a list, got {type(v).__name__}", data, k)
+                if spec.required and not v:
+                    ctx.fail(kp, "expected at least one entry", data, k)
+                out[k] = [_section(ctx, spec, item, kp[:-1] + [f"{k}[{i}]"], base) for i, item in enumerate(v)]
+            else:
+                out[k] = _section(ctx, spec, v, kp, base)
+        else:
+            out[k] = _field(ctx, spec, v, kp, base, data, k)
+    return out
+
+
+def _number(ctx, spec, v, kp, obj, key):
+    if isinstance(v, str):
+        # PyYAML (YAML 1.1) reads 1.0e6 without a sign as a string: accept what is plainly a number
+        try:
+            v = float(v.strip())
+        except ValueError:
+            pass
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        ctx.fail(kp, f"expected a number{_unit(spec)}, got {v!r}", obj, key)
+    v = float(v)
+    if not math.isfinite(v):
+        ctx.fail(kp, f"expected a finite number, got {v}", obj, key)
+    if spec.exclusive_minimum is not None and v <= spec.exclusive_minimum:
+        ctx.fail(kp, f"expected a number > {spec.exclusive_minimum:g}{_unit(spec)}, got {v:g}", obj, key)
+    if spec.minimum is not None and v < spec.minimum:
+        ctx.fail(kp, f"expected a number >= {spec.minimum:g}{_unit(spec)}, got {v:g}", obj, key)
+    if spec.maximum is not None and v > spec.maximum:
+        ctx.fail(kp, f"expected a number <= {spec.maximum:g}, got {v:g}", obj, key)
+    return v
+
+
+def _unit(spec):
+    return f" (in {spec.unit})" if spec.unit else ""
+
+
+def _field(ctx, spec: Field, v, kp, base, obj, key):
+    t = spec.type
+    if v is None and not spec.required:
+        return spec.default
+    if t == "number":
+        return _number(ctx, spec, v, kp, obj, key)
+    if t == "integer":
+        if isinstance(v, bool) or not isinstance(v, int):
+            ctx.fail(kp, f"expected an integer, got {v!r}", obj, key)
+        return int(_number(ctx, spec, v, kp, obj, key))
+    if t == "boolean":
+        if not isinstance(v, bool):
+            ctx.fail(kp, f"expected true or false, got {v!r}", obj, key)
+        return v
+    if t == "string":
+        if not isinstance(v, str):
+            ctx.fail(kp, f"expected a string, got {v!r}", obj, key)
+        return v
+    if t == "choice":
+        if v not in spec.choices:
+            ctx.fail(kp, f"expected one of {', '.join(map(str, spec.choices))}, got {v!r}", obj, key)
+        return v
+    if t == "column":
+        if isinstance(v, bool) or not isinstance(v, (str, int)):
+            ctx.fail(kp, f"expected a column name or a 0-based index, got {v!r}", obj, key)
+        if isinstance(v, int) and v < 0:
+            ctx.fail(kp, f"expected a 0-based index >= 0, got {v}", obj, key)
+        return v
+    if t == "list[number]":
+        if not isinstance(v, list) or not v:
+            ctx.fail(kp, f"expected a non-empty list of numbers, got {v!r}", obj, key)
+        sub = Field("number", spec.doc, unit=spec.unit, minimum=0.0)
+        return [_number(ctx, sub, x, kp, obj, key) for x in v]
+    if t == "path":
+        if not isinstance(v, str) or not v:
+            ctx.fail(kp, f"expected a file path, got {v!r}", obj, key)
+        return str((base / v).resolve())
+    raise AssertionError(t)
+
+
+def _table_spec(ctx, sec_settings, kind, keypath):
+    path = Path(sec_settings["file"])
+    if not path.is_file():
+        ctx.fail(keypath + ["file"], f"file not found: {path}")
+    roles, _ = KINDS[kind]
+    for role, unit in (sec_settings.get("units") or {}).items():
+        q = roles[role].quantity
+        if unit not in UNITS[q]:
+            ctx.fail(keypath + ["units", role], f"unknown unit {unit!r} for a {q} column; expected one of "
+                     f"{', '.join(sorted(UNITS[q]))}")
+    for role, r in roles.items():
+        if r.required and role not in (sec_settings.get("columns") or {}):
+            ctx.fail(keypath + ["columns"], f"missing column role {role!r} (a {kind} table needs "
+                     f"{', '.join(k for k, v in roles.items() if v.required)})")
+    rules = []
+    for i, rule in enumerate(sec_settings.get("exclude") or []):
+        if rule["above"] is None and rule["below"] is None:
+            ctx.fail(keypath + [f"exclude[{i}]"], "give 'above' or 'below'")
+        rules.append(ExcludeRule(rule["column"], rule["above"], rule["below"], rule["reason"]))
+    return TableSpec(path=path, kind=kind, columns=dict(sec_settings["columns"]), units=dict(sec_settings["units"]),
+                     delimiter=sec_settings["delimiter"], comment=sec_settings["comment"],
+                     skip_rows=sec_settings["skip_rows"], exclude=tuple(rules))
+
+
+def _tables(ctx, s):
+    tables = {}
+    if s["calibration"].get("record"):
+        tables["calibration"] = _table_spec(ctx, s["calibration"]["record"], "calibration", ["calibration", "record"])
+    off = s["damper_off"]
+    tables["resonance"] = _table_spec(ctx, off["resonance"], "resonance", ["damper_off", "resonance"])
+    if off.get("ringdown"):
+        tables["ringdown"] = _table_spec(ctx, off["ringdown"], "ringdown", ["damper_off", "ringdown"])
+    tables["drive_sweep"] = _table_spec(ctx, off["drive_sweep"], "drive_sweep", ["damper_off", "drive_sweep"])
+    if s.get("common_mode"):
+        tables["common_mode"] = _table_spec(ctx, s["common_mode"], "resonance", ["common_mode"])
+    weights = []
+    for i, sw in enumerate(s["dampers"]["sweeps"]):
+        w = sw["weight_g"]
+        if w in weights:
+            ctx.fail(["dampers", f"sweeps[{i}]", "weight_g"], f"weight {w:g} g appears twice")
+        weights.append(w)
+        tables[f"damper_{w:g}g"] = _table_spec(ctx, sw, "drive_sweep", ["dampers", f"sweeps[{i}]"])
+    return tables, tuple(weights)
+
+
+def _cross_checks(ctx, s, data):
+    if s["common_mode"] is None and (s["constants"].get("p") is None):
+        ctx.fail(["constants", "p"], "needed when no common_mode sweep is given (Omega1 then comes from eps and p)")
+    if s["constants"].get("p") is not None and s["constants"]["p"]["value"] <= s["constants"]["eps"]["value"]:
+        ctx.fail(["constants", "p", "value"], "expected p > eps (no physical slip-onset amplitude otherwise)")
+    cav = s["cavity"]
+    if cav["operating_loaded_q"] is not None and cav["q0"] is not None and cav["operating_loaded_q"] >= cav["q0"]:
+        ctx.fail(["cavity", "operating_loaded_q"], "expected a loaded Q below q0")

@@ -1,0 +1,152 @@
+"""The campaign configuration schema: one table of fields, from which the validator, the JSON
+Schema (``benchfit schema``) and the key reference (docs/config.md) are all generated.
+
+A field is (type, required, default, unit, description, extra checks). Sections are nested
+dicts; ``LIST_OF`` marks a list of sub-sections.
+"""
+
+from dataclasses import dataclass, field
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Field:
+    type: str  # "number", "integer", "string", "boolean", "path", "list[number]", "column", "choice"
+    doc: str
+    required: bool = False
+    default: object = None
+    unit: str = ""
+    minimum: float | None = None
+    exclusive_minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple = ()
+
+
+@dataclass(frozen=True)
+class Section:
+    doc: str
+    fields: dict
+    required: bool = False
+    list_of: bool = False  # a list of such sections
+    one_of: tuple = ()  # groups of keys, exactly one group must be present
+    free_keys: "Field | None" = None  # a mapping with arbitrary keys (e.g. column roles)
+    allowed_free_keys: tuple = ()
+    extra: dict = field(default_factory=dict)
+
+
+def measured(doc, unit, positive=True, required=True):
+    """A constant with its standard error: {value, stderr}."""
+    return Section(doc + " ({value, stderr})", {
+        "value": Field("number", f"{doc}", required=True, unit=unit, exclusive_minimum=0.0 if positive else None),
+        "stderr": Field("number", "standard error (0 = exact)", default=0.0, unit=unit, minimum=0.0),
+    }, required=required)
+
+
+def table(doc, kind, roles, required=True, with_weight=False):
+    fields = {
+        "file": Field("path", "data file, relative to this config file", required=True),
+        "delimiter": Field("choice", "column separator", default="auto",
+                           choices=("auto", "comma", "tab", "semicolon", "whitespace")),
+        "comment": Field("string", "characters that start a comment line", default="#"),
+        "skip_rows": Field("integer", "non-comment lines to skip before the header/data", default=0, minimum=0),
+    }
+    if with_weight:
+        fields = {"weight_g": Field("number", "damper assembly weight", required=True, unit="g",
+                                    exclusive_minimum=0.0), **fields}
+    return Section(doc, {
+        **fields,
+        "columns": Section(f"column of each quantity: a header name or a 0-based index ({', '.join(roles)})",
+                           {}, required=True, free_keys=Field("column", "column name or index"),
+                           allowed_free_keys=tuple(roles)),
+        "units": Section("unit of each column (defaults: V peak, Hz, s)", {}, free_keys=Field("string", "unit"),
+                         allowed_free_keys=tuple(roles)),
+        "exclude": Section("points to exclude, each listed in the results", {
+            "column": Field("choice", "column role the rule tests", required=True, choices=tuple(roles)),
+            "above": Field("number", "exclude values above this (canonical units)"),
+            "below": Field("number", "exclude values below this (canonical units)"),
+            "reason": Field("string", "why, shown in the report", default=""),
+        }, list_of=True),
+    }, required=required, extra={"kind": kind})
+
+
+CAMPAIGN = Section("a bench campaign", {
+    "schema_version": Field("integer", "configuration format version", required=True, minimum=1, maximum=1),
+    "campaign": Section("names and notes", {
+        "name": Field("string", "campaign name, shown in the report", required=True),
+        "cavity_id": Field("string", "which cavity", default=""),
+        "notes": Field("string", "free text, shown (escaped) in the report", default=""),
+    }, required=True),
+    "output": Section("where runs go", {
+        "runs_dir": Field("path", "directory for run directories, relative to this config file", default="runs"),
+    }),
+    "cavity": Section("the cavity and its RF operating point", {
+        "f_r_hz": Field("number", "RF resonance frequency", required=True, unit="Hz", exclusive_minimum=0.0),
+        "bench_loaded_q": Field("number", "loaded Q on the bench (Eq. 24 for bench readings)", required=True,
+                                exclusive_minimum=0.0),
+        "operating_loaded_q": Field("number", "loaded Q in operation (online records)", default=None,
+                                    exclusive_minimum=0.0),
+        "v_acc_v": Field("number", "operating accelerating voltage", required=True, unit="V", exclusive_minimum=0.0),
+        "p_cavity_w": Field("number", "RF power dissipated in the cavity at v_acc_v (or give q0)", unit="W",
+                            exclusive_minimum=0.0),
+        "q0": Field("number", "intrinsic quality factor (or give p_cavity_w)", exclusive_minimum=0.0),
+        "r_over_q_ohm": Field("number", "R/Q, linac convention V^2/(P Q0)", required=True, unit="ohm",
+                              exclusive_minimum=0.0),
+        "present_forward_power_w": Field("number", "forward power of the present setting, for the saving", unit="W",
+                                         exclusive_minimum=0.0),
+    }, required=True, one_of=(("p_cavity_w",), ("q0",))),
+    "calibration": Section("phase detector calibration: a record, or a given coefficient", {
+        "record": table("calibration record: generator offsets against detector output", "calibration",
+                        ("offset_hz", "detector_v"), required=False),
+        "fit_loaded_q": Field("choice", "fit Q_L with the detector slope", default="auto",
+                              choices=("auto", "yes", "no")),
+        "k_v_per_rad": Field("number", "given detector slope", unit="V/rad"),
+        "k_stderr": Field("number", "its standard error", default=0.0, unit="V/rad", minimum=0.0),
+        "hz_per_v": Field("number", "given small-signal coefficient", unit="Hz/V", exclusive_minimum=0.0),
+        "hz_per_v_stderr": Field("number", "its standard error", default=0.0, unit="Hz/V", minimum=0.0),
+        "reading": Field("choice", "what a DSA reading is: a line amplitude (offset not applied)",
+                         default="amplitude", choices=("amplitude",)),
+    }, required=True, one_of=(("record",), ("k_v_per_rad",), ("hz_per_v",))),
+    "constants": Section("model constants with their uncertainties", {
+        "k1_n_per_m": measured("inner-conductor stiffness k1", "N/m"),
+        "m1_kg": measured("inner-conductor modal mass m1", "kg", required=False),
+        "phi_d": measured("mode-vector modulus at the damper", ""),
+        "detuning_sensitivity_hz_per_m": measured("detuning per metre of tip displacement S", "Hz/m"),
+        "eps": measured("mass ratio m2/m1 (not determined by the bench curves)", ""),
+        "p": measured("stiffness ratio k2/k1 (used when no common mode was measured)", "", required=False),
+        "g0_m_per_s2": Field("number", "gravity, for mu = mu N / (m g0)", default=9.80665, unit="m/s^2",
+                             exclusive_minimum=0.0),
+    }, required=True),
+    "damper_off": Section("damper-off measurements", {
+        "resonance": table("frequency sweep at low drive", "resonance", ("freq_hz", "reading_v", "reading_err_v")),
+        "ringdown": table("ringdown envelope", "ringdown", ("time_s", "reading_v"), required=False),
+        "drive_sweep": table("drive sweep at the resonance", "drive_sweep",
+                             ("drive_v", "reading_v", "freq_hz", "reading_err_v")),
+    }, required=True),
+    "common_mode": table("damper-on low-drive frequency sweep (stuck common mode)", "resonance",
+                         ("freq_hz", "reading_v", "reading_err_v"), required=False),
+    "dampers": Section("damper-on drive sweeps", {
+        "normal_load_is_weight": Field("boolean", "the normal load is the assembly's weight (mu = mu N/(m g0))",
+                                       default=True),
+        "sweeps": table("one drive sweep per damper weight, peak tracked in frequency", "drive_sweep",
+                        ("drive_v", "reading_v", "freq_hz", "reading_err_v"), with_weight=True),
+    }, required=True),
+    "fit": Section("fit settings", {
+        "model": Field("choice", "response model of the global fit", default="analytic",
+                       choices=("analytic", "exact")),
+    }),
+    "projection": Section("candidate weights", {
+        "candidates_g": Field("list[number]", "weights to project", required=True, unit="g"),
+        "margins": Field("list[number]", "bandwidth margins over the maximum detuning", default=[0.1, 0.3]),
+        "reference_weight_g": Field("number", "weight the reductions refer to (default: heaviest measured)",
+                                    unit="g", exclusive_minimum=0.0),
+    }, required=True),
+    "report": Section("report settings", {
+        "simulate_master_curve": Field("boolean", "add the exact simulated master curve to the report", default=True),
+    }),
+    "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
+})
+# the sweep list is a list of tables
+CAMPAIGN.fields["dampers"].fields["sweeps"] = Section(
+    CAMPAIGN.fields["dampers"].fields["sweeps"].doc, CAMPAIGN.fields["dampers"].fields["sweeps"].fields,
+    required=True, list_of=True, extra={"kind": "drive_sweep"})

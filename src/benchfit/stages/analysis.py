@@ -1,0 +1,166 @@
+"""The campaign's computing stages as functions from typed inputs to result objects.
+
+ingest -> calibrate -> fit (damper off, common mode, global damper fit) -> project.
+No file is written here: the runner owns the run directory and writes the artifacts.
+"""
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from benchfit.calibration import DetectorCalibration
+from benchfit.config import CampaignConfig
+from benchfit.errors import InputError
+from benchfit.fits import common_mode, compare_damping, fit_drive_linearity, fit_resonance, fit_ringdown, weighted_xi
+from benchfit.fits.damper import DamperData, Prior, WeightCurve, fit_damper
+from benchfit.ingest import read_table
+from benchfit.projection import Cavity, Constants, Measured, fit_json, project, weight_results
+from benchfit.projection import rf
+
+
+def ingest(cfg: CampaignConfig):
+    """Read and check every table of the campaign."""
+    return {name: read_table(spec) for name, spec in cfg.tables.items()}
+
+
+def calibrate(cfg: CampaignConfig, tables):
+    """The detector calibration, and every DSA table converted to detuning (Eq. 24 exactly)."""
+    s = cfg.settings
+    cav = s["cavity"]
+    c = s["calibration"]
+    if "calibration" in tables:
+        t = tables["calibration"]
+        fit_q = {"auto": "auto", "yes": True, "no": False}[c["fit_loaded_q"]]
+        cal = DetectorCalibration.fit_record(t.column("offset_hz"), t.column("detector_v"),
+                                             loaded_q=cav["bench_loaded_q"], f_r_hz=cav["f_r_hz"],
+                                             fit_loaded_q=fit_q, excluded=t.excluded)
+    else:
+        cal = DetectorCalibration.from_coefficient(
+            loaded_q=cav["bench_loaded_q"], f_r_hz=cav["f_r_hz"], k_v_per_rad=c["k_v_per_rad"],
+            k_stderr=c["k_stderr"], hz_per_v=c["hz_per_v"], hz_per_v_stderr=c["hz_per_v_stderr"])
+    converted = {}
+    for name, t in tables.items():
+        if name == "calibration":
+            continue
+        df = t.data.copy()
+        try:
+            det, err = cal.apply(df["reading_v"].to_numpy(), kind="amplitude")
+        except InputError as exc:
+            raise InputError(f"{t.path}: {exc}") from None
+        df["detuning_hz"] = det
+        # the calibration's scale error is common to all points: kept apart, see scale_rel_err
+        df["detuning_cal_err_hz"] = err
+        if "reading_err_v" in df:
+            df["detuning_err_hz"] = df["reading_err_v"] / df["reading_v"] * det
+        df["line"] = t.lines
+        converted[name] = df
+    return cal, converted
+
+
+def scale_rel_err(cal: DetectorCalibration):
+    """Relative uncertainty of every detuning from the calibration (K, and Q_L when fitted)."""
+    cov = np.asarray(cal.cov)
+    rel_k = math.sqrt(cov[0, 0]) / abs(cal.k_v_per_rad)
+    rel_q = math.sqrt(cov[2, 2]) / cal.loaded_q
+    return math.hypot(rel_k, rel_q)
+
+
+def fit_damper_off(cfg: CampaignConfig, conv, tables):
+    """f0, Q, xi1 from the sweep (and ringdown), the drive linearity, and the common mode."""
+    res_t = conv["resonance"]
+    resonance = fit_resonance(res_t["freq_hz"], res_t["detuning_hz"], res_t.get("detuning_err_hz"),
+                              name="damper-off resonance", excluded=tables["resonance"].excluded)
+    out = {"resonance": resonance, "ringdown": None, "damping_comparison": None}
+    xi = (resonance.value("xi"), resonance.stderr("xi"))
+    if "ringdown" in conv:
+        r = conv["ringdown"]
+        ring = fit_ringdown(r["time_s"], r["detuning_hz"], resonance.value("f0_hz"),
+                            resonance.stderr("f0_hz") or 0.0, excluded=tables["ringdown"].excluded)
+        out["ringdown"] = ring
+        cmp = compare_damping(resonance, ring)
+        out["damping_comparison"] = cmp
+        xi = weighted_xi(cmp)
+    d = conv["drive_sweep"]
+    out["drive_linearity"] = fit_drive_linearity(d["drive_v"], d["detuning_hz"], d.get("detuning_err_hz"),
+                                                 excluded=tables["drive_sweep"].excluded)
+    out["xi1"] = {"value": xi[0], "stderr": xi[1] if xi[1] else 0.1 * xi[0],
+                  "source": "inverse-variance mean of sweep and ringdown" if "ringdown" in conv else "sweep"}
+    if "common_mode" in conv:
+        cm_t = conv["common_mode"]
+        cm_fit = fit_resonance(cm_t["freq_hz"], cm_t["detuning_hz"], cm_t.get("detuning_err_hz"),
+                               name="common mode (damper stuck)", excluded=tables["common_mode"].excluded)
+        out["common_mode_fit"] = cm_fit
+        out["common_mode"] = common_mode(cm_fit, resonance)
+    else:
+        out["common_mode_fit"] = None
+        out["common_mode"] = None
+    return out
+
+
+def damper_data(cfg: CampaignConfig, conv, off, cal):
+    s = cfg.settings
+    k = s["constants"]
+    eps = Prior(k["eps"]["value"], k["eps"]["stderr"], "configuration")
+    om_cfg = None
+    if k.get("p"):
+        p, sp = k["p"]["value"], k["p"]["stderr"]
+        e, se = eps.value, eps.stderr
+        om = math.sqrt((1 + p) / (1 + e))
+        s_om = 0.5 * om * math.hypot(sp / (1 + p), se / (1 + e))
+        om_cfg = Prior(om, max(s_om, 1e-6), "configured eps and p")
+    om_meas = None
+    if off["common_mode"] is not None:
+        cm = off["common_mode"]
+        om_meas = Prior(cm["omega1"], max(cm["omega1_stderr"], 1e-9), "common-mode sweep")
+    weights = []
+    for w in cfg.weights_g:
+        t = conv[f"damper_{w:g}g"]
+        weights.append(WeightCurve(w, t["drive_v"].to_numpy(), t["detuning_hz"].to_numpy(),
+                                   t["detuning_err_hz"].to_numpy() if "detuning_err_hz" in t else None,
+                                   t["freq_hz"].to_numpy() if "freq_hz" in t else None))
+    d = conv["drive_sweep"]
+    return DamperData(
+        off_drive_v=d["drive_v"].to_numpy(), off_detuning_hz=d["detuning_hz"].to_numpy(),
+        off_detuning_err_hz=d["detuning_err_hz"].to_numpy() if "detuning_err_hz" in d else None,
+        weights=weights, xi1=Prior(off["xi1"]["value"], off["xi1"]["stderr"], off["xi1"]["source"]),
+        omega1=om_meas, omega1_config=om_cfg, eps=eps, scale_rel_err=scale_rel_err(cal))
+
+
+def constants(cfg: CampaignConfig, cal):
+    k = cfg.settings["constants"]
+
+    def m(key):
+        return Measured(k[key]["value"], k[key]["stderr"])
+
+    return Constants(k1_n_per_m=m("k1_n_per_m"), phi_d=m("phi_d"), s_hz_per_m=m("detuning_sensitivity_hz_per_m"),
+                     normal_load_is_weight=cfg.settings["dampers"]["normal_load_is_weight"],
+                     scale_rel_err=scale_rel_err(cal))
+
+
+def cavity(cfg: CampaignConfig):
+    c = cfg.settings["cavity"]
+    q0 = c["q0"] if c["q0"] is not None else rf.q0_from_cavity_power(c["v_acc_v"], c["p_cavity_w"], c["r_over_q_ohm"])
+    return Cavity(f_r_hz=c["f_r_hz"], v_acc_v=c["v_acc_v"], r_over_q_ohm=c["r_over_q_ohm"], q0=float(q0),
+                  present_forward_power_w=c["present_forward_power_w"])
+
+
+def fit_global(cfg: CampaignConfig, data: DamperData, workers=None):
+    return fit_damper(data, model=cfg.settings["fit"]["model"], workers=workers)
+
+
+def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margins=None):
+    p = cfg.settings["projection"]
+    rows = project(dfit, const, cav, candidates or p["candidates_g"], margins or p["margins"],
+                   reference_g=p["reference_weight_g"])
+    return rows
+
+
+def results_json(cfg: CampaignConfig, dfit, const):
+    k = cfg.settings["constants"]
+    weights = weight_results(dfit, const)
+    return fit_json(dfit, weights, k["eps"]["value"], k["eps"]["stderr"])
+
+
+def converted_frame(conv, name):
+    return pd.DataFrame(conv[name])

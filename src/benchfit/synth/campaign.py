@@ -1,0 +1,142 @@
+"""Write a synthetic bench campaign: data files as instruments export them, a config, the truth.
+
+The damper-on readings are the exact simulator's peak-over-frequency responses (the bench
+tracks the resonance), passed through the measurement chain of :mod:`benchfit.synth.chain`
+with seeded noise. Nothing here is used by the fit: it only makes inputs for it.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from benchfit import model
+from benchfit.simulate import master_curve, peak_over_frequency
+from benchfit.synth.chain import Chain, TrueParameters
+
+DAMPER_OFF_DRIVE_V = 0.05
+COMMON_MODE_DRIVE_V = 0.002
+
+
+def _write(path: Path, header_lines, columns, rows):
+    with path.open("w", encoding="utf-8") as fh:
+        for h in header_lines:
+            fh.write(f"# {h}\n")
+        fh.write("\t".join(columns) + "\n")
+        for r in rows:
+            fh.write("\t".join(f"{v:.8g}" for v in r) + "\n")
+
+
+def default_drives(truth: TrueParameters, weight_g):
+    """30 levels over three decades; the lightest weight is also driven past its stability boundary."""
+    v = list(np.geomspace(1e-3, 1.1, 30))
+    if weight_g == min(truth.weights_g):
+        v += [1.25, 1.4]
+    return np.array(v)
+
+
+def make_campaign(out_dir, truth: TrueParameters = TrueParameters(), chain: Chain = Chain(), seed=1,
+                  workers=None, progress=None):
+    """Write the data files and truth.json into ``out_dir``; return a dict of what was written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    f0 = truth.f0_hz()
+    om1 = model.stuck_resonance(truth.eps, truth.p)
+    files = {}
+    export = ["Synthetic export made by benchfit synth", f"seed {seed}"]
+
+    # calibration record: generator offsets against detector output (instantaneous volts)
+    offsets = np.linspace(-2000.0, 2000.0, 41)
+    det = chain.calibration_record(offsets, rng)
+    files["calibration"] = out / "calibration.tsv"
+    _write(files["calibration"], export + ["Detector calibration: generator offset steps"],
+           ["offset_Hz", "detector_mV"], zip(offsets, det * 1e3, strict=True))
+
+    def reading(df):
+        return chain.reading_v(np.asarray(df, dtype=float), rng)
+
+    # damper off: resonance sweep at constant drive, ringdown, drive sweep at the resonance
+    g = truth.gain_hz_per_v()
+    f_sweep = np.linspace(f0 * (1 - 4e-3 * 1.5), f0 * (1 + 4e-3 * 1.5), 41)
+    df_sweep = g * DAMPER_OFF_DRIVE_V * model.damper_off_response(1.0, f_sweep / f0, truth.xi1)
+    files["resonance"] = out / "damper_off_resonance.tsv"
+    _write(files["resonance"], export + [f"Damper off, source {DAMPER_OFF_DRIVE_V} V, frequency sweep"],
+           ["freq_Hz", "line_Vrms"], zip(f_sweep, reading(df_sweep) / math.sqrt(2), strict=True))
+
+    tau = 1.0 / (2 * truth.xi1 * math.pi * f0)
+    t = np.linspace(0.0, 4.5 * tau, 160)
+    env = g * DAMPER_OFF_DRIVE_V / (2 * truth.xi1) * np.exp(-t / tau)
+    files["ringdown"] = out / "damper_off_ringdown.tsv"
+    _write(files["ringdown"], export + ["Damper off ringdown envelope after the drive is switched off"],
+           ["time_s", "envelope_mV"], zip(t, reading(env) * 1e3, strict=True))
+
+    v_off = np.geomspace(1e-3, 1.0, 20)
+    df_off = g * v_off / (2 * truth.xi1)
+    files["drive_sweep"] = out / "damper_off_drive.tsv"
+    _write(files["drive_sweep"], export + [f"Damper off drive sweep at {f0:.3f} Hz"],
+           ["source_mV", "line_Vrms", "freq_Hz"],
+           zip(v_off * 1e3, reading(df_off) / math.sqrt(2), np.full(v_off.size, f0), strict=True))
+
+    # common mode: damper on (heaviest), low drive, stuck
+    w_ref = max(truth.weights_g)
+    q_cm = float(truth.q_of_drive(COMMON_MODE_DRIVE_V, w_ref))
+    f_cm = np.linspace(f0 * om1 * (1 - 0.012), f0 * om1 * (1 + 0.012), 41)
+    df_cm = truth.d_w_hz(w_ref) * model.stick_response(q_cm, f_cm / f0, truth.eps, truth.p, truth.xi1, truth.xi2)
+    files["common_mode"] = out / "common_mode.tsv"
+    _write(files["common_mode"], export + [f"Damper on ({w_ref:g} g), source {COMMON_MODE_DRIVE_V} V, stuck"],
+           ["freq_Hz", "line_Vrms"], zip(f_cm, reading(df_cm) / math.sqrt(2), strict=True))
+
+    # damper on: exact peak response over frequency at each drive, per weight
+    exact = {}
+    for w in truth.weights_g:
+        v = default_drives(truth, w)
+        res = master_curve(truth.eps, truth.p, truth.xi1, truth.xi2, truth.q_of_drive(v, w), workers=workers,
+                           progress=progress)
+        bad = [r.q for r in res if not r.converged]
+        if bad:
+            raise RuntimeError(f"simulator did not converge at q = {bad} for {w:g} g")
+        amp = np.array([r.amplitude for r in res])
+        om = np.array([r.omega for r in res])
+        df = truth.d_w_hz(w) * amp
+        files[f"damper_{w:g}g"] = out / f"damper_on_{w:g}g.tsv"
+        _write(files[f"damper_{w:g}g"], export + [f"Damper on, {w:g} g assembly, drive sweep, peak tracked"],
+               ["source_V", "line_Vrms", "peak_freq_Hz"], zip(v, reading(df) / math.sqrt(2), om * f0, strict=True))
+        exact[w] = {"drive_v": v.tolist(), "q": truth.q_of_drive(v, w).tolist(), "amplitude": amp.tolist(),
+                    "omega": om.tolist()}
+
+    truth_doc = truth_summary(truth, chain, seed, exact)
+    files["truth"] = out / "truth.json"
+    files["truth"].write_text(json.dumps(truth_doc, indent=2))
+    return files
+
+
+def exact_plateau_amplitude(truth: TrueParameters):
+    """Exact peak response at the centre of the damping-effective range (where a plateau is read)."""
+    t = model.thresholds(truth.eps, truth.p, truth.xi1, truth.xi2)
+    q_mid = math.sqrt(t["q1"] * t["q3"])
+    return q_mid, peak_over_frequency(truth.eps, truth.p, truth.xi1, truth.xi2, q_mid).amplitude
+
+
+def truth_summary(truth: TrueParameters, chain: Chain, seed, exact=None, candidates_g=(45.0, 60.0, 85.0, 120.0)):
+    t = model.thresholds(truth.eps, truth.p, truth.xi1, truth.xi2)
+    q_mid, a_mid = exact_plateau_amplitude(truth)
+    per_w = []
+    for w in sorted(set(truth.weights_g) | set(candidates_g)):
+        per_w.append({
+            "weight_g": w, "mu_n": truth.mu_n(w), "mu": truth.mu, "d_w_hz": truth.d_w_hz(w),
+            "plateau_hz_analytic": truth.d_w_hz(w) * t["A1"],
+            "plateau_hz_exact": truth.d_w_hz(w) * a_mid,
+            "slip_onset_drive_v": t["q1"] * truth.d_w_hz(w) / truth.gain_hz_per_v(),
+            "instability_drive_v": t["q3"] * truth.d_w_hz(w) / truth.gain_hz_per_v(),
+            "measured": w in truth.weights_g,
+        })
+    return {
+        "parameters": truth.to_dict(), "chain": chain.to_dict(), "seed": seed,
+        "derived": {"f0_hz": truth.f0_hz(), "gain_hz_per_v": truth.gain_hz_per_v(), **t,
+                    "f_common_hz": truth.f0_hz() * t["omega1"], "xi2_sqrt_eps_p": truth.xi2 * math.sqrt(truth.eps * truth.p),
+                    "q_plateau_centre": q_mid, "exact_plateau_amplitude": a_mid},
+        "weights": per_w,
+        "exact_curves": exact or {},
+    }
