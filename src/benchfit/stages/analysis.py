@@ -15,8 +15,7 @@ from benchfit.errors import InputError
 from benchfit.fits import common_mode, compare_damping, fit_drive_linearity, fit_resonance, fit_ringdown, weighted_xi
 from benchfit.fits.damper import DamperData, Prior, WeightCurve, fit_damper
 from benchfit.ingest import read_table
-from benchfit.projection import Cavity, Constants, Measured, fit_json, project, weight_results
-from benchfit.projection import rf
+from benchfit.projection import Cavity, Constants, Measured, fit_json, project, rf, weight_results
 
 
 def ingest(cfg: CampaignConfig):

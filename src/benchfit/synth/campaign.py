@@ -36,9 +36,11 @@ def default_drives(truth: TrueParameters, weight_g):
     return np.array(v)
 
 
-def make_campaign(out_dir, truth: TrueParameters = TrueParameters(), chain: Chain = Chain(), seed=1,
+def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | None = None, seed=1,
                   workers=None, progress=None):
     """Write the data files and truth.json into ``out_dir``; return a dict of what was written."""
+    truth = truth or TrueParameters()
+    chain = chain or Chain()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -135,7 +137,8 @@ def truth_summary(truth: TrueParameters, chain: Chain, seed, exact=None, candida
     return {
         "parameters": truth.to_dict(), "chain": chain.to_dict(), "seed": seed,
         "derived": {"f0_hz": truth.f0_hz(), "gain_hz_per_v": truth.gain_hz_per_v(), **t,
-                    "f_common_hz": truth.f0_hz() * t["omega1"], "xi2_sqrt_eps_p": truth.xi2 * math.sqrt(truth.eps * truth.p),
+                    "f_common_hz": truth.f0_hz() * t["omega1"],
+                    "xi2_sqrt_eps_p": truth.xi2 * math.sqrt(truth.eps * truth.p),
                     "q_plateau_centre": q_mid, "exact_plateau_amplitude": a_mid},
         "weights": per_w,
         "exact_curves": exact or {},

@@ -1,0 +1,162 @@
+"""``benchfit run``, ``validate``, ``schema``, ``synth`` and ``predict``: the campaign commands."""
+
+import json
+import sys
+from pathlib import Path
+
+from benchfit.cli.common import finite_float, print_json
+from benchfit.errors import BenchfitError, ConfigError, ParameterError
+
+
+def register(sub):
+    p = sub.add_parser("run", help="run campaigns: ingest, calibrate, fit, project, report")
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="campaign YAML files")
+    p.add_argument("--out", help="directory for run directories (default: each config's output.runs_dir)")
+    p.add_argument("--force", action="store_true", help="recompute every stage into a new run directory")
+    p.add_argument("--quiet", action="store_true", help="print only the run directories and errors")
+    p.add_argument("--workers", type=int, default=None, help="processes for simulations (default: all CPUs)")
+    p.set_defaults(handler=run)
+
+    p = sub.add_parser("validate", help="check a campaign's config and every data file, without running")
+    p.add_argument("configs", nargs="+", metavar="CONFIG")
+    p.set_defaults(handler=validate)
+
+    p = sub.add_parser("schema", help="print the campaign JSON Schema (or the key reference with --markdown)")
+    p.add_argument("--markdown", action="store_true")
+    p.set_defaults(handler=schema)
+
+    p = sub.add_parser("synth", help="write a synthetic bench campaign (data, config, truth) from true parameters")
+    p.add_argument("--out", required=True, help="directory for the data files")
+    p.add_argument("--config", help="also write a campaign YAML here (data paths relative to it)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=None)
+    for name, default in (("eps", 0.073), ("p", 0.34), ("xi1", 0.0013), ("xi2", 0.006), ("mu", 0.35)):
+        p.add_argument(f"--{name}", type=finite_float, default=default, help=f"true {name} (default {default})")
+    p.add_argument("--weights", type=finite_float, nargs="+", default=[120.0, 85.0, 60.0], help="grams")
+    p.set_defaults(handler=synth)
+
+    p = sub.add_parser("predict", help="projections from a finished run, without refitting")
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("--weights", type=finite_float, nargs="+", required=True, help="candidate weights, grams")
+    p.add_argument("--margin", type=finite_float, nargs="+", default=None,
+                   help="bandwidth margins (default: the run's)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=predict)
+
+
+def run(args):
+    from benchfit.runner import run_campaign
+
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError(f"--workers must be >= 1, got {args.workers}")
+    worst = 0
+    for cfg in args.configs:
+        try:
+            res = run_campaign(cfg, out_dir=args.out, force=args.force, quiet=args.quiet, workers=args.workers)
+        except BenchfitError as exc:
+            sys.stderr.write(f"benchfit run: error: {exc}\n")
+            worst = max(worst, 2)
+            continue
+        except Exception as exc:  # a computation that failed: report it, run the other campaigns
+            sys.stderr.write(f"benchfit run: {cfg}: failed: {type(exc).__name__}: {exc}\n")
+            worst = max(worst, 1)
+            continue
+        print(f"{res.run_dir}  ({res.status})")
+        if "did not converge" in res.status:
+            worst = max(worst, 1)
+    return worst
+
+
+def validate(args):
+    from benchfit.config import load_config
+    from benchfit.stages.analysis import ingest
+
+    worst = 0
+    for cfg in args.configs:
+        try:
+            c = load_config(cfg)
+            tables = ingest(c)
+        except BenchfitError as exc:
+            sys.stderr.write(f"benchfit validate: error: {exc}\n")
+            worst = 2
+            continue
+        n = sum(len(t) for t in tables.values())
+        excl = sum(len(t.excluded) for t in tables.values())
+        print(f"{cfg}: valid ({len(tables)} files, {n} points, {excl} excluded by declared rules)")
+    return worst
+
+
+def schema(args):
+    from benchfit.config import json_schema, markdown_reference
+
+    if args.markdown:
+        print(markdown_reference())
+    else:
+        print_json(json_schema())
+    return 0
+
+
+def synth(args):
+    from benchfit.model.validation import check_params
+    from benchfit.synth import TrueParameters
+    from benchfit.synth.campaign import make_campaign
+    from benchfit.synth.config_template import example_config_text
+
+    check_params(args.eps, args.p, args.xi1, args.xi2)
+    if args.mu <= 0 or any(w <= 0 for w in args.weights):
+        raise ParameterError("mu and the weights must be > 0")
+    truth = TrueParameters(eps=args.eps, p=args.p, xi1=args.xi1, xi2=args.xi2, mu=args.mu,
+                           weights_g=tuple(args.weights))
+    out = Path(args.out)
+    files = make_campaign(out, truth, seed=args.seed, workers=args.workers)
+    print(f"wrote {len(files)} files to {out}")
+    if args.config:
+        cfg = Path(args.config)
+        rel = out.resolve().relative_to(cfg.resolve().parent) if _inside(out, cfg) else out.resolve()
+        cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed))
+        print(f"wrote {cfg}")
+    return 0
+
+
+def _inside(out, cfg):
+    try:
+        Path(out).resolve().relative_to(Path(cfg).resolve().parent)
+        return True
+    except ValueError:
+        return False
+
+
+def predict(args):
+    from benchfit.calibration import DetectorCalibration
+    from benchfit.config import load_config
+    from benchfit.fits.damper import DamperFit
+    from benchfit.stages import analysis
+
+    d = Path(args.run_dir)
+    need = ("damper_fit.json", "calibration.json", "config.yaml", "manifest.json")
+    for n in need:
+        if not (d / n).is_file():
+            raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
+    if any(w <= 0 for w in args.weights):
+        raise ParameterError(f"--weights must be > 0 g, got {args.weights}")
+    if args.margin is not None and any(m < 0 for m in args.margin):
+        raise ParameterError(f"--margin must be >= 0, got {args.margin}")
+    manifest = json.loads((d / "manifest.json").read_text())
+    cfg = load_config(manifest["config"]["path"]) if Path(manifest["config"]["path"]).is_file() else None
+    if cfg is None:
+        raise ConfigError(f"{d}: the run's config {manifest['config']['path']} is gone")
+    dfit = DamperFit.from_dict(json.loads((d / "damper_fit.json").read_text()))
+    cal = DetectorCalibration.from_dict(json.loads((d / "calibration.json").read_text()))
+    rows = analysis.project_stage(cfg, dfit, analysis.constants(cfg, cal), analysis.cavity(cfg),
+                                  candidates=list(args.weights), margins=args.margin)
+    if args.json:
+        print_json(rows)
+        return 0
+    print(f"projection from {d} ({dfit.free.name})")
+    print(f"  {'weight g':>8} {'margin':>6} {'max det Hz':>10} {'95% interval':>17} {'bandwidth Hz':>12} "
+          f"{'Q_L':>10} {'P_fwd W':>8}")
+    for r in rows:
+        print(f"  {r['weight_g']:>8g} {r['margin']:>6g} {r['max_detuning_hz']:>10.3f} "
+              f"{r['max_detuning_hz_lo']:>8.3f}..{r['max_detuning_hz_hi']:<8.3f} {r['loaded_bandwidth_hz']:>12.3f} "
+              f"{r['loaded_q']:>10.4g} {r['forward_power_w']:>8.1f}")
+    return 0

@@ -1,0 +1,281 @@
+"""report.html (self-contained, figures embedded) and report.md, from the result objects.
+
+Every number in the report comes from the stage results (fit.json, the fit objects, the
+projection rows); nothing is refitted here. Text from the configuration is escaped.
+"""
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from benchfit import __version__
+from benchfit.fits.damper import exact_shape_parameters
+from benchfit.report import figures
+
+
+def _fig(size=(7.0, 4.5)):
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, d: Path, name):
+    out = d / "figures"
+    out.mkdir(exist_ok=True)
+    png = out / f"{name}.png"
+    fig.savefig(png.with_suffix(".png.part"), format="png", dpi=110)
+    png.with_suffix(".png.part").replace(png)
+    svg = out / f"{name}.svg"
+    fig.savefig(svg.with_suffix(".svg.part"), format="svg")
+    svg.with_suffix(".svg.part").replace(svg)
+    return png
+
+
+def _fmt(x, digits=4):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+def _pm(p, digits=4):
+    if p.get("fixed"):
+        return f"{_fmt(p['value'], digits)} (fixed{': ' + p['note'] if p.get('note') else ''})"
+    return f"{_fmt(p['value'], digits)} ± {_fmt(p.get('stderr'), 2)}"
+
+
+def _simulated_master_curve(shape, workers):
+    from benchfit.simulate import circular_peak, master_curve
+
+    q = np.geomspace(2e-3, 2.0, 14)
+    res = master_curve(shape["eps"], shape["p"], shape["xi1"], shape["xi2"], q, workers=workers)
+    ok = [r for r in res if r.converged]
+    q2 = np.geomspace(5e-3, 1.6, 8)
+    two = [circular_peak(shape["eps"], shape["p"], shape["xi1"], shape["xi2"], x) for x in q2]
+    return ({"q": [r.q for r in ok], "amplitude": [r.amplitude for r in ok], "omega": [r.omega for r in ok],
+             "not_converged": [r.q for r in res if not r.converged]},
+            {"q": [c.q for c, x in zip(two, q2, strict=True) if c], "amplitude": [c.amplitude for c in two if c]})
+
+
+def build_report(d: Path, ctx, log):
+    from benchfit.stages import analysis
+
+    cfg, cal, conv, off, dfit, fitjson, rows = (ctx[k] for k in ("cfg", "cal", "conv", "off", "dfit", "fitjson",
+                                                                  "rows"))
+    s = cfg.settings
+    truth = json.loads(Path(s["truth"]).read_text()) if s.get("truth") else None
+    figs = {}
+
+    rec = None
+    if "calibration" in ctx.get("tables", {}):
+        rec = ctx["tables"]["calibration"].data
+    fig = _fig()
+    figures.calibration(fig.add_subplot(), cal, rec)
+    figs["calibration"] = _save(fig, d, "calibration")
+
+    fig = _fig((9.0, 3.8))
+    figures.resonance(fig.add_subplot(1, 2, 1), conv["resonance"], off["resonance"])
+    if off.get("ringdown") is not None:
+        figures.ringdown(fig.add_subplot(1, 2, 2), conv["ringdown"], off["ringdown"])
+    figs["damper_off"] = _save(fig, d, "damper_off")
+
+    exact_amp = None
+    exact_curve = dfit.free.extra.get("exact_curve")
+    if exact_curve:
+        from scipy.interpolate import PchipInterpolator
+
+        f = PchipInterpolator(np.log(exact_curve["q"]), np.log(exact_curve["amplitude"]), extrapolate=True)
+
+        def exact_amp(q):
+            return np.exp(f(np.log(q)))
+
+    fig = _fig((7.5, 5.5))
+    figures.response_curves(fig.add_subplot(), conv, dfit, list(cfg.weights_g), fitjson, exact_amp)
+    figs["response"] = _save(fig, d, "response_curves")
+
+    grid = np.linspace(20, 1.25 * max(max(cfg.weights_g), max(s["projection"]["candidates_g"])), 40)
+    band = analysis.project_stage(cfg, dfit, ctx["const"], analysis.cavity(cfg), list(grid), [0.0])
+    fig = _fig()
+    figures.max_detuning_vs_weight(fig.add_subplot(), fitjson, band, truth)
+    figs["weights"] = _save(fig, d, "max_detuning_vs_weight")
+
+    shape_d = dict(zip(("eps", "p", "xi1", "xi2"), exact_shape_parameters(dfit.free, s["constants"]["eps"]["value"]),
+                       strict=True))
+    sim1 = sim2 = None
+    if exact_curve:
+        sim1 = exact_curve
+    elif s["report"]["simulate_master_curve"]:
+        sim1, sim2 = _simulated_master_curve(shape_d, ctx.get("workers"))
+        if sim1["not_converged"]:
+            log.info(f"report: exact master curve did not converge at q = {sim1['not_converged']}")
+    fig = _fig()
+    figures.master_curve(fig.add_subplot(), shape_d, sim1, sim2)
+    figs["master"] = _save(fig, d, "master_curve")
+
+    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1)
+    md = _markdown(doc)
+    (d / "report.md.part").write_text(md, encoding="utf-8")
+    (d / "report.md.part").replace(d / "report.md")
+    page = _html(doc, figs)
+    (d / "report.html.part").write_text(page, encoding="utf-8")
+    (d / "report.html.part").replace(d / "report.html")
+    log.info(f"report: {len(figs)} figures, report.html and report.md")
+
+
+def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1):
+    """The report's content as plain data (sections of rows), rendered to Markdown and HTML."""
+    s = cfg.settings
+    sections = []
+    head = [("campaign", s["campaign"]["name"]), ("cavity", s["campaign"]["cavity_id"]),
+            ("notes", s["campaign"]["notes"]), ("config", str(cfg.path)), ("benchfit", __version__),
+            ("fit model", fitjson["model"]), ("fit converged", "yes" if fitjson["converged"] else "NO")]
+    sections.append(("Campaign", None, head))
+    cal_rows = [("detector slope K (V/rad)", _pm(cal.fit.params["k_v_per_rad"].to_dict())),
+                ("detector offset (V)", _pm(cal.fit.params["offset_v"].to_dict())),
+                ("bench Q_L", _pm(cal.fit.params["loaded_q"].to_dict(), 5)),
+                ("source", cal.source)]
+    sections.append(("Calibration (Eq. 24, inverted exactly)", "calibration", cal_rows))
+    r = off["resonance"]
+    o_rows = [("f0 (Hz)", _pm(r.params["f0_hz"].to_dict(), 6)), ("Q", _pm(r.params["q"].to_dict())),
+              ("xi1 from the sweep", _pm(r.params["xi"].to_dict()))]
+    if off.get("ringdown") is not None:
+        o_rows.append(("xi1 from the ringdown", _pm(off["ringdown"].params["xi"].to_dict())))
+        cmp = off["damping_comparison"]
+        o_rows.append(("sweep vs ringdown", f"{cmp['difference_sigma']:.1f} standard errors apart"
+                       + ("" if cmp["agree"] else " — DISAGREE")))
+    lin = off["drive_linearity"]
+    o_rows += [("xi1 used (prior of the global fit)", f"{off['xi1']['value']:.5g} ± {off['xi1']['stderr']:.2g} "
+                f"({off['xi1']['source']})"),
+               ("damper-off slope (Hz/V)", _pm(lin.params["slope_hz_per_v"].to_dict())),
+               ("linearity exponent (expected 1)", _pm(lin.params["exponent"].to_dict()))]
+    if off.get("common_mode"):
+        cm = off["common_mode"]
+        o_rows += [("common mode (Hz)", f"{cm['f_common_hz']:.5g} ± {cm['f_common_stderr_hz']:.2g}"),
+                   ("Omega1 = f_common/f0", f"{cm['omega1']:.5g} ± {cm['omega1_stderr']:.2g}")]
+    sections.append(("Damper off and common mode", "damper_off", o_rows))
+
+    p_rows = [("xi1", _pm(fitjson["xi1"])), ("Omega1", _pm(fitjson["omega1"], 6)),
+              ("c = xi2 sqrt(eps p)", _pm(fitjson["xi2_sqrt_eps_p"])), ("A1", _pm(fitjson["A1"])),
+              ("gain g (Hz per drive volt)", _pm(fitjson["gain_hz_per_v"])),
+              ("eps", _pm(fitjson["eps"])), ("p", _pm(fitjson["p"])), ("xi2", _pm(fitjson["xi2"])),
+              ("reduced chi-square", _fmt(fitjson["statistics"]["redchi"])),
+              ("points", str(fitjson["statistics"]["n_points"]))]
+    sections.append(("Global fit: shared parameters", "response", p_rows))
+    w_head = ("weight (g)", "mu N (N)", "mu", "plateau (Hz)", "slip onset (V)", "stability boundary (V)")
+    w_rows = [tuple([f"{w['weight_g']:g}"] + [_pm(w[k], 3) for k in ("mu_n", "mu", "plateau_hz",
+                                                                      "slip_onset_drive_v", "instability_drive_v")])
+              for w in fitjson["weights"]]
+    sections.append(("Global fit: per weight", None, [w_head] + w_rows))
+    ident = fitjson["identifiability"]
+    i_rows = [(k, v if isinstance(v, str) else json.dumps(v)) for k, v in ident.items() if k != "regimes"]
+    i_rows += [(f"{r['weight_g']:g} g points", f"stick {r['stick']}, plateau {r['plateau']}, large motion "
+                f"{r['large_motion']}") for r in ident["regimes"]]
+    cmpd = fitjson.get("comparison") or {}
+    if cmpd:
+        i_rows.append(("plateau against weight (Fig. 12)", f"{cmpd['verdict']} (AIC free {cmpd['aic_free']:.1f}, "
+                       f"proportional {cmpd['aic_proportional']:.1f})"))
+    sections.append(("What the data determine", None, i_rows))
+    warn = list(fitjson["warnings"])
+    for key in ("resonance", "ringdown", "drive_linearity", "common_mode_fit"):
+        fr = off.get(key)
+        if fr is not None:
+            warn += [f"{fr.name}: {w}" for w in fr.warnings]
+    if off.get("damping_comparison") and not off["damping_comparison"]["agree"]:
+        warn.append(off["damping_comparison"]["warning"])
+    warn += [f"calibration: {w}" for w in cal.fit.warnings]
+    sections.append(("Warnings", None, [(w,) for w in warn] or [("none",)]))
+    proj_head = ("weight (g)", "margin", "max detuning (Hz)", "95 % interval", "reduction (%)", "slip onset (V)",
+                 "stability boundary (V)", "loaded bandwidth (Hz)", "Q_L", "forward power (W)", "saving (%)")
+    proj = [(f"{r['weight_g']:g}", f"{r['margin']:g}", _fmt(r["max_detuning_hz"]),
+             f"{_fmt(r['max_detuning_hz_lo'])} .. {_fmt(r['max_detuning_hz_hi'])}", _fmt(r["reduction_pct"], 3),
+             _fmt(r["slip_onset_drive_v"]), _fmt(r["instability_drive_v"]), _fmt(r["loaded_bandwidth_hz"]),
+             _fmt(r["loaded_q"]), _fmt(r["forward_power_w"]), _fmt(r["power_saving_pct"], 3)) for r in rows]
+    sections.append(("Projection to candidate weights", "weights", [proj_head] + proj))
+    if truth is not None:
+        sections.append(("Fitted values next to the truth (synthetic campaign)", None, _truth_rows(fitjson, truth)))
+    sections.append(("Analytic model against the exact simulation", "master", [
+        ("exact points", str(len(sim1["q"])) if sim1 else "not simulated (report.simulate_master_curve: false)")]))
+    return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
+
+
+def _truth_rows(fitjson, truth):
+    d = truth["derived"]
+    prm = truth["parameters"]
+    rows = [("quantity", "fitted", "truth", "fitted/truth - 1")]
+
+    def add(name, fitted, true):
+        rows.append((name, _fmt(fitted, 5), _fmt(true, 5), f"{100 * (fitted / true - 1):+.1f} %"))
+
+    add("xi1", fitjson["xi1"]["value"], prm["xi1"])
+    add("Omega1", fitjson["omega1"]["value"], d["omega1"])
+    add("gain g (Hz/V)", fitjson["gain_hz_per_v"]["value"], d["gain_hz_per_v"])
+    add("c = xi2 sqrt(eps p)", fitjson["xi2_sqrt_eps_p"]["value"], d["xi2_sqrt_eps_p"])
+    tw = {r["weight_g"]: r for r in truth["weights"]}
+    for w in fitjson["weights"]:
+        t = tw.get(w["weight_g"])
+        if t:
+            add(f"mu N at {w['weight_g']:g} g (N)", w["mu_n"]["value"], t["mu_n"])
+            add(f"plateau at {w['weight_g']:g} g (Hz)", w["plateau_hz"]["value"], t["plateau_hz_exact"])
+    return rows
+
+
+def _markdown(doc):
+    out = [f"# {doc['title']}", ""]
+    for title, fig, rows in doc["sections"]:
+        out += [f"## {title}", ""]
+        if rows and len(rows[0]) > 2 and title != "Warnings":
+            out.append("| " + " | ".join(_md(c) for c in rows[0]) + " |")
+            out.append("|" + "---|" * len(rows[0]))
+            rows = rows[1:]
+            out += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
+        elif title == "Warnings":
+            out += [f"- {_md(r[0])}" for r in rows]
+        else:
+            out += [f"- **{_md(k)}**: {_md(v)}" for k, v in rows]
+        if fig:
+            out += ["", f"![{title}](figures/{_figname(fig)}.png)"]
+        out.append("")
+    return "\n".join(out)
+
+
+def _md(text):
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+_FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",
+             "weights": "max_detuning_vs_weight", "master": "master_curve"}
+
+
+def _figname(key):
+    return _FIGNAMES[key]
+
+
+def _html(doc, figs):
+    esc = html.escape
+    parts = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+             f"<title>{esc(doc['title'])}</title><style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;"
+             "padding:0 1em}table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
+             "font-size:90%}th{background:#eee}img{max-width:100%}.warn{color:#a00}</style></head><body>",
+             f"<h1>{esc(doc['title'])}</h1>"]
+    for title, fig, rows in doc["sections"]:
+        parts.append(f"<h2>{esc(title)}</h2>")
+        if title == "Warnings":
+            parts.append("<ul>" + "".join(f"<li class='warn'>{esc(str(r[0]))}</li>" for r in rows) + "</ul>")
+        elif rows and len(rows[0]) > 2:
+            parts.append("<table><tr>" + "".join(f"<th>{esc(str(c))}</th>" for c in rows[0]) + "</tr>")
+            for r in rows[1:]:
+                parts.append("<tr>" + "".join(f"<td>{esc(str(c))}</td>" for c in r) + "</tr>")
+            parts.append("</table>")
+        else:
+            parts.append("<table>" + "".join(f"<tr><th>{esc(str(k))}</th><td>{esc(str(v))}</td></tr>"
+                                             for k, v in rows) + "</table>")
+        if fig:
+            data = base64.b64encode(Path(figs[fig]).read_bytes()).decode()
+            parts.append(f"<p><img alt='{esc(title)}' src='data:image/png;base64,{data}'></p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,123 @@
+"""Report figures. Each function draws on the ``ax`` it is given and returns it; nothing here
+touches global pyplot state or shows a window.
+"""
+
+import numpy as np
+
+from benchfit import model
+from benchfit.fits import oscillator_amplitude
+from benchfit.fits.damper import damper_off_detuning, damper_on_detuning
+
+
+def calibration(ax, cal, record=None):
+    if record is not None:
+        ax.plot(record["offset_hz"], record["detector_v"] * 1e3, "o", ms=3, label="record")
+        x = np.linspace(record["offset_hz"].min(), record["offset_hz"].max(), 200)
+    else:
+        x = np.linspace(-1, 1, 200) * cal.f_r_hz / (2 * cal.loaded_q)
+    ax.plot(x, cal.inverse(x, kind="sample") * 1e3, "-", label="fit, Eq. 24")
+    ax.set_xlabel("generator offset (Hz)")
+    ax.set_ylabel("detector output (mV)")
+    ax.set_title(f"Detector calibration: K = {cal.k_v_per_rad:.4g} V/rad")
+    ax.legend()
+    return ax
+
+
+def resonance(ax, table, fit, label="damper off"):
+    ax.plot(table["freq_hz"], table["detuning_hz"], "o", ms=3, label=f"{label} (measured)")
+    f = np.linspace(table["freq_hz"].min(), table["freq_hz"].max(), 400)
+    ax.plot(f, oscillator_amplitude(f, fit.value("a0"), fit.value("f0_hz"), fit.value("q")), "-",
+            label=f"fit: f0 = {fit.value('f0_hz'):.3f} Hz, Q = {fit.value('q'):.0f}")
+    ax.set_xlabel("drive frequency (Hz)")
+    ax.set_ylabel("detuning (Hz)")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def ringdown(ax, table, fit):
+    ax.semilogy(table["time_s"], table["detuning_hz"], "o", ms=3, label="envelope (measured)")
+    t = np.asarray(table["time_s"]) - table["time_s"].iloc[0]
+    e = fit.value("e0") * np.exp(-t / fit.value("tau_s")) + fit.value("floor")
+    ax.semilogy(table["time_s"], e, "-", label=f"fit: tau = {fit.value('tau_s'):.3f} s, Q = {fit.value('q'):.0f}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("detuning envelope (Hz)")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
+    """Measured vs fitted detuning against drive, damper off and every weight (Fig. 11 style)."""
+    f = dfit.free
+    g, xi1, c, om = f.value("g"), f.value("xi1"), f.value("c"), f.value("omega1")
+    a1 = f.value("a1") if dfit.a1_free else None
+    off = conv["drive_sweep"]
+    v = np.geomspace(min(off["drive_v"].min(), 1e-3), max(off["drive_v"].max(), 1.5), 300)
+    ax.loglog(off["drive_v"], off["detuning_hz"], "ks", ms=3, label="damper off")
+    ax.loglog(v, damper_off_detuning(v, g, xi1), "k-", lw=0.8)
+    colors = ["C0", "C1", "C2", "C3", "C4", "C5"]
+    for k, (w, row) in enumerate(zip(weights_g, fitjson["weights"], strict=True)):
+        t = conv[f"damper_{w:g}g"]
+        col = colors[k % len(colors)]
+        dw = f.extra["d_w_hz"][k]
+        ax.loglog(t["drive_v"], t["detuning_hz"], "o", color=col, ms=3, label=f"{w:g} g")
+        if exact_amp is not None:
+            ax.loglog(v, dw * exact_amp(g * v / dw), "-", color=col, lw=1)
+        else:
+            ax.loglog(v, damper_on_detuning(v, g, dw, xi1, c, om, a1), "-", color=col, lw=1)
+        for key, mk in (("slip_onset_drive_v", "v"), ("instability_drive_v", "^")):
+            x = row[key]["value"]
+            y = dw * (a1 if a1 is not None else model_a1(om, c))
+            ax.plot([x], [y], mk, color=col, ms=7, mfc="none")
+    ax.plot([], [], "kv", mfc="none", label="slip onset")
+    ax.plot([], [], "k^", mfc="none", label="stability boundary")
+    ax.set_xlabel("drive amplitude (V)")
+    ax.set_ylabel("detuning (Hz)")
+    ax.set_title("Response to the drive, peak tracked in frequency")
+    ax.legend(fontsize=8, ncol=2)
+    return ax
+
+
+def model_a1(om, c):
+    from benchfit.fits.damper import model_a1 as a1
+
+    return float(a1(om, c))
+
+
+def max_detuning_vs_weight(ax, fitjson, band, truth=None):
+    """Plateau detuning against damper weight, measured and projected (Fig. 12 style)."""
+    w = np.array([r["weight_g"] for r in fitjson["weights"]])
+    y = np.array([r["plateau_hz"]["value"] for r in fitjson["weights"]])
+    e = np.array([r["plateau_hz"]["stderr"] or 0 for r in fitjson["weights"]])
+    ax.errorbar(w, y, yerr=e, fmt="o", label="fitted per weight")
+    bw = np.array([r["weight_g"] for r in band])
+    ax.plot(bw, [r["max_detuning_hz"] for r in band], "-", label="projection (proportional to weight)")
+    ax.fill_between(bw, [r["max_detuning_hz_lo"] for r in band], [r["max_detuning_hz_hi"] for r in band],
+                    alpha=0.3, label="95 % interval")
+    if truth is not None:
+        tw = [r["weight_g"] for r in truth["weights"]]
+        ax.plot(tw, [r["plateau_hz_exact"] for r in truth["weights"]], "kx", label="truth (exact simulation)")
+    ax.set_xlabel("damper weight (g)")
+    ax.set_ylabel("maximum detuning in the damping-effective range (Hz)")
+    ax.set_xlim(0, None)
+    ax.set_ylim(0, None)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def master_curve(ax, shape, exact=None, exact_2d=None):
+    """Analytic 1D and 2D maximum response against q, with the exact simulation (Figs. 4, 6)."""
+    eps, p, xi1, xi2 = shape["eps"], shape["p"], shape["xi1"], shape["xi2"]
+    q = np.geomspace(1e-3, 3, 600)
+    ax.loglog(q, model.max_response(q, eps, p, xi1, xi2), "-", label="analytic 1D (Eqs. 4, 9)")
+    ax.loglog(q, model.max_response_2d(q, eps, p, xi1, xi2), "--", label="analytic 2D (Eqs. 4, 20)")
+    ax.loglog(q, model.damper_off_resonant_response(q, xi1), ":", color="gray", label="damper off, q/2xi1")
+    if exact is not None:
+        ax.loglog(exact["q"], exact["amplitude"], "o", ms=4, label="exact 1D simulation (peak over frequency)")
+    if exact_2d is not None:
+        ax.loglog(exact_2d["q"], exact_2d["amplitude"], "s", ms=4, mfc="none", label="exact 2D, circular drive")
+    ax.set_ylim(1e-1, None)
+    ax.set_xlabel("q = F / (phi_d mu N)")
+    ax.set_ylabel("u = k1 U / (phi_d mu N)")
+    ax.set_title("Master curve at the fitted parameters")
+    ax.legend(fontsize=8)
+    return ax

@@ -1,0 +1,286 @@
+"""The campaign runner: the only code that writes a run directory.
+
+``runs_dir/<config stem>/run-NNN/`` is built in a hidden temporary directory and renamed into
+place only when every stage has finished, so an interrupted run leaves nothing that looks
+complete and never touches an earlier run. Stages whose inputs and settings did not change
+are reused from the latest run (and the manifest says so); an unchanged campaign recomputes
+nothing and points at the latest run.
+
+Stages and their artifacts:
+
+- analysis: ingest.json, calibration.json, data/*.csv, damper_off.json, damper_fit.json, fit.json
+- project: projection.csv, projection.json
+- report: figures/*.png|svg, report.html, report.md
+"""
+
+import hashlib
+import json
+import logging
+import os
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import pandas as pd
+
+from benchfit import __version__
+from benchfit.calibration import DetectorCalibration
+from benchfit.config import load_config
+from benchfit.fits.damper import DamperFit
+from benchfit.fits.result import FitResult
+from benchfit.projection import PROJECTION_COLUMNS
+from benchfit.stages import analysis
+
+ANALYSIS_FILES = ("ingest.json", "calibration.json", "damper_off.json", "damper_fit.json", "fit.json")
+PROJECT_FILES = ("projection.csv", "projection.json")
+REPORT_FILES = ("report.html", "report.md")
+DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
+
+
+@dataclass
+class RunResult:
+    config: Path
+    run_dir: Path | None
+    status: str  # "computed", "up to date", "failed"
+    stages: dict = field(default_factory=dict)
+    message: str = ""
+
+
+def sha256_file(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _key(*parts):
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _write_json(path, obj):
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False, default=_json_default))
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _versions():
+    out = {"benchfit": __version__, "python": platform.python_version()}
+    for d in DEPENDENCIES:
+        try:
+            out[d] = metadata.version(d)
+        except metadata.PackageNotFoundError:
+            out[d] = None
+    return out
+
+
+def stage_keys(cfg, input_hashes):
+    s = cfg.settings
+    analysis_settings = {k: v for k, v in s.items() if k not in ("projection", "report", "output", "campaign",
+                                                                  "truth")}
+    k_analysis = _key("analysis", __version__, analysis_settings, input_hashes)
+    k_project = _key("project", k_analysis, s["projection"], s["cavity"])
+    k_report = _key("report", k_project, s["report"], s["campaign"], input_hashes.get("truth"))
+    return {"analysis": k_analysis, "project": k_project, "report": k_report}
+
+
+def _latest_run(base: Path):
+    runs = sorted(p for p in base.glob("run-[0-9][0-9][0-9]") if (p / "manifest.json").is_file())
+    return runs[-1] if runs else None
+
+
+def _next_run_name(base: Path):
+    nums = [int(p.name[4:]) for p in base.glob("run-[0-9][0-9][0-9]")]
+    return f"run-{(max(nums) + 1 if nums else 1):03d}"
+
+
+def _logger(log_path, quiet):
+    log = logging.getLogger(f"benchfit.run.{log_path}")
+    log.setLevel(logging.INFO)
+    log.handlers.clear()
+    log.propagate = False
+    fh = logging.FileHandler(log_path, encoding="utf-8")
+    fh.setFormatter(logging.Formatter("%(asctime)s %(message)s"))
+    log.addHandler(fh)
+    if not quiet:
+        sh = logging.StreamHandler(sys.stderr)
+        sh.setFormatter(logging.Formatter("  %(message)s"))
+        log.addHandler(sh)
+    return log
+
+
+def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=None):
+    """Run one campaign end to end; return a :class:`RunResult` (errors propagate as exceptions)."""
+    cfg = load_config(config_path)
+    tables = analysis.ingest(cfg)  # every file checked before anything is computed or written
+    input_hashes = {name: sha256_file(spec.path) for name, spec in cfg.tables.items()}
+    if cfg.settings.get("truth"):
+        if not Path(cfg.settings["truth"]).is_file():
+            from benchfit.errors import ConfigError
+
+            raise ConfigError(f"{cfg.path}: truth: file not found: {cfg.settings['truth']}")
+        input_hashes["truth"] = sha256_file(cfg.settings["truth"])
+    keys = stage_keys(cfg, input_hashes)
+    base = (Path(out_dir) if out_dir else cfg.runs_dir) / Path(config_path).stem
+    base.mkdir(parents=True, exist_ok=True)
+    prev = _latest_run(base)
+    prev_manifest = json.loads((prev / "manifest.json").read_text()) if prev else None
+    prev_keys = {k: v["key"] for k, v in prev_manifest["stages"].items()} if prev_manifest else {}
+    if prev is not None and not force and prev_keys == keys:
+        if not quiet:
+            print(f"{cfg.path.name}: up to date, nothing recomputed: {prev}", file=sys.stderr)
+        return RunResult(cfg.path, prev, "up to date", {k: "reused" for k in keys})
+
+    name = _next_run_name(base)
+    tmp = base / f".{name}.tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    log = _logger(tmp / "run.log", quiet)
+    stages = {}
+    try:
+        log.info(f"benchfit {__version__}: campaign {cfg.name!r} from {cfg.path}")
+        shutil.copyfile(cfg.path, tmp / "config.yaml")
+        ctx = {"cfg": cfg, "tables": tables, "workers": workers}
+        def reuse(st):
+            return prev is not None and not force and prev_keys.get(st) == keys[st]
+
+        for stage, _files, fn in (("analysis", ANALYSIS_FILES, _stage_analysis),
+                                 ("project", PROJECT_FILES, _stage_project),
+                                 ("report", REPORT_FILES, _stage_report)):
+            t0 = time.perf_counter()
+            if reuse(stage):
+                _copy_stage(prev, tmp, stage)
+                _load_stage(prev, stage, ctx)
+                stages[stage] = {"key": keys[stage], "status": f"reused from {prev.name}", "wall_s": 0.0}
+                log.info(f"{stage}: inputs and settings unchanged, reused from {prev.name}")
+            else:
+                fn(tmp, ctx, log)
+                wall = time.perf_counter() - t0
+                stages[stage] = {"key": keys[stage], "status": "computed", "wall_s": round(wall, 3)}
+                log.info(f"{stage}: computed in {wall:.2f} s")
+        manifest = {
+            "benchfit": __version__, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "run": name,
+            "campaign": cfg.name, "config": {"path": str(cfg.path), "sha256": sha256_file(cfg.path)},
+            "inputs": {n: {"path": str(cfg.tables[n].path) if n in cfg.tables else cfg.settings["truth"],
+                           "sha256": h} for n, h in input_hashes.items()},
+            "versions": _versions(), "stages": stages,
+            "converged": ctx["fitjson"]["converged"], "warnings": ctx["fitjson"]["warnings"],
+        }
+        _write_json(tmp / "manifest.json", manifest)
+        for h in list(log.handlers):
+            h.close()
+            log.removeHandler(h)
+        final = base / name
+        os.replace(tmp, final)
+    except BaseException:
+        for h in list(log.handlers):
+            h.close()
+            log.removeHandler(h)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    status = "computed" if ctx["fitjson"]["converged"] else "computed, fit did not converge"
+    return RunResult(cfg.path, final, status, {k: v["status"] for k, v in stages.items()})
+
+
+def _stage_analysis(d: Path, ctx, log):
+    cfg, tables = ctx["cfg"], ctx["tables"]
+    ingest_doc = {name: {"file": str(t.path), "kind": t.kind, "points": len(t), "excluded": t.excluded}
+                  for name, t in tables.items()}
+    for name, t in tables.items():
+        log.info(f"ingest: {name}: {len(t)} points from {t.path.name}"
+                 + (f", {len(t.excluded)} excluded" if t.excluded else ""))
+    cal, conv = analysis.calibrate(cfg, tables)
+    q_src = "fitted" if cal.loaded_q_fitted else "from config"
+    log.info(f"calibrate: K = {cal.k_v_per_rad:.5g} V/rad ({cal.source}), Q_L {q_src}")
+    off = analysis.fit_damper_off(cfg, conv, tables)
+    data = analysis.damper_data(cfg, conv, off, cal)
+    t0 = time.perf_counter()
+    dfit = analysis.fit_global(cfg, data, workers=ctx["workers"])
+    log.info(f"fit: {dfit.free.name}, {'converged' if dfit.free.success else 'DID NOT CONVERGE'} in "
+             f"{time.perf_counter() - t0:.2f} s")
+    const = analysis.constants(cfg, cal)
+    fitjson = analysis.results_json(cfg, dfit, const)
+    for w in fitjson["warnings"]:
+        log.info(f"fit warning: {w}")
+    (d / "data").mkdir()
+    for name, df in conv.items():
+        _write_csv(d / "data" / f"{name}.csv", df)
+    _write_json(d / "ingest.json", ingest_doc)
+    _write_json(d / "calibration.json", cal.to_dict())
+    _write_json(d / "damper_off.json", _off_doc(off))
+    _write_json(d / "damper_fit.json", dfit.to_dict())
+    _write_json(d / "fit.json", fitjson)
+    ctx.update(cal=cal, conv=conv, off=off, dfit=dfit, const=const, fitjson=fitjson)
+
+
+def _off_doc(off):
+    return {k: (v.to_dict() if isinstance(v, FitResult) else v) for k, v in off.items()}
+
+
+def _off_load(doc):
+    fits = ("resonance", "ringdown", "drive_linearity", "common_mode_fit")
+    return {k: (FitResult.from_dict(v) if k in fits and v else v) for k, v in doc.items()}
+
+
+def _write_csv(path, df):
+    tmp = path.with_name(path.name + ".part")
+    df.to_csv(tmp, index=False, float_format="%.10g")
+    os.replace(tmp, path)
+
+
+def _stage_project(d: Path, ctx, log):
+    cfg = ctx["cfg"]
+    cav = analysis.cavity(cfg)
+    rows = analysis.project_stage(cfg, ctx["dfit"], ctx["const"], cav)
+    df = pd.DataFrame(rows)[PROJECTION_COLUMNS]
+    _write_csv(d / "projection.csv", df)
+    _write_json(d / "projection.json", {"rows": rows, "cavity": cav.__dict__})
+    ctx["rows"] = rows
+    log.info(f"project: {len(rows)} rows ({len(cfg.settings['projection']['candidates_g'])} weights)")
+
+
+def _stage_report(d: Path, ctx, log):
+    from benchfit.report import build_report
+
+    build_report(d, ctx, log)
+
+
+def _copy_stage(prev: Path, new: Path, stage):
+    names = {"analysis": ANALYSIS_FILES + ("data",), "project": PROJECT_FILES,
+             "report": REPORT_FILES + ("figures",)}[stage]
+    for n in names:
+        src = prev / n
+        if src.is_dir():
+            shutil.copytree(src, new / n)
+        elif src.is_file():
+            shutil.copy2(src, new / n)
+
+
+def _load_stage(prev: Path, stage, ctx):
+    cfg = ctx["cfg"]
+    if stage == "analysis":
+        cal = DetectorCalibration.from_dict(json.loads((prev / "calibration.json").read_text()))
+        conv = {p.stem: pd.read_csv(p) for p in sorted((prev / "data").glob("*.csv"))}
+        off = _off_load(json.loads((prev / "damper_off.json").read_text()))
+        dfit = DamperFit.from_dict(json.loads((prev / "damper_fit.json").read_text()))
+        ctx.update(cal=cal, conv=conv, off=off, dfit=dfit, const=analysis.constants(cfg, cal),
+                   fitjson=json.loads((prev / "fit.json").read_text()))
+    elif stage == "project":
+        ctx["rows"] = json.loads((prev / "projection.json").read_text())["rows"]
