@@ -73,7 +73,7 @@ class SearchGrid:
 class _Exponentials:
     """g(h) = Re(G exp(i Omega (t0 + h))) + g0 + Re(sum_k a_k exp(lambda_k h)): an event function."""
 
-    __slots__ = ("G", "g0", "a", "lam", "phase0", "omega")
+    __slots__ = ("G", "g0", "a", "lam", "phase0", "omega", "_gp", "_terms")
 
     def __init__(self, G, g0, a, lam, t0, omega):
         self.G = G
@@ -82,6 +82,8 @@ class _Exponentials:
         self.lam = lam
         self.phase0 = cmath.exp(1j * omega * t0)
         self.omega = omega
+        self._gp = complex(G * self.phase0)
+        self._terms = list(zip(a.tolist(), lam.tolist(), strict=True))
 
     def grid(self, h):
         h = np.asarray(h, dtype=float)
@@ -92,17 +94,56 @@ class _Exponentials:
     def window(self, grid: SearchGrid, j):
         """Values on window j of the search grid: h = j span + (1..n) dt."""
         a = self.a * grid.E_span**j if j else self.a
-        ph = self.G * self.phase0 * grid.W_span**j if j else self.G * self.phase0
+        ph = self._gp * grid.W_span**j if j else self._gp
         return (ph * grid.W_uni).real + self.g0 + (grid.E_uni @ a).real
 
     def lead(self, grid: SearchGrid):
-        return (self.G * self.phase0 * grid.W_lead).real + self.g0 + (grid.E_lead @ self.a).real
+        return (self._gp * grid.W_lead).real + self.g0 + (grid.E_lead @ self.a).real
 
     def __call__(self, h):
-        val = (self.G * self.phase0 * cmath.exp(1j * self.omega * h)).real + self.g0
-        for a, lam in zip(self.a, self.lam, strict=True):
+        val = (self._gp * cmath.exp(1j * self.omega * h)).real + self.g0
+        for a, lam in self._terms:
             val += (a * cmath.exp(lam * h)).real
         return val
+
+    def value_and_slope(self, h):
+        w = self._gp * cmath.exp(1j * self.omega * h)
+        val = w.real + self.g0
+        slope = (1j * self.omega * w).real
+        for a, lam in self._terms:
+            e = a * cmath.exp(lam * h)
+            val += e.real
+            slope += (lam * e).real
+        return val, slope
+
+
+def refine_root(fun, lo, hi, target=0.0, xtol=1e-14):
+    """Root of fun(h) = target in [lo, hi]: safeguarded Newton with the analytic slope."""
+    flo = fun(lo) - target
+    fhi = fun(hi) - target
+    if flo == 0.0:
+        return lo
+    if fhi == 0.0 or flo * fhi > 0.0:
+        # the grid bracket can be off by rounding when fun ~ target at an end
+        return hi if abs(fhi) <= abs(flo) else lo
+    x = lo - flo * (hi - lo) / (fhi - flo)
+    for _ in range(60):
+        fx, dfx = fun.value_and_slope(x)
+        fx -= target
+        if fx == 0.0:
+            return x
+        if (fx < 0.0) == (flo < 0.0):
+            lo, flo = x, fx
+        else:
+            hi = x
+        step = fx / dfx if dfx != 0.0 else math.inf
+        xn = x - step
+        if not (lo < xn < hi):
+            xn = 0.5 * (lo + hi)
+        if abs(xn - x) <= xtol * (1.0 + abs(x)) or hi - lo <= xtol * (1.0 + abs(x)):
+            return xn
+        x = xn
+    return x
 
 
 def first_crossing(fun, grid: SearchGrid, hmax, crossed, lead=False):

@@ -16,16 +16,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
 
-from benchfit.simulate.modes import StickPiece, SystemParams, first_crossing, slip_piece
+from benchfit.simulate.modes import StickPiece, SystemParams, first_crossing, refine_root, slip_piece
 
 STICK = 0
 GRID_PER_PERIOD = 64
 # the first grid steps of a piece are geometric, to catch short slips that start tangentially
 _LEAD = np.array([1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5])
 _REL_VELOCITY = np.array([0.0, 1.0, 0.0, -1.0])
-_RTOL = 4 * np.finfo(float).eps
 
 
 @dataclass
@@ -107,7 +105,7 @@ class System1D:
         if lo == 0.0 and abs(fun(0.0)) >= 1.0:
             seg.h = 0.0
         else:
-            seg.h = _root(lambda hh: fun(hh) - sign, lo, hi)
+            seg.h = refine_root(fun, lo, hi, target=float(sign))
         return seg, sign
 
     def _slip_piece(self, t, x, s, t_end):
@@ -128,7 +126,7 @@ class System1D:
             if fun(lo) * s <= 0.0:
                 seg.h = 0.0
                 return seg, True
-        seg.h = _root(fun, lo, hi)
+        seg.h = refine_root(fun, lo, hi)
         return seg, True
 
     # -- trajectories -----------------------------------------------------------------
@@ -180,16 +178,6 @@ class System1D:
                         J = (np.eye(4) + np.outer(f_plus - f_minus, _REL_VELOCITY) / denom) @ J
             x, t, mode = x_new, t_new, new_mode
         return Propagation(x=x, mode=mode, t=t, segments=segments, jacobian=J, n_events=n_events)
-
-
-def _root(fun, lo, hi):
-    """Root of fun in [lo, hi]; the grid bracket can be off by rounding when fun ~ 0 at an end."""
-    flo, fhi = fun(lo), fun(hi)
-    if flo == 0.0:
-        return lo
-    if fhi == 0.0 or flo * fhi > 0.0:
-        return hi if abs(fhi) <= abs(flo) else lo
-    return brentq(fun, lo, hi, xtol=1e-14, rtol=_RTOL)
 
 
 def first_harmonic(segments, omega, t_start, period, component=0):

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from benchfit.model import slip_onset_drive, stuck_resonance
+from benchfit.model import FOUR_OVER_PI, instability_drive, slip_onset_drive, stuck_resonance
 from benchfit.simulate.modes import SystemParams
 from benchfit.simulate.steady import SteadyState, steady_state, stick_steady_state
 
@@ -87,7 +87,20 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
             return PeakResponse(q=q, omega=om, amplitude=res.amplitude, peak=res.peak,
                                 regime="stick", converged=True, omega_tol=0.0, n_points=1,
                                 message="closed form (stuck peak of Eq. 3)")
-    lo = omega_lo if omega_lo is not None else min(0.95, 0.95 * om1)
+    q3 = instability_drive(eps, p, xi1, xi2)
+    if omega_lo is not None:
+        lo = omega_lo
+    elif q > 1.05 * q3:
+        # large motion: the inner conductor's own resonance (Omega = 1, Eq. 9) carries the maximum
+        lo, step = 0.98, min(step, 0.004)
+        omega_hi = 1.03 if omega_hi is None else omega_hi
+    elif q < 0.6 * FOUR_OVER_PI:
+        # partial slip: the response leans to higher frequency from the stuck resonance, so the
+        # upper branch is followed from just below Omega1
+        lo = om1 * (1.0 - 0.01)
+    else:
+        # towards the stability boundary a branch near the inner conductor's resonance can carry it
+        lo = min(0.95, 0.95 * om1)
     hi = omega_hi if omega_hi is not None else om1 + 0.3
     kw = {"tol": tol}
     pts = []
