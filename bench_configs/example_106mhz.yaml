@@ -82,4 +82,23 @@ projection:
 report:
   simulate_master_curve: true
 
+microphonics:                  # online records from the LLRF tuner loop (synthetic here)
+  k_v_per_rad: 1.0
+  installed_weight_g: 120
+  youngs_modulus_rise: 0.155   # Nb +15 %, steel +7 %: ~7.5 % on the mode frequency
+  safety_factor: 2.0
+  records:
+    - name: cav1
+      file: example_106mhz/online_cav1.tsv
+      columns: {phase_v: 0}
+      sample_rate_hz: 1000
+    - name: cav2
+      file: example_106mhz/online_cav2.tsv
+      columns: {phase_v: 0}
+      sample_rate_hz: 1000
+    - name: cav3
+      file: example_106mhz/online_cav3.tsv
+      columns: {phase_v: 0}
+      sample_rate_hz: 1000
+
 truth: example_106mhz/truth.json

@@ -37,6 +37,7 @@ from benchfit.stages import analysis
 
 ANALYSIS_FILES = ("ingest.json", "calibration.json", "damper_off.json", "damper_fit.json", "fit.json")
 PROJECT_FILES = ("projection.csv", "projection.json")
+MICROPHONICS_FILES = ("microphonics.json", "microphonics.csv")
 REPORT_FILES = ("report.html", "report.md")
 DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
 
@@ -93,11 +94,17 @@ def _versions():
 def stage_keys(cfg, input_hashes):
     s = cfg.settings
     analysis_settings = {k: v for k, v in s.items() if k not in ("projection", "report", "output", "campaign",
-                                                                  "truth")}
-    k_analysis = _key("analysis", __version__, analysis_settings, input_hashes)
+                                                                  "truth", "microphonics")}
+    bench_inputs = {k: v for k, v in input_hashes.items() if not k.startswith("record_") and k != "truth"}
+    records = {k: v for k, v in input_hashes.items() if k.startswith("record_")}
+    k_analysis = _key("analysis", __version__, analysis_settings, bench_inputs)
     k_project = _key("project", k_analysis, s["projection"], s["cavity"])
-    k_report = _key("report", k_project, s["report"], s["campaign"], input_hashes.get("truth"))
-    return {"analysis": k_analysis, "project": k_project, "report": k_report}
+    keys = {"analysis": k_analysis, "project": k_project}
+    if s.get("microphonics"):
+        keys["microphonics"] = _key("microphonics", k_project, s["microphonics"], records)
+    keys["report"] = _key("report", keys.get("microphonics", k_project), s["report"], s["campaign"],
+                          input_hashes.get("truth"))
+    return keys
 
 
 def _latest_run(base: Path):
@@ -161,9 +168,11 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         def reuse(st):
             return prev is not None and not force and prev_keys.get(st) == keys[st]
 
-        for stage, _files, fn in (("analysis", ANALYSIS_FILES, _stage_analysis),
-                                 ("project", PROJECT_FILES, _stage_project),
-                                 ("report", REPORT_FILES, _stage_report)):
+        plan = [("analysis", _stage_analysis), ("project", _stage_project)]
+        if "microphonics" in keys:
+            plan.append(("microphonics", _stage_microphonics))
+        plan.append(("report", _stage_report))
+        for stage, fn in plan:
             t0 = time.perf_counter()
             if reuse(stage):
                 _copy_stage(prev, tmp, stage)
@@ -256,6 +265,25 @@ def _stage_project(d: Path, ctx, log):
     log.info(f"project: {len(rows)} rows ({len(cfg.settings['projection']['candidates_g'])} weights)")
 
 
+def _stage_microphonics(d: Path, ctx, log):
+    from benchfit.stages import online
+
+    res = online.analyse_online(ctx["cfg"], ctx["tables"], ctx["dfit"], ctx["fitjson"], ctx["const"], ctx["off"])
+    doc = online.to_json(res, with_arrays=True)
+    _write_json(d / "microphonics.json", doc)
+    recs = online.to_json(res)["records"]
+    table = pd.DataFrame([{k: v for k, v in r.items() if k not in ("peaks", "placement")} |
+                          {"regime": r["placement"]["regime"],
+                           "margin_to_slip_onset": r["placement"]["margin_to_slip_onset"],
+                           "main_peak_hz": r["peaks"][0]["freq_hz"] if r["peaks"] else None}
+                          for r in recs])
+    _write_csv(d / "microphonics.csv", table)
+    ctx["online"] = doc
+    s = res["summary"]
+    log.info(f"microphonics: {s['n_records']} records, mean rms {s['mean_rms_hz']:.3g} Hz, "
+             f"{'all stick' if s['all_stick'] else 'the damper slips in some records'}")
+
+
 def _stage_report(d: Path, ctx, log):
     from benchfit.report import build_report
 
@@ -263,7 +291,7 @@ def _stage_report(d: Path, ctx, log):
 
 
 def _copy_stage(prev: Path, new: Path, stage):
-    names = {"analysis": ANALYSIS_FILES + ("data",), "project": PROJECT_FILES,
+    names = {"analysis": ANALYSIS_FILES + ("data",), "project": PROJECT_FILES, "microphonics": MICROPHONICS_FILES,
              "report": REPORT_FILES + ("figures",)}[stage]
     for n in names:
         src = prev / n
@@ -284,3 +312,5 @@ def _load_stage(prev: Path, stage, ctx):
                    fitjson=json.loads((prev / "fit.json").read_text()))
     elif stage == "project":
         ctx["rows"] = json.loads((prev / "projection.json").read_text())["rows"]
+    elif stage == "microphonics":
+        ctx["online"] = json.loads((prev / "microphonics.json").read_text())

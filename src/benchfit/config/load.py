@@ -270,6 +270,17 @@ def _tables(ctx, s):
             ctx.fail(["dampers", f"sweeps[{i}]", "weight_g"], f"weight {w:g} g appears twice")
         weights.append(w)
         tables[f"damper_{w:g}g"] = _table_spec(ctx, sw, "drive_sweep", ["dampers", f"sweeps[{i}]"])
+    mic = s.get("microphonics")
+    if mic:
+        names = []
+        for i, rec in enumerate(mic["records"]):
+            kp = ["microphonics", f"records[{i}]"]
+            if rec["name"] in names:
+                ctx.fail(kp + ["name"], f"record name {rec['name']!r} appears twice")
+            names.append(rec["name"])
+            if "time_s" not in rec["columns"] and rec["sample_rate_hz"] is None:
+                ctx.fail(kp, "give a time_s column or sample_rate_hz")
+            tables[f"record_{rec['name']}"] = _table_spec(ctx, rec, "phase_record", kp)
     return tables, tuple(weights)
 
 
@@ -279,5 +290,8 @@ def _cross_checks(ctx, s, data):
     if s["constants"].get("p") is not None and s["constants"]["p"]["value"] <= s["constants"]["eps"]["value"]:
         ctx.fail(["constants", "p", "value"], "expected p > eps (no physical slip-onset amplitude otherwise)")
     cav = s["cavity"]
+    mic = s.get("microphonics")
+    if mic and mic["loaded_q"] is None and cav["operating_loaded_q"] is None:
+        ctx.fail(["microphonics", "loaded_q"], "needed for online records (or give cavity.operating_loaded_q)")
     if cav["operating_loaded_q"] is not None and cav["q0"] is not None and cav["operating_loaded_q"] >= cav["q0"]:
         ctx.fail(["cavity", "operating_loaded_q"], "expected a loaded Q below q0")

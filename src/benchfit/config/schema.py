@@ -43,7 +43,7 @@ def measured(doc, unit, positive=True, required=True):
     }, required=required)
 
 
-def table(doc, kind, roles, required=True, with_weight=False):
+def table(doc, kind, roles, required=True, with_weight=False, extra_fields=None):
     fields = {
         "file": Field("path", "data file, relative to this config file", required=True),
         "delimiter": Field("choice", "column separator", default="auto",
@@ -54,6 +54,8 @@ def table(doc, kind, roles, required=True, with_weight=False):
     if with_weight:
         fields = {"weight_g": Field("number", "damper assembly weight", required=True, unit="g",
                                     exclusive_minimum=0.0), **fields}
+    if extra_fields:
+        fields = {**extra_fields, **fields}
     return Section(doc, {
         **fields,
         "columns": Section(f"column of each quantity: a header name or a 0-based index ({', '.join(roles)})",
@@ -144,9 +146,30 @@ CAMPAIGN = Section("a bench campaign", {
     "report": Section("report settings", {
         "simulate_master_curve": Field("boolean", "add the exact simulated master curve to the report", default=True),
     }),
+    "microphonics": Section("online phase-error records from the LLRF tuner loop (optional)", {
+        "loaded_q": Field("number", "loaded Q in operation for Eq. 24 (default: cavity.operating_loaded_q)",
+                          exclusive_minimum=0.0),
+        "k_v_per_rad": Field("number", "LLRF phase-detector slope", required=True, unit="V/rad"),
+        "k_stderr": Field("number", "its standard error", default=0.0, unit="V/rad", minimum=0.0),
+        "offset_v": Field("number", "detector offset", default=0.0, unit="V"),
+        "installed_weight_g": Field("number", "damper installed online (default: projection.reference_weight_g "
+                                    "or the heaviest measured)", unit="g", exclusive_minimum=0.0),
+        "youngs_modulus_rise": Field("number", "relative rise of the effective Young's modulus at 4.2 K; the "
+                                     "mechanical frequency rises by sqrt(1 + rise)", default=0.155, minimum=0.0),
+        "safety_factor": Field("number", "stability boundary / observed excitation required of a damper",
+                               default=2.0, exclusive_minimum=0.0),
+        "records": table("one phase-error record per cavity", "phase_record", ("time_s", "phase_v"),
+                         extra_fields={
+                             "name": Field("string", "cavity or record name", required=True),
+                             "sample_rate_hz": Field("number", "sample rate, when there is no time column",
+                                                     unit="Hz", exclusive_minimum=0.0)}),
+    }),
     "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
 })
 # the sweep list is a list of tables
 CAMPAIGN.fields["dampers"].fields["sweeps"] = Section(
     CAMPAIGN.fields["dampers"].fields["sweeps"].doc, CAMPAIGN.fields["dampers"].fields["sweeps"].fields,
     required=True, list_of=True, extra={"kind": "drive_sweep"})
+CAMPAIGN.fields["microphonics"].fields["records"] = Section(
+    CAMPAIGN.fields["microphonics"].fields["records"].doc, CAMPAIGN.fields["microphonics"].fields["records"].fields,
+    required=True, list_of=True, extra={"kind": "phase_record"})

@@ -117,7 +117,20 @@ def build_report(d: Path, ctx, log):
     figures.master_curve(fig.add_subplot(), shape_d, sim1, sim2)
     figs["master"] = _save(fig, d, "master_curve")
 
-    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1)
+    online = ctx.get("online")
+    if online:
+        recs = online["records"][:4]
+        fig = _fig((9.0, 3.2 * len(recs)))
+        for i, rec in enumerate(recs):
+            figures.microphonics_histogram(fig.add_subplot(len(recs), 2, 2 * i + 1), rec)
+            figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), rec,
+                                     online["cold_frequency"]["f_common_cold_hz"])
+        figs["online"] = _save(fig, d, "microphonics")
+        fig = _fig()
+        figures.damper_choice(fig.add_subplot(), online["damper_choice"])
+        figs["choice"] = _save(fig, d, "damper_choice")
+
+    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online)
     md = _markdown(doc)
     (d / "report.md.part").write_text(md, encoding="utf-8")
     (d / "report.md.part").replace(d / "report.md")
@@ -127,7 +140,7 @@ def build_report(d: Path, ctx, log):
     log.info(f"report: {len(figs)} figures, report.html and report.md")
 
 
-def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1):
+def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None):
     """The report's content as plain data (sections of rows), rendered to Markdown and HTML."""
     s = cfg.settings
     sections = []
@@ -196,11 +209,52 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1):
              _fmt(r["slip_onset_drive_v"]), _fmt(r["instability_drive_v"]), _fmt(r["loaded_bandwidth_hz"]),
              _fmt(r["loaded_q"]), _fmt(r["forward_power_w"]), _fmt(r["power_saving_pct"], 3)) for r in rows]
     sections.append(("Projection to candidate weights", "weights", [proj_head] + proj))
+    proj2d = [("weight (g)", "stability boundary 1D (V)", "stability boundary 2D, circular drive (V)")]
+    proj2d += [(f"{r['weight_g']:g}", _fmt(r["instability_drive_v"]), _fmt(r["instability_drive_2d_v"]))
+               for r in rows if r["margin"] == rows[0]["margin"]]
+    sections.append(("Drives in two orthogonal directions (Eqs. 11-21)", None, proj2d))
+    if online:
+        sections += _online_sections(online)
     if truth is not None:
         sections.append(("Fitted values next to the truth (synthetic campaign)", None, _truth_rows(fitjson, truth)))
     sections.append(("Analytic model against the exact simulation", "master", [
         ("exact points", str(len(sim1["q"])) if sim1 else "not simulated (report.simulate_master_curve: false)")]))
     return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
+
+
+def _online_sections(online):
+    head = ("record", "duration (s)", "rms (Hz)", "Gaussian sigma (Hz)", "peak (Hz)", "99.9 % (Hz)",
+            "small-angle error at peak (%)", "main peak (Hz)", "regime", "margin to slip onset")
+    rows = [head]
+    for r in online["records"]:
+        pk = r["peaks"][0]["freq_hz"] if r["peaks"] else None
+        rows.append((r["name"], _fmt(r["duration_s"]), _fmt(r["rms_hz"]), _fmt(r["sigma_hz"]), _fmt(r["peak_hz"]),
+                     _fmt(r["p999_hz"]), _fmt(r["small_angle_error_at_peak_pct"], 3), _fmt(pk, 5),
+                     r["placement"]["regime"], _fmt(r["placement"]["margin_to_slip_onset"], 3)))
+    s = online["summary"]
+    c = online["cold_frequency"]
+    ch = online["damper_choice"]
+    summary = [("records", str(s["n_records"])), ("mean rms detuning (Hz)", _fmt(s["mean_rms_hz"])),
+               ("mean Gaussian sigma (Hz)", _fmt(s["mean_sigma_hz"])),
+               ("installed damper (g)", f"{s['installed_weight_g']:g}"),
+               ("its slip-onset detuning (Hz)", _fmt(s["slip_onset_detuning_hz"])),
+               ("operating half bandwidth f_r/2Q_L (Hz)", _fmt(s["half_bandwidth_hz"])),
+               ("conversion", "Eq. 24 inverted exactly at the operating Q_L; the small-angle line is shown "
+                              "only for comparison"),
+               ("cold common mode", f"{c['f_common_bench_hz']:.4g} Hz on the bench x {c['frequency_ratio']:.4f} = "
+                                    f"{c['f_common_cold_hz']:.4g} Hz at 4.2 K"),
+               ] + [(f"{r['name']}: nearest spectral peak", f"{_fmt(r['nearest_peak_hz'], 5)} Hz "
+                     f"({_fmt(r['difference_hz'], 2)} Hz from the projection)") for r in c["records"]]
+    cand = [("weight (g)", "stability boundary (mN)", f"required, {ch['safety_factor']:g} x excitation (mN)",
+             "safe", "max detuning (Hz)", "forward power (W)")]
+    cand += [(f"{r['weight_g']:g}", _fmt(1e3 * r["stability_boundary_force_n"]), _fmt(1e3 * r["required_force_n"]),
+              "yes" if r["safe"] else "no", _fmt(r["max_detuning_hz"]), _fmt(r["forward_power_w"]))
+             for r in ch["candidates"]]
+    verdict = (f"lightest safe damper: {ch['lightest_safe_g']:g} g (minimum {ch['minimum_weight_g']:.3g} g), "
+               f"forward power {_fmt(ch.get('forward_power_w'))} W" if ch["lightest_safe_g"] is not None
+               else f"no candidate is safe: at least {ch['minimum_weight_g']:.3g} g needed")
+    return [("Online microphonics records", "online", rows), ("Online summary", None, summary),
+            ("Damper choice (stability against detuning)", "choice", cand + [(verdict, "", "", "", "", "")])]
 
 
 def _truth_rows(fitjson, truth):
@@ -248,7 +302,8 @@ def _md(text):
 
 
 _FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",
-             "weights": "max_detuning_vs_weight", "master": "master_curve"}
+             "weights": "max_detuning_vs_weight", "master": "master_curve", "online": "microphonics",
+             "choice": "damper_choice"}
 
 
 def _figname(key):

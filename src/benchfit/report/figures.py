@@ -121,3 +121,55 @@ def master_curve(ax, shape, exact=None, exact_2d=None):
     ax.set_title("Master curve at the fitted parameters")
     ax.legend(fontsize=8)
     return ax
+
+
+def microphonics_histogram(ax, rec):
+    """Detuning probability with the Gaussian fit (Fig. 13 style)."""
+    h = rec["histogram"]
+    c, n, w = np.asarray(h["centres"]), np.asarray(h["counts"]), h["width"]
+    total = n.sum() * w
+    ax.bar(c, n / total, width=w, alpha=0.6, label="record")
+    x = np.linspace(c.min(), c.max(), 400)
+    s, m = rec["sigma_hz"], rec["mean_hz"]
+    ax.plot(x, np.exp(-0.5 * ((x - m) / s) ** 2) / (s * np.sqrt(2 * np.pi)), "r-",
+            label=f"Gaussian, sigma = {s:.3g} Hz")
+    ax.set_xlabel("detuning (Hz)")
+    ax.set_ylabel("probability density (1/Hz)")
+    ax.set_title(rec["name"])
+    ax.legend(fontsize=8)
+    return ax
+
+
+def microphonics_psd(ax, rec, f_cold=None):
+    """Detuning spectrum with the peaks found (Fig. 14 style)."""
+    f, p = np.asarray(rec["psd"]["f_hz"]), np.asarray(rec["psd"]["psd"])
+    ax.semilogy(f[1:], p[1:], "-", lw=0.8)
+    for pk in rec["peaks"]:
+        ax.plot(pk["freq_hz"], pk["psd_hz2_per_hz"], "rv", ms=6)
+    if f_cold:
+        ax.axvline(f_cold, color="gray", ls="--", lw=0.8, label=f"cold common mode {f_cold:.1f} Hz (projected)")
+        ax.legend(fontsize=8)
+    ax.set_xlim(0, min(f.max(), 300))
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("PSD (Hz^2/Hz)")
+    ax.set_title(rec["name"])
+    return ax
+
+
+def damper_choice(ax, choice):
+    """Stability boundary against damper weight, the observed excitation, and the detuning it buys."""
+    w = np.array([r["weight_g"] for r in choice["candidates"]])
+    b = np.array([r["stability_boundary_force_n"] for r in choice["candidates"]])
+    ax.plot(w, b * 1e3, "o-", label="stability boundary 4 phi_d mu N / pi")
+    ax.axhline(choice["required_force_n"] * 1e3, color="r", ls="--",
+               label=f"{choice['safety_factor']:g} x observed excitation")
+    ax.set_xlabel("damper weight (g)")
+    ax.set_ylabel("force at the tip (mN)")
+    ax2 = ax.twinx()
+    ax2.plot(w, [r["max_detuning_hz"] for r in choice["candidates"]], "s:", color="C2", label="maximum detuning")
+    ax2.set_ylabel("maximum detuning (Hz)")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="upper left")
+    ax.set_title("Damper choice: detuning against stability")
+    return ax

@@ -40,8 +40,8 @@ def calibrate(cfg: CampaignConfig, tables):
             k_stderr=c["k_stderr"], hz_per_v=c["hz_per_v"], hz_per_v_stderr=c["hz_per_v_stderr"])
     converted = {}
     for name, t in tables.items():
-        if name == "calibration":
-            continue
+        if name == "calibration" or t.kind == "phase_record":
+            continue  # online records are converted at the operating Q_L by the microphonics stage
         df = t.data.copy()
         try:
             det, err = cal.apply(df["reading_v"].to_numpy(), kind="amplitude")

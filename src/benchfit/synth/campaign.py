@@ -14,8 +14,11 @@ import numpy as np
 from benchfit import model
 from benchfit.simulate import master_curve, peak_over_frequency
 from benchfit.synth.chain import Chain, TrueParameters
+from benchfit.synth.online import make_online_records
 
 DAMPER_OFF_DRIVE_V = 0.05
+#: online records (name, sigma in Hz): about 1 Hz rms on average, as over the paper's seven cavities
+ONLINE_RECORDS = (("cav1", 0.8), ("cav2", 1.0), ("cav3", 1.2))
 COMMON_MODE_DRIVE_V = 0.002
 
 
@@ -108,7 +111,12 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
         exact[w] = {"drive_v": v.tolist(), "q": truth.q_of_drive(v, w).tolist(), "amplitude": amp.tolist(),
                     "omega": om.tolist()}
 
+    rec_files, rec_truth = make_online_records(out, f0 * om1, ONLINE_RECORDS, f_r_hz=chain.f_r_hz, seed=seed + 100)
+    for name, path in rec_files.items():
+        files[f"record_{name}"] = path
+
     truth_doc = truth_summary(truth, chain, seed, exact)
+    truth_doc["online_records"] = rec_truth
     files["truth"] = out / "truth.json"
     files["truth"].write_text(json.dumps(truth_doc, indent=2))
     return files

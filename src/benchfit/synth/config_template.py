@@ -73,6 +73,13 @@ projection:
 report:
   simulate_master_curve: true
 
+microphonics:                  # online records from the LLRF tuner loop (synthetic here)
+  k_v_per_rad: 1.0
+  installed_weight_g: 120
+  youngs_modulus_rise: 0.155   # Nb +15 %, steel +7 %: ~7.5 % on the mode frequency
+  safety_factor: 2.0
+  records:
+{records}
 truth: {data}/truth.json
 """
 
@@ -84,6 +91,15 @@ SWEEP = """\
 """
 
 
-def example_config_text(data_rel, weights_g, seed):
+RECORD = """\
+    - name: {name}
+      file: {data}/online_{name}.tsv
+      columns: {{phase_v: 0}}
+      sample_rate_hz: 1000
+"""
+
+
+def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3")):
     sweeps = "".join(SWEEP.format(w=w, data=data_rel) for w in weights_g)
-    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed)
+    records = "".join(RECORD.format(name=n, data=data_rel) for n in record_names)
+    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records)

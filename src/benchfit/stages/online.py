@@ -1,0 +1,105 @@
+"""The microphonics stage: online records against the fitted bench model (paper Sec. V).
+
+For each record: the exact Eq. 24 conversion at the operating Q_L, histogram and Gaussian
+fit, spectrum peaks, and the record's place on the installed damper's fitted response. Over
+all records: the seven-cavity style summary, the cold common-mode frequency projected from
+the bench (Young's modulus rise) against the spectra, and the damper choice: the lightest
+weight whose stability boundary stays above the observed excitation times a safety factor,
+with the forward power it allows.
+"""
+
+import math
+
+import numpy as np
+
+from benchfit.calibration import DetectorCalibration
+from benchfit.errors import InputError
+from benchfit.microphonics import analyse_record, lightest_safe_weight, place_on_bench_curve
+from benchfit.stages import analysis
+
+
+def sample_rate(table, rec_settings):
+    if table.has("time_s"):
+        t = table.column("time_s")
+        dt = np.diff(t)
+        med = float(np.median(dt))
+        if np.max(np.abs(dt - med)) > 1e-3 * med:
+            k = int(np.argmax(np.abs(dt - med))) + 1
+            raise InputError(f"{table.path}:{table.lines[k]}: time column is not uniformly sampled "
+                             f"(step {dt[k - 1]:g} s, expected {med:g} s)")
+        fs = 1.0 / med
+        given = rec_settings.get("sample_rate_hz")
+        if given and abs(given - fs) > 1e-3 * fs:
+            raise InputError(f"{table.path}: sample_rate_hz {given:g} disagrees with the time column ({fs:g} Hz)")
+        return fs
+    return float(rec_settings["sample_rate_hz"])
+
+
+def analyse_online(cfg, tables, dfit, fitjson, const, off):
+    s = cfg.settings
+    mic = s["microphonics"]
+    cav = s["cavity"]
+    loaded_q = mic["loaded_q"] or cav["operating_loaded_q"]
+    detector = DetectorCalibration.from_coefficient(loaded_q=loaded_q, f_r_hz=cav["f_r_hz"],
+                                                    k_v_per_rad=mic["k_v_per_rad"], k_stderr=mic["k_stderr"],
+                                                    offset_v=mic["offset_v"])
+    installed = mic["installed_weight_g"] or s["projection"]["reference_weight_g"] or max(cfg.weights_g)
+    row = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), [installed], [0.0])[0]
+    f = dfit.free
+    g, xi1, c, om = f.value("g"), f.value("xi1"), f.value("c"), f.value("omega1")
+    stick_slope = g / (2 * (xi1 + c) * om)  # Hz per bench drive volt at the stuck resonance
+    force_per_hz = const.k1_n_per_m.value * 2 * (xi1 + c) * om / const.s_hz_per_m.value
+    records = []
+    for rec in mic["records"]:
+        t = tables[f"record_{rec['name']}"]
+        fs = sample_rate(t, rec)
+        try:
+            ra = analyse_record(rec["name"], t.column("phase_v"), fs, detector)
+        except InputError as exc:
+            raise InputError(f"{t.path}: {exc}") from None
+        place_on_bench_curve(ra, row["max_detuning_hz"], stick_slope, force_per_hz)
+        records.append(ra)
+    # cold common mode: bench value raised by the Young's modulus at 4.2 K
+    f_bench = off["common_mode"]["f_common_hz"] if off.get("common_mode") else off["resonance"].value("f0_hz") * om
+    ratio = math.sqrt(1.0 + mic["youngs_modulus_rise"])
+    f_cold = f_bench * ratio
+    cold = {"f_common_bench_hz": f_bench, "frequency_ratio": ratio, "f_common_cold_hz": f_cold,
+            "youngs_modulus_rise": mic["youngs_modulus_rise"], "records": []}
+    for ra in records:
+        near = min(ra.peaks, key=lambda p: abs(p["freq_hz"] - f_cold)) if ra.peaks else None
+        cold["records"].append({"name": ra.name, "nearest_peak_hz": near["freq_hz"] if near else None,
+                                "difference_hz": (near["freq_hz"] - f_cold) if near else None})
+    # damper choice against the largest observed excitation
+    d_per_kg = (dfit.proportional.value("d_per_kg") if dfit.proportional is not None
+                else f.extra["d_w_hz"][0] / (cfg.weights_g[0] * 1e-3))
+    mu_n_per_kg = d_per_kg * const.k1_n_per_m.value / (const.s_hz_per_m.value * const.phi_d.value)
+    excitation = max(ra.placement["implied_force_n_level"] for ra in records)
+    cands = sorted(set(s["projection"]["candidates_g"]) | {installed})
+    choice = lightest_safe_weight(excitation, mu_n_per_kg, const.phi_d.value, mic["safety_factor"], cands)
+    proj = {r["weight_g"]: r for r in analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), cands,
+                                                             [s["projection"]["margins"][0]])}
+    for r in choice["candidates"]:
+        p = proj[r["weight_g"]]
+        r.update(max_detuning_hz=p["max_detuning_hz"], forward_power_w=p["forward_power_w"],
+                 loaded_bandwidth_hz=p["loaded_bandwidth_hz"], margin=p["margin"])
+    if choice["lightest_safe_g"] is not None:
+        choice["forward_power_w"] = proj[choice["lightest_safe_g"]]["forward_power_w"]
+    summary = {
+        "n_records": len(records),
+        "mean_rms_hz": float(np.mean([r.rms_hz for r in records])),
+        "mean_sigma_hz": float(np.mean([r.sigma_hz for r in records])),
+        "max_peak_hz": float(max(r.peak_hz for r in records)),
+        "all_stick": all(r.placement["regime"] == "stick" for r in records),
+        "installed_weight_g": installed,
+        "slip_onset_detuning_hz": row["max_detuning_hz"],
+        "operating_loaded_q": loaded_q,
+        "half_bandwidth_hz": cav["f_r_hz"] / (2 * loaded_q),
+    }
+    return {"records": records, "summary": summary, "cold_frequency": cold, "damper_choice": choice,
+            "detector": detector.to_dict()}
+
+
+def to_json(result, with_arrays=False):
+    return {"records": [r.to_dict(with_arrays=with_arrays) for r in result["records"]],
+            "summary": result["summary"], "cold_frequency": result["cold_frequency"],
+            "damper_choice": result["damper_choice"], "detector": result["detector"]}
