@@ -314,3 +314,54 @@ def _load_stage(prev: Path, stage, ctx):
         ctx["rows"] = json.loads((prev / "projection.json").read_text())["rows"]
     elif stage == "microphonics":
         ctx["online"] = json.loads((prev / "microphonics.json").read_text())
+
+
+STAGES = ("analysis", "project", "microphonics", "report")
+
+
+def run_stage(stage, config_path, directory, workers=None, quiet=True):
+    """Run one stage into ``directory`` (a workflow engine owns it), reading earlier stages from it.
+
+    This is the entry point of the Snakemake workflow in ``pipeline/``: one rule per stage.
+    The microphonics stage writes ``{"configured": false}`` for a campaign without records.
+    """
+    if stage not in STAGES:
+        from benchfit.errors import ConfigError
+
+        raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES)}")
+    cfg = load_config(config_path)
+    tables = analysis.ingest(cfg)
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    log = _logger(d / f"{stage}.log", quiet)
+    ctx = {"cfg": cfg, "tables": tables, "workers": workers}
+    try:
+        for before in STAGES[: STAGES.index(stage)]:
+            if before == "microphonics":
+                doc = json.loads((d / "microphonics.json").read_text()) if (d / "microphonics.json").is_file() else {}
+                if doc.get("records"):
+                    ctx["online"] = doc
+                continue
+            _require(d, before)
+            _load_stage(d, before, ctx)
+        if stage == "microphonics" and not cfg.settings.get("microphonics"):
+            _write_json(d / "microphonics.json", {"configured": False})
+        elif stage == "report" and "fitjson" not in ctx:
+            _require(d, "analysis")
+        else:
+            if stage == "analysis" and (d / "data").exists():
+                shutil.rmtree(d / "data")
+            {"analysis": _stage_analysis, "project": _stage_project, "microphonics": _stage_microphonics,
+             "report": _stage_report}[stage](d, ctx, log)
+    finally:
+        for h in list(log.handlers):
+            h.close()
+            log.removeHandler(h)
+
+
+def _require(d, stage):
+    need = {"analysis": "damper_fit.json", "project": "projection.json"}[stage]
+    if not (d / need).is_file():
+        from benchfit.errors import ConfigError
+
+        raise ConfigError(f"{d}: stage {stage!r} has not run here (no {need})")

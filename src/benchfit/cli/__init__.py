@@ -22,13 +22,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
-    from benchfit.cli import campaign_cmd, model_cmd, simulate_cmd
+    from benchfit.cli import campaign_cmd, microphonics_cmd, model_cmd, simulate_cmd
 
     parser = _Parser(prog="benchfit", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"benchfit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for module in (model_cmd, simulate_cmd, campaign_cmd):
+    for module in (model_cmd, simulate_cmd, campaign_cmd, microphonics_cmd):
         module.register(sub)
     return parser
 

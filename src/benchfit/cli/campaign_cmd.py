@@ -17,6 +17,13 @@ def register(sub):
     p.add_argument("--workers", type=int, default=None, help="processes for simulations (default: all CPUs)")
     p.set_defaults(handler=run)
 
+    p = sub.add_parser("stage", help="run one stage into a directory a workflow engine owns (pipeline/)")
+    p.add_argument("stage", choices=("analysis", "project", "microphonics", "report"))
+    p.add_argument("config", metavar="CONFIG")
+    p.add_argument("--dir", required=True, help="the campaign's working directory")
+    p.add_argument("--workers", type=int, default=None)
+    p.set_defaults(handler=stage)
+
     p = sub.add_parser("validate", help="check a campaign's config and every data file, without running")
     p.add_argument("configs", nargs="+", metavar="CONFIG")
     p.set_defaults(handler=validate)
@@ -65,6 +72,14 @@ def run(args):
         if "did not converge" in res.status:
             worst = max(worst, 1)
     return worst
+
+
+def stage(args):
+    from benchfit.runner import run_stage
+
+    run_stage(args.stage, args.config, args.dir, workers=args.workers)
+    print(f"{args.dir}: stage {args.stage} done")
+    return 0
 
 
 def validate(args):

@@ -1,0 +1,90 @@
+"""``benchfit microphonics``: analyse online phase-error records (one per cavity)."""
+
+import json
+from pathlib import Path
+
+from benchfit.cli.common import finite_float, print_json
+from benchfit.errors import ConfigError, ParameterError
+
+
+def register(sub):
+    p = sub.add_parser("microphonics", help="online phase-error records -> detuning histogram, spectrum, regime")
+    p.add_argument("records", nargs="+", metavar="RECORD", help="record files (one column of detector volts, "
+                   "or --time-column too)")
+    p.add_argument("--column", default="0", help="phase column: header name or 0-based index (default 0)")
+    p.add_argument("--time-column", default=None, help="time column (name or index), instead of --sample-rate")
+    p.add_argument("--unit", default="V", choices=("V", "mV"), help="unit of the phase column")
+    p.add_argument("--sample-rate", type=finite_float, help="samples per second (no time column)")
+    p.add_argument("--k-v-per-rad", type=finite_float, required=True, help="LLRF phase-detector slope")
+    p.add_argument("--offset-v", type=finite_float, default=0.0)
+    p.add_argument("--loaded-q", type=finite_float, required=True, help="operating loaded Q (Eq. 24)")
+    p.add_argument("--f-r", type=finite_float, required=True, help="RF frequency, Hz")
+    p.add_argument("--run", help="a finished run directory: place the records on its fitted bench curve")
+    p.add_argument("--installed-weight", type=finite_float, help="damper installed online, g (default: the "
+                   "run's reference weight)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=run)
+
+
+def _col(text):
+    return int(text) if text.isdigit() else text
+
+
+def run(args):
+    from benchfit.calibration import DetectorCalibration
+    from benchfit.ingest import TableSpec, read_table
+    from benchfit.microphonics import analyse_record, place_on_bench_curve
+    from benchfit.stages.online import sample_rate
+
+    if args.time_column is None and args.sample_rate is None:
+        raise ParameterError("give --sample-rate or --time-column")
+    det = DetectorCalibration.from_coefficient(loaded_q=args.loaded_q, f_r_hz=args.f_r,
+                                               k_v_per_rad=args.k_v_per_rad, offset_v=args.offset_v)
+    placement = _bench(args) if args.run else None
+    out = []
+    for path in args.records:
+        cols = {"phase_v": _col(args.column)}
+        if args.time_column is not None:
+            cols["time_s"] = _col(args.time_column)
+        t = read_table(TableSpec(path=Path(path), kind="phase_record", columns=cols, units={"phase_v": args.unit}))
+        fs = sample_rate(t, {"sample_rate_hz": args.sample_rate})
+        ra = analyse_record(Path(path).stem, t.column("phase_v"), fs, det)
+        if placement:
+            place_on_bench_curve(ra, *placement)
+        out.append(ra.to_dict())
+    if args.json:
+        print_json(out)
+        return 0
+    print(f"{'record':<16} {'rms Hz':>8} {'sigma Hz':>9} {'peak Hz':>8} {'99.9% Hz':>9} {'small-angle err':>15} "
+          f"{'main peak Hz':>12}  regime")
+    for r in out:
+        pk = f"{r['peaks'][0]['freq_hz']:.2f}" if r["peaks"] else "-"
+        regime = r["placement"].get("regime", "-") if r["placement"] else "-"
+        print(f"{r['name']:<16} {r['rms_hz']:>8.3f} {r['sigma_hz']:>9.3f} {r['peak_hz']:>8.3f} {r['p999_hz']:>9.3f} "
+              f"{r['small_angle_error_at_peak_pct']:>14.1f}% {pk:>12}  {regime}")
+    mean = sum(r["rms_hz"] for r in out) / len(out)
+    print(f"mean rms over {len(out)} records: {mean:.3f} Hz (Eq. 24 inverted exactly at Q_L = {args.loaded_q:g})")
+    return 0
+
+
+def _bench(args):
+    """(slip-onset detuning, stick slope, force per hertz) of the installed damper from a finished run."""
+    from benchfit.calibration import DetectorCalibration
+    from benchfit.config import load_config
+    from benchfit.fits.damper import DamperFit
+    from benchfit.stages import analysis
+
+    d = Path(args.run)
+    for n in ("damper_fit.json", "calibration.json", "manifest.json"):
+        if not (d / n).is_file():
+            raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
+    manifest = json.loads((d / "manifest.json").read_text())
+    cfg = load_config(manifest["config"]["path"])
+    dfit = DamperFit.from_dict(json.loads((d / "damper_fit.json").read_text()))
+    cal = DetectorCalibration.from_dict(json.loads((d / "calibration.json").read_text()))
+    const = analysis.constants(cfg, cal)
+    w = args.installed_weight or cfg.settings["projection"]["reference_weight_g"] or max(cfg.weights_g)
+    row = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), [w], [0.0])[0]
+    f = dfit.free
+    zo = (f.value("xi1") + f.value("c")) * f.value("omega1")
+    return row["max_detuning_hz"], f.value("g") / (2 * zo), const.k1_n_per_m.value * 2 * zo / const.s_hz_per_m.value

@@ -1,0 +1,42 @@
+"""The Snakemake workflow in pipeline/: a dry run, a real run, and the same results as benchfit run."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchfit.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+pytest.importorskip("snakemake")
+
+
+def _snakemake(cwd, *extra):
+    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
+    return subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "pipeline" / "Snakefile"),
+                           "--cores", "1", *extra], cwd=cwd, env=env, capture_output=True, text=True, check=False)
+
+
+def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
+    (tmp_path / "bench_configs").mkdir()
+    shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp_path / "bench_configs" / "example_106mhz")
+    cfg = tmp_path / "bench_configs" / "example_106mhz.yaml"
+    cfg.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text()
+                   .replace("simulate_master_curve: true", "simulate_master_curve: false"))
+    dry = _snakemake(tmp_path, "-n")
+    assert dry.returncode == 0, dry.stderr
+    assert "analysis" in dry.stdout + dry.stderr and not (tmp_path / "workflow_runs").exists()
+    real = _snakemake(tmp_path)
+    assert real.returncode == 0, real.stderr
+    out = tmp_path / "workflow_runs" / "example_106mhz"
+    assert (out / "report.html").is_file()
+    assert main(["run", str(cfg), "--out", str(tmp_path / "cmp"), "--quiet"]) == 0
+    ref = tmp_path / "cmp" / "example_106mhz" / "run-001"
+    assert json.loads((out / "fit.json").read_text()) == json.loads((ref / "fit.json").read_text())
+    assert (out / "projection.csv").read_text() == (ref / "projection.csv").read_text()
+    again = _snakemake(tmp_path, "-n")
+    assert "Nothing to be done" in again.stdout + again.stderr
