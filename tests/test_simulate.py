@@ -154,3 +154,27 @@ def test_master_curve_parallel_equals_serial():
     assert serial[0].regime == "stick"
     assert serial[0].amplitude == pytest.approx(
         model.stick_response(0.005, serial[0].omega, **PAPER), rel=1e-9)
+
+
+@pytest.mark.parametrize(("q", "omega"), [(0.15, OM1), (1.5, 1.0), (0.03, 1.118), (0.6, 1.17)])
+def test_compiled_kernel_follows_the_reference_loop(q, omega):
+    from benchfit.simulate import fast
+
+    if not fast.available():
+        pytest.skip("numba not installed")
+    prm = SystemParams(**PAPER, q=q, omega=omega)
+    system = System1D(prm)
+    ref = system.propagate(0.0, np.zeros(4), 60 * prm.period, jacobian=True)
+    got = fast.propagate_fast(system, 0.0, np.zeros(4), 60 * prm.period, jacobian=True)
+    assert got.n_events == ref.n_events
+    assert [s.mode for s in got.segments] == [s.mode for s in ref.segments]
+    np.testing.assert_allclose(got.x, ref.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(got.jacobian, ref.jacobian, rtol=1e-8, atol=1e-9)
+
+
+def test_steady_state_same_with_pure_python(monkeypatch):
+    fast_result = steady_state(**PAPER, q=0.3, omega=OM1)
+    monkeypatch.setenv("BENCHFIT_PURE_PYTHON", "1")
+    pure = steady_state(**PAPER, q=0.3, omega=OM1)
+    assert pure.amplitude == pytest.approx(fast_result.amplitude, rel=1e-9)
+    assert pure.iterations == fast_result.iterations

@@ -13,6 +13,7 @@ re-sticks at once (no chattering). No friction regularisation is used anywhere.
 """
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,6 +131,16 @@ class System1D:
         return seg, True
 
     # -- trajectories -----------------------------------------------------------------
+    def run(self, t0, x0, t_end, mode=None, jacobian=False, segments=True):
+        """:meth:`propagate`, through the compiled kernel of :mod:`benchfit.simulate.fast` when numba
+        is available (set BENCHFIT_PURE_PYTHON=1 to use this module's reference loop)."""
+        from benchfit.simulate import fast
+
+        if fast.available() and not os.environ.get("BENCHFIT_PURE_PYTHON"):
+            return fast.propagate_fast(self, t0, x0, t_end, mode=mode, jacobian=jacobian, segments=segments,
+                                       max_segments=max(fast.MAX_SEGMENTS, int(8 * (t_end - t0) / self.prm.period)))
+        return self.propagate(t0, x0, t_end, mode=mode, jacobian=jacobian)
+
     def propagate(self, t0, x0, t_end, mode=None, jacobian=False, max_events=100_000):
         """Propagate from (t0, x0) to t_end exactly; return a :class:`Propagation`.
 

@@ -31,7 +31,7 @@ def transient(eps, p, xi1, xi2, q, omega, n_periods, points_per_period=64):
     """Exact response from rest over ``n_periods`` drive periods."""
     prm = SystemParams(eps, p, xi1, xi2, q, omega)
     system = System1D(prm)
-    run = system.propagate(0.0, np.zeros(4), n_periods * prm.period)
+    run = system.run(0.0, np.zeros(4), n_periods * prm.period)
     t, x = sample(run.segments, points_per_period, prm.period)
     slipping = np.concatenate([
         np.full(max(2, int(np.ceil(points_per_period * s.h / prm.period)) + 1), s.mode != STICK)
