@@ -258,7 +258,7 @@ def _stage_project(d: Path, ctx, log):
     cfg = ctx["cfg"]
     cav = analysis.cavity(cfg)
     rows = analysis.project_stage(cfg, ctx["dfit"], ctx["const"], cav)
-    df = pd.DataFrame(rows)[PROJECTION_COLUMNS]
+    df = pd.DataFrame(rows)[[c for c in PROJECTION_COLUMNS if c in rows[0]]]
     _write_csv(d / "projection.csv", df)
     _write_json(d / "projection.json", {"rows": rows, "cavity": cav.__dict__})
     ctx["rows"] = rows

@@ -132,10 +132,36 @@ def _d_per_kg_samples(dfit: DamperFit, seed):
     return fit, fit.params["d_w0"].value / m, s["d_w0"] / m, s
 
 
+def two_dimensional(fit: FitResult, shape, ellipse_dq_fraction=0.1):
+    """2D drives in quadrature at the centre of the damping-effective range (Eqs. 11-23).
+
+    Returns nondimensional amplitudes: the analytic plateau A1 (Eq. 15), the exact circular
+    response (co-rotating closed form of :mod:`benchfit.simulate.twod`, peak over frequency)
+    and the elliptical correction dA (Eq. 23) for unequal drives q, q - dq with
+    dq = ``ellipse_dq_fraction`` q.
+    """
+    from benchfit.model import ellipse_amplitude
+    from benchfit.simulate import circular_peak
+
+    eps, p, xi1, xi2 = shape
+    a1 = float(model_a1(fit.value("omega1"), fit.value("c")))
+    zeta, om = fit.value("xi1") + fit.value("c"), fit.value("omega1")
+    q_mid = math.sqrt(2 * zeta * om * a1 * (1.0 + 2 * fit.value("xi1") * a1))
+    circ = circular_peak(eps, p, xi1, xi2, q_mid)
+    return {"q": q_mid, "a1": a1, "circular_exact": circ.amplitude if circ else math.nan,
+            "ellipse_da": float(ellipse_amplitude(ellipse_dq_fraction * q_mid, eps, p, xi1, xi2)),
+            "ellipse_dq_fraction": ellipse_dq_fraction}
+
+
 def project(dfit: DamperFit, constants: Constants, cavity: Cavity, candidates_g, margins, reference_g=None,
-            seed=0):
-    """Rows of the projection table: a row per candidate weight and margin."""
+            seed=0, shape=None):
+    """Rows of the projection table: a row per candidate weight and margin.
+
+    With ``shape`` (eps, p, xi1, xi2), each row also carries the 2D predictions of
+    :func:`two_dimensional` in hertz.
+    """
     fit, d_best, d_samp, s = _d_per_kg_samples(dfit, seed)
+    twod = two_dimensional(fit, shape) if shape is not None else None
     rng = np.random.default_rng(seed + 2)
     scale = 1 + constants.scale_rel_err * rng.standard_normal(d_samp.size)
     best = {k: np.array([p.value]) for k, p in fit.params.items()}
@@ -174,6 +200,11 @@ def project(dfit: DamperFit, constants: Constants, cavity: Cavity, candidates_g,
                 "power_saving_pct": (float(100.0 * (1 - pf / cavity.present_forward_power_w))
                                      if cavity.present_forward_power_w else None),
             }
+            if twod is not None:
+                dw = d_best * m
+                row["max_detuning_2d_analytic_hz"] = float(dw * twod["a1"])
+                row["max_detuning_2d_exact_hz"] = float(dw * twod["circular_exact"])
+                row["ellipse_extra_detuning_hz"] = float(dw * twod["ellipse_da"])
             rows.append(row)
     return rows
 
@@ -182,6 +213,7 @@ PROJECTION_COLUMNS = [
     "weight_g", "margin", "max_detuning_hz", "max_detuning_hz_lo", "max_detuning_hz_hi", "reduction_pct",
     "slip_onset_drive_v", "instability_drive_v", "loaded_bandwidth_hz", "loaded_q", "forward_power_w",
     "instability_drive_2d_v", "forward_power_at_max_detuning_w", "power_saving_pct",
+    "max_detuning_2d_analytic_hz", "max_detuning_2d_exact_hz", "ellipse_extra_detuning_hz",
 ]
 
 

@@ -99,7 +99,7 @@ def build_report(d: Path, ctx, log):
     figs["response"] = _save(fig, d, "response_curves")
 
     grid = np.linspace(20, 1.25 * max(max(cfg.weights_g), max(s["projection"]["candidates_g"])), 40)
-    band = analysis.project_stage(cfg, dfit, ctx["const"], analysis.cavity(cfg), list(grid), [0.0])
+    band = analysis.project_stage(cfg, dfit, ctx["const"], analysis.cavity(cfg), list(grid), [0.0], two_d=False)
     fig = _fig()
     figures.max_detuning_vs_weight(fig.add_subplot(), fitjson, band, truth)
     figs["weights"] = _save(fig, d, "max_detuning_vs_weight")
@@ -209,8 +209,12 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
              _fmt(r["slip_onset_drive_v"]), _fmt(r["instability_drive_v"]), _fmt(r["loaded_bandwidth_hz"]),
              _fmt(r["loaded_q"]), _fmt(r["forward_power_w"]), _fmt(r["power_saving_pct"], 3)) for r in rows]
     sections.append(("Projection to candidate weights", "weights", [proj_head] + proj))
-    proj2d = [("weight (g)", "stability boundary 1D (V)", "stability boundary 2D, circular drive (V)")]
-    proj2d += [(f"{r['weight_g']:g}", _fmt(r["instability_drive_v"]), _fmt(r["instability_drive_2d_v"]))
+    proj2d = [("weight (g)", "stability boundary 1D (V)", "stability boundary 2D, circular (V)",
+               "max detuning 1D (Hz)", "2D circular, analytic (Hz)", "2D circular, exact (Hz)",
+               "ellipse extra, dq = 0.1 q (Hz, Eq. 23)")]
+    proj2d += [(f"{r['weight_g']:g}", _fmt(r["instability_drive_v"]), _fmt(r["instability_drive_2d_v"]),
+                _fmt(r["max_detuning_hz"]), _fmt(r.get("max_detuning_2d_analytic_hz")),
+                _fmt(r.get("max_detuning_2d_exact_hz")), _fmt(r.get("ellipse_extra_detuning_hz")))
                for r in rows if r["margin"] == rows[0]["margin"]]
     sections.append(("Drives in two orthogonal directions (Eqs. 11-21)", None, proj2d))
     if online:

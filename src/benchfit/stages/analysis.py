@@ -13,7 +13,7 @@ from benchfit.calibration import DetectorCalibration
 from benchfit.config import CampaignConfig
 from benchfit.errors import InputError
 from benchfit.fits import common_mode, compare_damping, fit_drive_linearity, fit_resonance, fit_ringdown, weighted_xi
-from benchfit.fits.damper import DamperData, Prior, WeightCurve, fit_damper
+from benchfit.fits.damper import DamperData, Prior, WeightCurve, exact_shape_parameters, fit_damper
 from benchfit.ingest import read_table
 from benchfit.projection import Cavity, Constants, Measured, fit_json, project, rf, weight_results
 
@@ -148,10 +148,11 @@ def fit_global(cfg: CampaignConfig, data: DamperData, workers=None):
     return fit_damper(data, model=cfg.settings["fit"]["model"], workers=workers)
 
 
-def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margins=None):
+def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margins=None, two_d=True):
     p = cfg.settings["projection"]
+    shape = exact_shape_parameters(dfit.free, cfg.settings["constants"]["eps"]["value"]) if two_d else None
     rows = project(dfit, const, cav, candidates or p["candidates_g"], margins or p["margins"],
-                   reference_g=p["reference_weight_g"])
+                   reference_g=p["reference_weight_g"], shape=shape)
     return rows
 
 
