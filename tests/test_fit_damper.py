@@ -66,12 +66,13 @@ def test_projection_of_a_lighter_weight_against_simulated_truth():
     q_mid = 0.16  # the middle of the damping-effective range, where the plateau is read
     truth_amp = peak_over_frequency(TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2, q_mid).amplitude
     truth = TRUTH.d_w_hz(w) * truth_amp
-    for seed in SEEDS:
+    seeds = range(8)
+    for seed in seeds:
         fit = fit_damper(campaign(seed))
         row = project(fit, CONST, CAV, [w], [0.1])[0]
         assert abs(row["max_detuning_hz"] / truth - 1) < 0.10
         covered += row["max_detuning_hz_lo"] <= truth <= row["max_detuning_hz_hi"]
-    assert covered >= len(SEEDS) // 2  # "in most seeds"
+    assert covered >= 6  # "in most seeds": 7 of 8 when this was written
 
 
 def test_campaign_below_every_stability_boundary_still_fits_honestly():
@@ -152,3 +153,24 @@ def test_projection_rows_follow_the_contract():
     assert r45["reduction_pct"] == pytest.approx(62.5)
     assert r45["max_detuning_hz_lo"] < r45["max_detuning_hz"] < r45["max_detuning_hz_hi"]
     assert np.isfinite(r45["forward_power_w"]) and r45["loaded_q"] > 0
+
+
+def test_mu_n_intervals_cover_the_truth():
+    inside = total = 0
+    for seed in range(6):
+        for r in weight_results(fit_damper(campaign(seed)), CONST):
+            total += 1
+            inside += r["mu_n"]["lo95"] <= TRUTH.mu_n(r["weight_g"]) <= r["mu_n"]["hi95"]
+    assert inside / total >= 0.8
+
+
+def test_projection_carries_2d_predictions():
+    from benchfit.fits.damper import exact_shape_parameters
+
+    fit = fit_damper(campaign(0))
+    shape = exact_shape_parameters(fit.free, TRUTH.eps)
+    row = project(fit, CONST, CAV, [60.0], [0.1], shape=shape)[0]
+    # the 2D circular plateau is the same A1 analytically (Eq. 15); the exact circle sits a little above it
+    assert row["max_detuning_2d_analytic_hz"] < row["max_detuning_2d_exact_hz"] < 1.1 * row["max_detuning_2d_analytic_hz"]
+    assert row["instability_drive_2d_v"] < row["instability_drive_v"]
+    assert 0 < row["ellipse_extra_detuning_hz"] < 0.1 * row["max_detuning_2d_analytic_hz"]

@@ -451,8 +451,6 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         for k in ("xi1", "c", "omega1"):
             out.params[k] = Parameter(base.value(k), base.stderr(k), fixed=True,
                                       note="shape fixed at the analytic fit")
-        out.warnings = [w for w in out.warnings if "residual structure" not in w] + (
-            [w for w in out.warnings if "residual structure" in w])
         out.extra["exact_curve"] = {"q": q_grid[ok].tolist(), "amplitude": np.exp(la).tolist(),
                                     "omega": [r.omega for r, k in zip(curve, ok, strict=True) if k]}
         out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2}
