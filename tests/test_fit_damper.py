@@ -80,8 +80,11 @@ def test_campaign_below_every_stability_boundary_still_fits_honestly():
     fit = fit_damper(data)
     assert fit.free.success
     assert not fit.a1_free
-    assert fit.free.params["omega1"].fixed
-    assert "fixed from the configured eps and p" in fit.identifiability["omega1"]
+    om = fit.free.params["omega1"]
+    assert "prior from the configuration" in om.note
+    assert "no common-mode frequency measured" in fit.identifiability["omega1"]
+    # the configured 1 % uncertainty of Omega1 is not narrowed by data that cannot determine it
+    assert om.stderr > 0.5 * data.omega1_config.stderr
     assert "eps from the configuration" in fit.identifiability["eps_p"]
     _, rows = _mu_n_errors(fit)
     for r in rows:  # uncertainties reflect the configured Omega1 uncertainty, not false precision

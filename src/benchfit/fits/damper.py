@@ -197,6 +197,24 @@ def _runs_z(res):
 
 
 def _fit_once(data: DamperData, proportional, a1_free, start, omega1_vary):
+    """Fit once; the data residuals are scaled by their own noise estimate, the priors are not.
+
+    lmfit's usual covariance scaling by the reduced chi-square would shrink the priors' widths
+    along with the data's (an undetermined Omega1 would come out far more precise than its
+    prior). Instead the data residuals are divided by their rms from a first pass (the noise
+    level in log detuning, or the Birge ratio when per-point errors are given), and the
+    covariance is used unscaled.
+    """
+    result, dv, n_prior = _fit_scaled(data, proportional, a1_free, start, omega1_vary, 1.0)
+    n_data = result.ndata - n_prior
+    noise = float(np.sqrt(np.sum(result.residual[:n_data] ** 2) / max(n_data - result.nvarys, 1)))
+    start2 = tuple(result.params[k].value for k in ("g", "xi1", "c", "omega1", "a1")) + (dv,)
+    result, dv, n_prior = _fit_scaled(data, proportional, a1_free, start2, omega1_vary, noise)
+    result.benchfit_noise = noise
+    return result, dv, n_prior
+
+
+def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noise):
     g0, xi10, c0, om0, a10, d0 = start
     p = lmfit.Parameters()
     p.add("g", value=g0, min=g0 * 1e-3, max=g0 * 1e3)
@@ -227,16 +245,16 @@ def _fit_once(data: DamperData, proportional, a1_free, start, omega1_vary):
     def residual(pp):
         g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
         a1 = pp["a1"].value if a1_free else None
-        parts = [(np.log(damper_off_detuning(off_v, g, xi1)) - off_y) / off_s]
+        parts = [(np.log(damper_off_detuning(off_v, g, xi1)) - off_y) / (off_s * noise)]
         for (v, ly, s), dw in zip(curves, dvals(pp), strict=True):
-            parts.append((np.log(damper_on_detuning(v, g, dw, xi1, c, om, a1)) - ly) / s)
-        # priors as extra residuals (Gaussian penalties)
+            parts.append((np.log(damper_on_detuning(v, g, dw, xi1, c, om, a1)) - ly) / (s * noise))
+        # priors as extra residuals (Gaussian penalties), not scaled by the data noise
         parts.append(np.array([(xi1 - data.xi1.value) / data.xi1.stderr]))
         if omega1_vary:
             parts.append(np.array([(om - om_prior.value) / om_prior.stderr]))
         return np.concatenate(parts)
 
-    result = lmfit.minimize(residual, p, method="least_squares")
+    result = lmfit.minimize(residual, p, method="least_squares", scale_covar=False)
     n_prior = 1 + (1 if omega1_vary else 0)
     return result, dvals(result.params), n_prior
 
@@ -266,10 +284,13 @@ def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", wor
 def _fit_analytic(data: DamperData, fit_proportional):
     _validate(data)
     start = _start_values(data)
-    omega1_vary = data.omega1 is not None
-    if not omega1_vary and data.omega1_config is None:
+    measured = data.omega1 is not None
+    if not measured and data.omega1_config is None:
         raise InputError("no common-mode frequency measured and no eps, p in the configuration: "
                          "Omega1 cannot be fixed")
+    # Omega1 always varies within its prior: the common-mode value, or the configuration's eps and p
+    # with their uncertainty, so that an undetermined Omega1 still carries its uncertainty into every result
+    omega1_vary = True
     # first pass with A1 tied to the model, to see which regimes the data reach
     res0, d_fit, _ = _fit_once(data, False, False, start, omega1_vary)
     pp = res0.params
@@ -284,6 +305,17 @@ def _fit_analytic(data: DamperData, fit_proportional):
     else:
         res, n_prior = res0, 1 + int(omega1_vary)
     free = _to_result(data, res, d_fit, False, a1_free, omega1_vary, n_prior, regimes)
+    prior = data.omega1 or data.omega1_config
+    post = free.stderr("omega1")
+    if measured:
+        om_text = f"fitted with the common-mode prior {prior.value:.5g} +/- {prior.stderr:.2g}"
+    else:
+        om_text = (f"no common-mode frequency measured: constrained by the prior from the configured eps and p, "
+                   f"{prior.value:.5g} +/- {prior.stderr:.2g}, which carries its uncertainty into every result")
+        if post is not None and post > 0.5 * prior.stderr:
+            om_text += " (the bench curves barely constrain it)"
+        free.params["omega1"] = Parameter(free.value("omega1"), post, fixed=False,
+                                          note="prior from the configuration (eps, p), not measured")
     ident = {
         "regimes": regimes,
         "a1": ("fitted as an effective plateau amplitude: large-motion points at "
@@ -291,8 +323,7 @@ def _fit_analytic(data: DamperData, fit_proportional):
               "tied to the model, A1 = 1/hypot(Omega1^2 - 1, 2 c Omega1): no weight reached large motion, "
               "so the plateau fixes only D_w A1 and D_w inherits the model's A1 (the exact response ramps "
               "a few percent above A1 in partial slip, so D_w is biased high by about as much)",
-        "omega1": (f"fitted with the common-mode prior {data.omega1.value:.5g} +/- {data.omega1.stderr:.2g}"
-                   if omega1_vary else "fixed from the configured eps and p (no common-mode frequency measured)"),
+        "omega1": om_text,
         "eps_p": "eps from the configuration; p = Omega1^2 (1 + eps) - 1 and xi2 = c / sqrt(eps p) follow "
                  "(the 1D bench curves determine only Omega1 and c = xi2 sqrt(eps p))",
     }
@@ -331,6 +362,15 @@ def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, re
     fit.extra["d_w_hz"] = [float(x) for x in d_fit]
     fit.extra["proportional"] = proportional
     fit.extra["n_prior_terms"] = n_prior
+    noise = getattr(res, "benchfit_noise", None)
+    if noise is not None:
+        fit.extra["data_noise_scale"] = noise
+        weighted = data.off_detuning_err_hz is not None and all(w.detuning_err_hz is not None for w in data.weights)
+        fit.extra["data_noise_meaning"] = ("Birge ratio of the given per-point uncertainties" if weighted
+                                           else "rms of the log-detuning residuals (relative noise)")
+        if weighted and noise > 2.0:
+            fit.warnings.append(f"residuals are {noise:.1f} times the given uncertainties: errors underestimated "
+                                f"or model misfit")
     resid = np.asarray(res.residual[:-n_prior]) if n_prior else np.asarray(res.residual)
     fit.residuals = [float(r) for r in resid]
     fit.n_used = int(resid.size)
