@@ -62,3 +62,22 @@ def test_short_record_rejected():
 
     with pytest.raises(InputError, match="at least 64 needed"):
         analyse_record("x", np.zeros(10), 1000.0, cal)
+
+
+def test_cli_on_the_example_records(capsys):
+    import json
+    from pathlib import Path
+
+    from benchfit.cli import main
+
+    data = Path(__file__).resolve().parents[1] / "bench_configs" / "example_106mhz"
+    files = sorted(str(p) for p in data.glob("online_cav*.tsv"))
+    assert main(["microphonics", *files, "--sample-rate", "1000", "--k-v-per-rad", "1", "--loaded-q", "5e6",
+                 "--f-r", "106e6", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    truth = json.loads((data / "truth.json").read_text())["online_records"]
+    for rec in out:
+        t = truth[rec["name"].removeprefix("online_")]
+        assert rec["sigma_hz"] == pytest.approx(t["sigma_hz"], rel=0.03)
+        assert abs(rec["peaks"][0]["freq_hz"] - t["mode_hz"]) < 0.2
+    assert main(["microphonics", files[0], "--k-v-per-rad", "1", "--loaded-q", "5e6", "--f-r", "106e6"]) == 2

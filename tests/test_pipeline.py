@@ -108,6 +108,7 @@ def test_rerun_unchanged_recomputes_nothing_and_changes_reuse_stages(campaign, t
         ("schema_version: 1", "schema_version: 7", "schema_version (line"),
         ("  f_r_hz: 106.0e6", "  f_r_hz: [106", "YAML syntax error"),
         ("  margins: [0.1, 0.3]", "  margins: [0.1, -0.3]", "projection.margins"),
+        ("      sample_rate_hz: 1000\n", "", "microphonics.records[0]: give a time_s column or sample_rate_hz"),
     ],
 )
 def test_config_mistakes_one_line_exit_2_earlier_runs_untouched(campaign, tmp_path, old, new, needle):
