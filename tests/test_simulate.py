@@ -178,3 +178,12 @@ def test_steady_state_same_with_pure_python(monkeypatch):
     pure = steady_state(**PAPER, q=0.3, omega=OM1)
     assert pure.amplitude == pytest.approx(fast_result.amplitude, rel=1e-9)
     assert pure.iterations == fast_result.iterations
+
+
+def test_invalid_parameters_rejected_by_the_simulator():
+    from benchfit.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="p must exceed eps"):
+        steady_state(eps=0.5, p=0.34, xi1=0.0013, xi2=0.006, q=0.1, omega=1.1)
+    with pytest.raises(ParameterError, match="omega must be > 0"):
+        transient(**PAPER, q=0.1, omega=-1.0, n_periods=3)

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from benchfit.model.validation import check_nonnegative, check_params, check_positive
 from benchfit.simulate.modes import StickPiece, SystemParams
 from benchfit.simulate.oned import STICK, System1D, first_harmonic, sample
 
@@ -127,6 +128,9 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     otherwise the stuck solution scaled to ``amplitude_guess`` (default: the analytic
     maximum response) is settled for ``settle_periods`` periods first.
     """
+    check_params(eps, p, xi1, xi2)
+    check_nonnegative("q", q)
+    check_positive("omega", omega)
     prm = SystemParams(eps, p, xi1, xi2, q, omega)
     closed = stick_steady_state(prm)
     if closed is not None:
@@ -137,7 +141,6 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         from benchfit.model import max_response
 
         amplitude_guess = max_response(q, eps, p, xi1, xi2)
-    probe = None
     if x0 is None:
         x = _initial_state(system, amplitude_guess)
         t_section = 0.0

@@ -4,6 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from benchfit.model.validation import check_nonnegative, check_params, check_positive
 from benchfit.simulate.modes import SystemParams
 from benchfit.simulate.oned import STICK, System1D, sample
 from benchfit.simulate.steady import FRICTION_LAW
@@ -29,6 +30,9 @@ class Transient1D:
 
 def transient(eps, p, xi1, xi2, q, omega, n_periods, points_per_period=64):
     """Exact response from rest over ``n_periods`` drive periods."""
+    check_params(eps, p, xi1, xi2)
+    check_nonnegative("q", q)
+    check_positive("omega", omega)
     prm = SystemParams(eps, p, xi1, xi2, q, omega)
     system = System1D(prm)
     run = system.run(0.0, np.zeros(4), n_periods * prm.period)
