@@ -160,7 +160,7 @@ def test_notes_are_escaped_in_html(campaign, tmp_path):
 
 
 def test_predict_from_run_dir(campaign, tmp_path, capsys):
-    cfg, _ = campaign
+    cfg, edit = campaign
     assert main(["run", str(cfg), "--quiet"]) == 0
     capsys.readouterr()
     run = tmp_path / "runs" / "camp" / "run-001"
@@ -170,6 +170,11 @@ def test_predict_from_run_dir(campaign, tmp_path, capsys):
     proj = pd.read_csv(run / "projection.csv")
     ref = proj[(proj.weight_g == 45) & (proj.margin == 0.1)].iloc[0]
     assert rows[0]["max_detuning_hz"] == pytest.approx(ref["max_detuning_hz"], rel=1e-9)
+    # the run's own settings are used even after the config file changes
+    cfg.write_text(cfg.read_text().replace("r_over_q_ohm: 472.0", "r_over_q_ohm: 900.0"))
+    assert main(["predict", str(run), "--weights", "45", "--margin", "0.1", "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again[0]["forward_power_w"] == pytest.approx(rows[0]["forward_power_w"], rel=1e-12)
     proc = _run_cli("predict", str(tmp_path), "--weights", "45")
     assert proc.returncode == 2 and "not a finished benchfit run directory" in proc.stderr
 

@@ -138,10 +138,6 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
     tables = analysis.ingest(cfg)  # every file checked before anything is computed or written
     input_hashes = {name: sha256_file(spec.path) for name, spec in cfg.tables.items()}
     if cfg.settings.get("truth"):
-        if not Path(cfg.settings["truth"]).is_file():
-            from benchfit.errors import ConfigError
-
-            raise ConfigError(f"{cfg.path}: truth: file not found: {cfg.settings['truth']}")
         input_hashes["truth"] = sha256_file(cfg.settings["truth"])
     keys = stage_keys(cfg, input_hashes)
     base = (Path(out_dir) if out_dir else cfg.runs_dir) / Path(config_path).stem
@@ -164,6 +160,7 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
     try:
         log.info(f"benchfit {__version__}: campaign {cfg.name!r} from {cfg.path}")
         shutil.copyfile(cfg.path, tmp / "config.yaml")
+        write_settings(tmp, cfg)
         ctx = {"cfg": cfg, "tables": tables, "workers": workers}
         def reuse(st):
             return prev is not None and not force and prev_keys.get(st) == keys[st]
@@ -206,6 +203,22 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         raise
     status = "computed" if ctx["fitjson"]["converged"] else "computed, fit did not converge"
     return RunResult(cfg.path, final, status, {k: v["status"] for k, v in stages.items()})
+
+
+def write_settings(d: Path, cfg):
+    """The validated settings of the run, so that later commands (predict) need not re-read a config
+    that may have changed since."""
+    _write_json(d / "settings.json", {"config": str(cfg.path), "settings": cfg.settings,
+                                      "weights_g": list(cfg.weights_g)})
+
+
+def load_settings(d: Path):
+    """A :class:`CampaignConfig` of a finished run, from its settings.json (no data files needed)."""
+    from benchfit.config.load import CampaignConfig
+
+    doc = json.loads((Path(d) / "settings.json").read_text())
+    return CampaignConfig(path=Path(doc["config"]), settings=doc["settings"], tables={},
+                          weights_g=tuple(doc["weights_g"]))
 
 
 def _stage_analysis(d: Path, ctx, log):
@@ -349,8 +362,10 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True):
         elif stage == "report" and "fitjson" not in ctx:
             _require(d, "analysis")
         else:
-            if stage == "analysis" and (d / "data").exists():
-                shutil.rmtree(d / "data")
+            if stage == "analysis":
+                if (d / "data").exists():
+                    shutil.rmtree(d / "data")
+                write_settings(d, cfg)
             {"analysis": _stage_analysis, "project": _stage_project, "microphonics": _stage_microphonics,
              "report": _stage_report}[stage](d, ctx, log)
     finally:

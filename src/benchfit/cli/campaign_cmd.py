@@ -143,23 +143,19 @@ def _inside(out, cfg):
 
 def predict(args):
     from benchfit.calibration import DetectorCalibration
-    from benchfit.config import load_config
     from benchfit.fits.damper import DamperFit
+    from benchfit.runner import load_settings
     from benchfit.stages import analysis
 
     d = Path(args.run_dir)
-    need = ("damper_fit.json", "calibration.json", "config.yaml", "manifest.json")
-    for n in need:
+    for n in ("damper_fit.json", "calibration.json", "settings.json", "manifest.json"):
         if not (d / n).is_file():
             raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
     if any(w <= 0 for w in args.weights):
         raise ParameterError(f"--weights must be > 0 g, got {args.weights}")
     if args.margin is not None and any(m < 0 for m in args.margin):
         raise ParameterError(f"--margin must be >= 0, got {args.margin}")
-    manifest = json.loads((d / "manifest.json").read_text())
-    cfg = load_config(manifest["config"]["path"]) if Path(manifest["config"]["path"]).is_file() else None
-    if cfg is None:
-        raise ConfigError(f"{d}: the run's config {manifest['config']['path']} is gone")
+    cfg = load_settings(d)  # the run's own settings, even if the config file changed since
     dfit = DamperFit.from_dict(json.loads((d / "damper_fit.json").read_text()))
     cal = DetectorCalibration.from_dict(json.loads((d / "calibration.json").read_text()))
     rows = analysis.project_stage(cfg, dfit, analysis.constants(cfg, cal), analysis.cavity(cfg),

@@ -70,16 +70,15 @@ def run(args):
 def _bench(args):
     """(slip-onset detuning, stick slope, force per hertz) of the installed damper from a finished run."""
     from benchfit.calibration import DetectorCalibration
-    from benchfit.config import load_config
     from benchfit.fits.damper import DamperFit
+    from benchfit.runner import load_settings
     from benchfit.stages import analysis
 
     d = Path(args.run)
-    for n in ("damper_fit.json", "calibration.json", "manifest.json"):
+    for n in ("damper_fit.json", "calibration.json", "settings.json", "manifest.json"):
         if not (d / n).is_file():
             raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
-    manifest = json.loads((d / "manifest.json").read_text())
-    cfg = load_config(manifest["config"]["path"])
+    cfg = load_settings(d)
     dfit = DamperFit.from_dict(json.loads((d / "damper_fit.json").read_text()))
     cal = DetectorCalibration.from_dict(json.loads((d / "calibration.json").read_text()))
     const = analysis.constants(cfg, cal)

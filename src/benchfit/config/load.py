@@ -285,6 +285,8 @@ def _tables(ctx, s):
 
 
 def _cross_checks(ctx, s, data):
+    if s.get("truth") and not Path(s["truth"]).is_file():
+        ctx.fail(["truth"], f"file not found: {s['truth']}")
     if s["common_mode"] is None and (s["constants"].get("p") is None):
         ctx.fail(["constants", "p"], "needed when no common_mode sweep is given (Omega1 then comes from eps and p)")
     if s["constants"].get("p") is not None and s["constants"]["p"]["value"] <= s["constants"]["eps"]["value"]:
