@@ -47,6 +47,9 @@ def test_analytic_fit_states_the_model_bias():
     fit = fit_damper(campaign(0, reach_large=False, top_v=0.8))
     assert not fit.a1_free
     assert "biased high" in fit.identifiability["a1"]
+    bias = fit.identifiability["model_bias"]
+    assert 1.01 < bias["exact_plateau_over_a1"] < 1.15  # the exact response ramps above A1
+    assert bias["exact_peak_omega_over_omega1"] > 1.0  # and its peak sits above Omega1
     err, _ = _mu_n_errors(fit)
     assert all(0 < e < 0.12 for e in err.values()), err  # biased high, within 12 %
 

@@ -327,6 +327,7 @@ def _fit_analytic(data: DamperData, fit_proportional):
         "eps_p": "eps from the configuration; p = Omega1^2 (1 + eps) - 1 and xi2 = c / sqrt(eps p) follow "
                  "(the 1D bench curves determine only Omega1 and c = xi2 sqrt(eps p))",
     }
+    ident["model_bias"] = _model_bias(data, free)
     never_slip = [r["weight_g"] for r in regimes if r["plateau"] + r["large_motion"] == 0]
     for w in never_slip:
         free.warnings.append(f"the {w:g} g sweep never leaves the stick branch: its friction scale is "
@@ -341,6 +342,45 @@ def _fit_analytic(data: DamperData, fit_proportional):
         comparison = _compare(free, prop, data)
     return DamperFit(free=free, proportional=prop, a1_free=a1_free, identifiability=ident,
                      weights_g=[w.weight_g for w in data.weights], comparison=comparison)
+
+
+def _model_bias(data: DamperData, fit: FitResult):
+    """How the analytic model departs from the exact dynamics here: the partial-slip ramp (from the
+    simulator at the fitted shape) and the peak's move above Omega1 (from the tracked frequencies)."""
+    out = {}
+    try:
+        from benchfit.simulate import peak_over_frequency
+
+        eps, p, xi1, xi2 = exact_shape_parameters(fit, data.eps.value)
+        a1 = float(model_a1(fit.value("omega1"), fit.value("c")))
+        q_mid = math.sqrt(2 * (xi1 + fit.value("c")) * fit.value("omega1") * a1 * (FOUR_OVER_PI + 2 * xi1 * a1))
+        peak = peak_over_frequency(eps, p, xi1, xi2, q_mid)
+        if peak.converged:
+            out["exact_plateau_over_a1"] = peak.amplitude / a1
+            out["exact_peak_omega_over_omega1"] = peak.omega / fit.value("omega1")
+            out["at_q"] = q_mid
+    except InputError as exc:
+        out["simulation"] = f"not simulated: {exc}"
+    shifts = {}
+    for w in data.weights:
+        if w.freq_hz is None:
+            continue
+        f = np.asarray(w.freq_hz, float)
+        order = np.argsort(w.drive_v)
+        f = f[order]
+        low = float(np.median(f[: max(2, f.size // 8)]))
+        shifts[f"{w.weight_g:g} g"] = float(f.max() / low)
+    if shifts:
+        out["tracked_peak_frequency_rise"] = shifts
+    text = ["the analytic model has a flat plateau at A1 with the resonance at Omega1"]
+    if "exact_plateau_over_a1" in out:
+        text.append(f"the exact response at q = {out['at_q']:.3g} is {100 * (out['exact_plateau_over_a1'] - 1):.1f} % "
+                    f"above A1, at {out['exact_peak_omega_over_omega1']:.4f} Omega1")
+    if shifts:
+        text.append("the measured peak frequency rises with the drive by a factor of "
+                    + ", ".join(f"{v:.4f} ({k})" for k, v in shifts.items()))
+    out["summary"] = "; ".join(text)
+    return out
 
 
 def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes):

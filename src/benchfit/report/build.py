@@ -185,7 +185,9 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
               for w in fitjson["weights"]]
     sections.append(("Global fit: per weight", None, [w_head] + w_rows))
     ident = fitjson["identifiability"]
-    i_rows = [(k, v if isinstance(v, str) else json.dumps(v)) for k, v in ident.items() if k != "regimes"]
+    i_rows = [(k, v if isinstance(v, str) else (v.get("summary") if isinstance(v, dict) and "summary" in v
+                                                 else json.dumps(v)))
+              for k, v in ident.items() if k != "regimes"]
     i_rows += [(f"{r['weight_g']:g} g points", f"stick {r['stick']}, plateau {r['plateau']}, large motion "
                 f"{r['large_motion']}") for r in ident["regimes"]]
     cmpd = fitjson.get("comparison") or {}
