@@ -187,3 +187,17 @@ def test_invalid_parameters_rejected_by_the_simulator():
         steady_state(eps=0.5, p=0.34, xi1=0.0013, xi2=0.006, q=0.1, omega=1.1)
     with pytest.raises(ParameterError, match="omega must be > 0"):
         transient(**PAPER, q=0.1, omega=-1.0, n_periods=3)
+
+
+def test_elliptical_drive_path_against_eqs_16_22_23():
+    from benchfit.simulate.twod import elliptical_path
+
+    q, dq = 0.3, 0.03
+    path = elliptical_path(**PAPER, q=q, dq=dq, periods=60)
+    circ = circular_steady_state(**PAPER, q=q, omega=OM1)
+    assert path.v_extent == pytest.approx(circ.amplitude, rel=2e-3)  # the fully driven direction keeps the circle
+    assert path.da == pytest.approx(model.ellipse_amplitude(dq, **PAPER))
+    assert path.da < 0.1 * circ.amplitude  # "typically far smaller than A1"
+    # the path stays close to a circle (Fig. 8); the analytic linear part misses the u extent by less than dA
+    assert abs(path.u_extent - path.u_extent_analytic) < path.da
+    assert path.u_extent < path.v_extent  # the weaker drive gives the shorter axis

@@ -116,6 +116,15 @@ def build_report(d: Path, ctx, log):
     fig = _fig()
     figures.master_curve(fig.add_subplot(), shape_d, sim1, sim2)
     figs["master"] = _save(fig, d, "master_curve")
+    ellipse = None
+    if s["report"]["simulate_master_curve"]:
+        from benchfit.simulate.twod import elliptical_path
+
+        q_mid = band_q_mid(dfit)
+        ellipse = elliptical_path(shape_d["eps"], shape_d["p"], shape_d["xi1"], shape_d["xi2"], q_mid, 0.1 * q_mid)
+        fig = _fig((5.5, 5.0))
+        figures.elliptical_path(fig.add_subplot(), ellipse)
+        figs["ellipse"] = _save(fig, d, "elliptical_path")
 
     online = ctx.get("online")
     if online:
@@ -130,7 +139,7 @@ def build_report(d: Path, ctx, log):
         figures.damper_choice(fig.add_subplot(), online["damper_choice"])
         figs["choice"] = _save(fig, d, "damper_choice")
 
-    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online)
+    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse)
     md = _markdown(doc)
     (d / "report.md.part").write_text(md, encoding="utf-8")
     (d / "report.md.part").replace(d / "report.md")
@@ -140,7 +149,17 @@ def build_report(d: Path, ctx, log):
     log.info(f"report: {len(figs)} figures, report.html and report.md")
 
 
-def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None):
+def band_q_mid(dfit):
+    """q at the geometric centre of the damping-effective range (q1, q3) of a fit."""
+    from benchfit.fits.damper import FOUR_OVER_PI, model_a1
+
+    f = dfit.free
+    a1 = float(model_a1(f.value("omega1"), f.value("c")))
+    return math.sqrt(2 * (f.value("xi1") + f.value("c")) * f.value("omega1") * a1
+                     * (FOUR_OVER_PI + 2 * f.value("xi1") * a1))
+
+
+def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None, ellipse=None):
     """The report's content as plain data (sections of rows), rendered to Markdown and HTML."""
     s = cfg.settings
     sections = []
@@ -219,6 +238,15 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
                 _fmt(r.get("max_detuning_2d_exact_hz")), _fmt(r.get("ellipse_extra_detuning_hz")))
                for r in rows if r["margin"] == rows[0]["margin"]]
     sections.append(("Drives in two orthogonal directions (Eqs. 11-21)", None, proj2d))
+    if ellipse is not None:
+        du = ellipse.u_extent - ellipse.u_extent_analytic
+        sections.append(("Elliptical drive: exact simulation against Eqs. 16, 22 and 23", "ellipse", [
+            ("drives", f"q = {ellipse.q:.4g} on v, q - dq = {ellipse.q - ellipse.dq:.4g} on u"),
+            ("u extent, exact / analytic", f"{ellipse.u_extent:.5g} / {ellipse.u_extent_analytic:.5g}"),
+            ("v extent, exact / analytic", f"{ellipse.v_extent:.5g} / {ellipse.v_extent_analytic:.5g}"),
+            ("dA of Eq. 23", f"{ellipse.da:.4g}"),
+            ("exact minus analytic along u", f"{du:+.4g} ({du / ellipse.da:+.2f} dA)"),
+        ]))
     if online:
         sections += _online_sections(online)
     if truth is not None:
@@ -309,7 +337,7 @@ def _md(text):
 
 _FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",
              "weights": "max_detuning_vs_weight", "master": "master_curve", "online": "microphonics",
-             "choice": "damper_choice"}
+             "choice": "damper_choice", "ellipse": "elliptical_path"}
 
 
 def _figname(key):

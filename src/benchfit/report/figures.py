@@ -173,3 +173,17 @@ def damper_choice(ax, choice):
     ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="upper left")
     ax.set_title("Damper choice: detuning against stability")
     return ax
+
+
+def elliptical_path(ax, path):
+    """Inner-conductor path under unequal drives: exact simulation against Eqs. 16 and 22 (Fig. 8 style)."""
+    ax.plot(path.v, path.u, "-", label="exact 2D simulation (last period)")
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(path.v_extent_analytic * np.cos(th), path.u_extent_analytic * np.sin(th), "--",
+            label="analytic: circle (Eq. 16) + linear part (Eqs. 22, 23)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("v")
+    ax.set_ylabel("u")
+    ax.set_title(f"Elliptical drive: q = {path.q:.3g}, dq = {path.dq:.3g}")
+    ax.legend(fontsize=8, loc="lower right")
+    return ax

@@ -213,3 +213,49 @@ def circular_initial_state(sol: CircularSteadyState):
     da, db = 1j * om * a, 1j * om * b
     # Z = u + i v, Y = y + i x
     return np.array([a.imag, a.real, b.imag, b.real, da.imag, da.real, db.imag, db.real])
+
+
+@dataclass(frozen=True)
+class EllipticalPath:
+    """Steady path of the inner conductor under unequal drives (q sin, (q - dq) cos) (Fig. 8)."""
+
+    q: float
+    dq: float
+    omega: float
+    u_extent: float  # half the peak-to-peak of u over the last period
+    v_extent: float
+    u_extent_analytic: float  # |A - dA e^{i theta}| from Eqs. 16, 22, 23
+    v_extent_analytic: float
+    da: float
+    t: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    periods: int
+    friction_law: str = FRICTION_LAW_2D
+
+
+def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60):
+    """Integrate the elliptical drive from the circular orbit and measure the path's extents.
+
+    The analytic path is the circle of Eq. (16) (here its exact radius from the co-rotating
+    solution) plus the linear motion of Eqs. (22)-(23): u-extent |A - dA e^{i theta}|, v-extent A
+    (the drive on u is q - dq, so dA enters with a minus sign).
+    """
+    from benchfit.model import ellipse_amplitude, ellipse_phase, stuck_resonance
+
+    omega = stuck_resonance(eps, p) if omega is None else omega
+    circ = circular_steady_state(eps, p, xi1, xi2, q, omega)
+    if circ is None:
+        raise ValueError(f"no circular orbit at q = {q}, omega = {omega}")
+    system = System2D(eps, p, xi1, xi2, q, omega, dq=dq)
+    period = 2 * math.pi / omega
+    tr, _ = system.simulate(periods * period, z0=circular_initial_state(circ))
+    last = tr.t >= (periods - 1) * period
+    u, v = tr.u[last], tr.v[last]
+    da = float(ellipse_amplitude(dq, eps, p, xi1, xi2))
+    theta = float(ellipse_phase(eps, p, xi1, xi2))
+    a = circ.amplitude
+    return EllipticalPath(q=q, dq=dq, omega=omega, u_extent=0.5 * float(u.max() - u.min()),
+                          v_extent=0.5 * float(v.max() - v.min()),
+                          u_extent_analytic=abs(a - da * complex(math.cos(theta), math.sin(theta))),
+                          v_extent_analytic=a, da=da, t=tr.t[last], u=u, v=v, periods=periods)
