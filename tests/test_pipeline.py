@@ -60,6 +60,9 @@ def test_run_produces_the_run_directory_and_contract(campaign, tmp_path):
     assert set(manifest["inputs"]) >= {"calibration", "resonance", "damper_60g", "truth"}
     assert all(len(v["sha256"]) == 64 for v in manifest["inputs"].values())
     assert manifest["versions"]["numpy"] and manifest["stages"]["analysis"]["status"] == "computed"
+    # golden: the report's sections (the fast report: no simulated master curve or elliptical path)
+    headings = [ln[3:] for ln in (run / "report.md").read_text().splitlines() if ln.startswith("## ")]
+    assert headings == (ROOT / "tests" / "golden" / "report_sections_fast.txt").read_text().splitlines()
     page = (run / "report.html").read_text()
     assert "data:image/png;base64," in page and "src='http" not in page
     assert "next to the truth" in page

@@ -128,7 +128,8 @@ def microphonics_histogram(ax, rec):
     h = rec["histogram"]
     c, n, w = np.asarray(h["centres"]), np.asarray(h["counts"]), h["width"]
     total = n.sum() * w
-    ax.bar(c, n / total, width=w, alpha=0.6, label="record")
+    edges = np.concatenate([c - w / 2, [c[-1] + w / 2]])
+    ax.stairs(n / total, edges, fill=True, alpha=0.6, label="record")  # one artist, not one bar per bin
     x = np.linspace(c.min(), c.max(), 400)
     s, m = rec["sigma_hz"], rec["mean_hz"]
     ax.plot(x, np.exp(-0.5 * ((x - m) / s) ** 2) / (s * np.sqrt(2 * np.pi)), "r-",

@@ -234,7 +234,7 @@ class EllipticalPath:
     friction_law: str = FRICTION_LAW_2D
 
 
-def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60):
+def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60, rtol=1e-8):
     """Integrate the elliptical drive from the circular orbit and measure the path's extents.
 
     The analytic path is the circle of Eq. (16) (here its exact radius from the co-rotating
@@ -249,7 +249,7 @@ def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60):
         raise ValueError(f"no circular orbit at q = {q}, omega = {omega}")
     system = System2D(eps, p, xi1, xi2, q, omega, dq=dq)
     period = 2 * math.pi / omega
-    tr, _ = system.simulate(periods * period, z0=circular_initial_state(circ))
+    tr, _ = system.simulate(periods * period, z0=circular_initial_state(circ), rtol=rtol, atol=1e-3 * rtol)
     last = tr.t >= (periods - 1) * period
     u, v = tr.u[last], tr.v[last]
     da = float(ellipse_amplitude(dq, eps, p, xi1, xi2))
