@@ -27,6 +27,7 @@ calibration:
     columns: {offset_hz: offset_Hz, detector_v: detector_mV}
     units: {detector_v: mV}
   fit_loaded_q: auto
+  reading: line                # DSA readings are line amplitudes of the detector output
 
 constants:
   k1_n_per_m: {value: 1.11e5, stderr: 2.0e3}

@@ -40,7 +40,7 @@ def test_calibration_round_trip_amplitude_and_sample():
     rng = np.random.default_rng(2)
     cal = DetectorCalibration.from_coefficient(loaded_q=3e5, f_r_hz=F_R, k_v_per_rad=-2.5, offset_v=0.13)
     df = rng.uniform(0.01, 80, 500)
-    for kind in ("amplitude", "sample"):
+    for kind in ("line", "peak", "sample"):
         back, _ = cal.apply(cal.inverse(df, kind=kind), kind=kind)
         np.testing.assert_allclose(back, df, rtol=1e-11)
 
@@ -120,3 +120,27 @@ def test_bad_calibration_inputs():
     cal = DetectorCalibration.from_coefficient(loaded_q=1e4, f_r_hz=F_R, k_v_per_rad=1.0)
     with pytest.raises(InputError, match="beyond the detector"):
         cal.apply(2.0)
+
+
+def test_line_amplitude_is_the_fundamental_of_the_detector_output():
+    # a sinusoidal detuning through Eq. 24 and the detector, then the DSA's line at the drive frequency
+    q_l, k = 5e6, 1.7
+    cal = DetectorCalibration.from_coefficient(loaded_q=q_l, f_r_hz=F_R, k_v_per_rad=k)
+    theta = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
+    for amp_hz in (0.5, 5.0, 20.0, 60.0):
+        v_t = k * phase_error_rad(amp_hz * np.sin(theta), q_l, F_R)
+        line = 2 * np.mean(v_t * np.sin(theta))  # fundamental amplitude
+        assert cal.inverse(amp_hz, kind="line") == pytest.approx(line, rel=1e-9)
+        det, _ = cal.apply(line, kind="line")
+        assert det == pytest.approx(amp_hz, rel=1e-9)
+    # at 20 Hz online, reading the line as a peak would be wrong by more than 1 %
+    line20 = cal.inverse(20.0, kind="line")
+    assert abs(cal.apply(line20, kind="peak")[0] / 20.0 - 1) > 0.01
+
+
+def test_line_uncertainty_matches_finite_differences():
+    cal = DetectorCalibration.from_coefficient(loaded_q=5e6, f_r_hz=F_R, k_v_per_rad=1.0, k_stderr=0.01)
+    det, err = cal.apply(1.2, kind="line")
+    up = DetectorCalibration.from_coefficient(loaded_q=5e6, f_r_hz=F_R, k_v_per_rad=1.01).apply(1.2, kind="line")[0]
+    dn = DetectorCalibration.from_coefficient(loaded_q=5e6, f_r_hz=F_R, k_v_per_rad=0.99).apply(1.2, kind="line")[0]
+    assert err == pytest.approx(abs(up - dn) / 2, rel=1e-3)

@@ -11,8 +11,11 @@ A calibration (the contract every detuning calibration follows):
 - ``apply(raw_v) -> (detuning_hz, stderr_hz)`` and ``inverse(detuning_hz) -> raw_v``, with
   ``inverse(apply(x)) == x`` (the round-trip test).
 
-Two kinds of raw value: ``"amplitude"`` (a DSA line amplitude, peak volts: the detector's
-offset does not enter) and ``"sample"`` (an instantaneous detector voltage, offset removed).
+Three kinds of raw value: ``"line"``, a DSA line amplitude (peak volts of the detector output's
+line at the drive frequency: for a sinusoidal detuning the fundamental of K arctan(a sin wt),
+which is 2 K tan(arctan(a)/2), not K arctan(a)); ``"peak"``, a peak detector voltage; and
+``"sample"``, an instantaneous detector voltage (offset removed). The offset never enters a
+line or peak amplitude.
 """
 
 from dataclasses import dataclass
@@ -146,16 +149,29 @@ class DetectorCalibration:
 
     # -- conversion -------------------------------------------------------------------
     def _phase(self, raw_v, kind):
+        """Peak phase error of each raw value, and d(phase)/dK and d(phase)/d(offset)."""
         raw = np.asarray(raw_v, dtype=float)
-        if kind == "amplitude":
-            return np.abs(raw / self.k_v_per_rad), raw
+        k = self.k_v_per_rad
+        if kind == "line":
+            r = np.abs(raw / k)
+            phase = 2.0 * np.arctan(r / 2.0)
+            return phase, raw, -(r / k) / (1.0 + r**2 / 4.0), np.zeros_like(r)
+        if kind == "peak":
+            phase = np.abs(raw / k)
+            return phase, raw, -phase / k, np.zeros_like(phase)
         if kind == "sample":
-            return (raw - self.offset_v) / self.k_v_per_rad, raw
-        raise ValueError(f"kind must be 'amplitude' or 'sample', got {kind!r}")
+            phase = (raw - self.offset_v) / k
+            return phase, raw, -phase / k, np.full_like(phase, -1.0 / k)
+        raise ValueError(f"kind must be 'line', 'peak' or 'sample', got {kind!r}")
 
-    def apply(self, raw_v, kind="amplitude"):
-        """Detuning (Hz) and its standard error from the calibration, per point (Eq. 24)."""
-        phase, raw = self._phase(raw_v, kind)
+    def apply(self, raw_v, kind="line"):
+        """Detuning (Hz) and its standard error from the calibration, per point (Eq. 24 inverted exactly).
+
+        ``kind``: ``"line"``, a DSA line amplitude (the fundamental of K arctan(2 Q_L df/f_r) for a
+        sinusoidal detuning, 2 K tan(phi/2) with phi the peak phase error); ``"peak"``, a peak
+        detector voltage K phi; ``"sample"``, an instantaneous detector voltage K phi + offset.
+        """
+        phase, raw, dphase_dk, dphase_doff = self._phase(raw_v, kind)
         if np.any(np.abs(phase) >= np.pi / 2):
             k = int(np.argmax(np.abs(phase)))
             raise InputError(f"reading {raw.flat[k]:g} V is beyond the detector's +-90 degree range "
@@ -164,25 +180,20 @@ class DetectorCalibration:
         det = half_bw * np.tan(phase)
         sec2 = 1.0 / np.cos(phase) ** 2
         # gradients of det with respect to (K, offset, Q_L)
-        g_k = -half_bw * sec2 * phase / self.k_v_per_rad  # d(phase)/dK = -phase/K in both kinds
-        if kind == "amplitude":
-            g_off = np.zeros_like(det)
-        else:
-            g_off = -half_bw * sec2 / self.k_v_per_rad
-        g_q = -det / self.loaded_q
-        grads = np.stack([g_k, g_off, g_q], axis=-1)
-        cov = np.asarray(self.cov)
-        var = np.einsum("...i,ij,...j->...", grads, cov, grads)
+        grads = np.stack([half_bw * sec2 * dphase_dk, half_bw * sec2 * dphase_doff, -det / self.loaded_q], axis=-1)
+        var = np.einsum("...i,ij,...j->...", grads, np.asarray(self.cov), grads)
         return det, np.sqrt(np.maximum(var, 0.0))
 
-    def inverse(self, detuning_hz, kind="amplitude"):
+    def inverse(self, detuning_hz, kind="line"):
         """Raw detector volts of a detuning (Eq. 24 forward): the inverse of :meth:`apply`."""
         phase = phase_error_rad(detuning_hz, self.loaded_q, self.f_r_hz)
-        if kind == "amplitude":
+        if kind == "line":
+            return np.abs(2.0 * np.tan(phase / 2.0) * self.k_v_per_rad)
+        if kind == "peak":
             return np.abs(phase * self.k_v_per_rad)
         if kind == "sample":
             return phase * self.k_v_per_rad + self.offset_v
-        raise ValueError(f"kind must be 'amplitude' or 'sample', got {kind!r}")
+        raise ValueError(f"kind must be 'line', 'peak' or 'sample', got {kind!r}")
 
     def small_signal_hz_per_v(self):
         """Slope of detuning against detector volts at zero: f_r / (2 Q_L |K|)."""

@@ -106,8 +106,9 @@ CAMPAIGN = Section("a bench campaign", {
         "k_stderr": Field("number", "its standard error", default=0.0, unit="V/rad", minimum=0.0),
         "hz_per_v": Field("number", "given small-signal coefficient", unit="Hz/V", exclusive_minimum=0.0),
         "hz_per_v_stderr": Field("number", "its standard error", default=0.0, unit="Hz/V", minimum=0.0),
-        "reading": Field("choice", "what a DSA reading is: a line amplitude (offset not applied)",
-                         default="amplitude", choices=("amplitude",)),
+        "reading": Field("choice", "what a reading is: 'line', the DSA amplitude of the detector output's line "
+                         "at the drive frequency (the fundamental of K arctan(2 Q_L df/f_r), inverted exactly); "
+                         "'peak', a peak detector voltage", default="line", choices=("line", "peak")),
     }, required=True, one_of=(("record",), ("k_v_per_rad",), ("hz_per_v",))),
     "constants": Section("model constants with their uncertainties", {
         "k1_n_per_m": measured("inner-conductor stiffness k1", "N/m"),

@@ -44,7 +44,7 @@ def calibrate(cfg: CampaignConfig, tables):
             continue  # online records are converted at the operating Q_L by the microphonics stage
         df = t.data.copy()
         try:
-            det, err = cal.apply(df["reading_v"].to_numpy(), kind="amplitude")
+            det, err = cal.apply(df["reading_v"].to_numpy(), kind=s["calibration"]["reading"])
         except InputError as exc:
             raise InputError(f"{t.path}: {exc}") from None
         df["detuning_hz"] = det

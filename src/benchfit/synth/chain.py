@@ -67,8 +67,9 @@ class Chain:
     floor_v: float = 2e-7  # DSA noise floor (rms of the complex line noise)
 
     def reading_v(self, detuning_hz, rng):
-        """Noisy DSA line amplitude (peak volts) of a detuning amplitude."""
-        clean = np.abs(self.k_v_per_rad * phase_error_rad(detuning_hz, self.loaded_q, self.f_r_hz))
+        """Noisy DSA line amplitude (peak volts) of a sinusoidal detuning of the given amplitude: the
+        fundamental of K arctan(a sin wt), 2 K tan(arctan(a)/2)."""
+        clean = np.abs(2.0 * self.k_v_per_rad * np.tan(phase_error_rad(detuning_hz, self.loaded_q, self.f_r_hz) / 2))
         noisy = clean * (1.0 + self.rel_noise * rng.standard_normal(clean.shape))
         floor = self.floor_v * (rng.standard_normal(clean.shape) + 1j * rng.standard_normal(clean.shape)) / np.sqrt(2)
         return np.abs(noisy + floor)
