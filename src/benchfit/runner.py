@@ -32,6 +32,7 @@ from benchfit.calibration import DetectorCalibration
 from benchfit.config import load_config
 from benchfit.fits.damper import DamperFit
 from benchfit.fits.result import FitResult
+from benchfit.ingest import read_table
 from benchfit.projection import PROJECTION_COLUMNS
 from benchfit.stages import analysis
 
@@ -343,7 +344,10 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True):
 
         raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES)}")
     cfg = load_config(config_path)
-    tables = analysis.ingest(cfg)
+    # read only the tables the stage uses (the online records are large and only one stage needs them)
+    wanted = {"analysis": lambda n: not n.startswith("record_"), "project": lambda n: False,
+              "microphonics": lambda n: n.startswith("record_"), "report": lambda n: n == "calibration"}[stage]
+    tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n)}
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     log = _logger(d / f"{stage}.log", quiet)
