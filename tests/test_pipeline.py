@@ -196,3 +196,20 @@ def test_example_config_is_valid_yaml_and_loads():
     assert raw["schema_version"] == 1
     cfg = load_config(EXAMPLE)
     assert cfg.weights_g == (120.0, 85.0, 60.0)
+
+
+def test_interrupted_run_leaves_nothing_that_looks_complete(campaign, tmp_path, monkeypatch):
+    import benchfit.runner as runner
+
+    cfg, edit = campaign
+    assert main(["run", str(cfg), "--quiet"]) == 0
+    edit("candidates_g: [45, 60, 85, 120]", "candidates_g: [45]")
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "_stage_report", boom)
+    assert main(["run", str(cfg), "--quiet"]) == 130
+    base = tmp_path / "runs" / "camp"
+    assert sorted(p.name for p in base.iterdir()) == ["run-001"]  # no run-002, no temporary directory
+    assert (base / "run-001" / "report.html").is_file()
