@@ -6,7 +6,7 @@ import numpy as np
 
 from benchfit import model
 from benchfit.fits import oscillator_amplitude
-from benchfit.fits.damper import damper_off_detuning, damper_on_detuning
+from benchfit.fits.damper import damper_off_detuning, damper_on_detuning, model_a1
 
 
 def calibration(ax, cal, record=None):
@@ -66,7 +66,7 @@ def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
             ax.loglog(v, damper_on_detuning(v, g, dw, xi1, c, om, a1), "-", color=col, lw=1)
         for key, mk in (("slip_onset_drive_v", "v"), ("instability_drive_v", "^")):
             x = row[key]["value"]
-            y = dw * (a1 if a1 is not None else model_a1(om, c))
+            y = dw * (a1 if a1 is not None else float(model_a1(om, c)))
             ax.plot([x], [y], mk, color=col, ms=7, mfc="none")
     ax.plot([], [], "kv", mfc="none", label="slip onset")
     ax.plot([], [], "k^", mfc="none", label="stability boundary")
@@ -75,12 +75,6 @@ def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
     ax.set_title("Response to the drive, peak tracked in frequency")
     ax.legend(fontsize=8, ncol=2)
     return ax
-
-
-def model_a1(om, c):
-    from benchfit.fits.damper import model_a1 as a1
-
-    return float(a1(om, c))
 
 
 def max_detuning_vs_weight(ax, fitjson, band, truth=None):

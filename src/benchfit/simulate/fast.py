@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from benchfit.simulate.oned import _LEAD, GRID_PER_PERIOD, STICK, Propagation, Segment, System1D
+from benchfit.simulate.oned import GRID_PER_PERIOD, STICK, Propagation, Segment, System1D
 
 try:
     import numba
@@ -411,4 +411,4 @@ def propagate_fast(system: System1D, t0, x0, t_end, mode=None, jacobian=False, m
     return Propagation(x=x, mode=mode_out, t=t, segments=out, jacobian=J if jacobian else None, n_events=nev)
 
 
-__all__ = ["available", "propagate_fast", "_LEAD"]
+__all__ = ["available", "propagate_fast"]

@@ -85,12 +85,6 @@ class _Exponentials:
         self._gp = complex(G * self.phase0)
         self._terms = list(zip(a.tolist(), lam.tolist(), strict=True))
 
-    def grid(self, h):
-        h = np.asarray(h, dtype=float)
-        osc = (self.G * self.phase0 * np.exp(1j * self.omega * h)).real
-        trans = (np.exp(np.multiply.outer(h, self.lam)) @ self.a).real
-        return osc + self.g0 + trans
-
     def window(self, grid: SearchGrid, j):
         """Values on window j of the search grid: h = j span + (1..n) dt."""
         a = self.a * grid.E_span**j if j else self.a

@@ -103,7 +103,7 @@ def _mid_slip_time(segments, t0, period):
     return best.t0 + 0.5 * best.h
 
 
-def _summarise(system, prm, segments, t_section, period):
+def _summarise(prm, segments, t_section, period):
     C = first_harmonic(segments, prm.omega, t_section, period)
     _, xs = sample(segments, 256, period)
     peak = 0.5 * (xs[:, 0].max() - xs[:, 0].min())
@@ -201,7 +201,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     if not converged or run is None:
         run = system.run(t_section, x, t_section + period)
     # on convergence the last Newton run is the orbit itself
-    amp, phase, peak, regime, frac = _summarise(system, prm, run.segments, t_section, period)
+    amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
     events = run.n_events
     if converged and verify_periods:
         check = system.run(run.t, run.x, run.t + verify_periods * period, segments=False)

@@ -11,7 +11,7 @@ the maximum: golden-section search for an interior maximum, bisection on the fol
 import math
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -117,13 +117,13 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
                 continue
         pts.append(cur)
         prev = cur
-        if change_small(pts):
+        if _change_small(pts):
             h = min(step, h * 2.0)
         om = cur.omega + h
     return _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw)
 
 
-def change_small(pts):
+def _change_small(pts):
     if len(pts) < 2:
         return False
     a, b = pts[-2].amplitude, pts[-1].amplitude
@@ -205,8 +205,6 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, **kw):
     out = [None] * len(tasks)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(_peak_task, t): k for k, t in enumerate(tasks)}
-        from concurrent.futures import as_completed
-
         for done, fut in enumerate(as_completed(futures), start=1):
             out[futures[fut]] = fut.result()
             report(done)
