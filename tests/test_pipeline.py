@@ -1,7 +1,6 @@
 """The campaign pipeline: config validation, run directories, reuse, report, predict."""
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,23 +15,6 @@ from benchfit.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "bench_configs" / "example_106mhz.yaml"
-
-
-@pytest.fixture
-def campaign(tmp_path):
-    """A copy of the example campaign with a fast report, and a function to edit its YAML."""
-    shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp_path / "example_106mhz")
-    cfg = tmp_path / "camp.yaml"
-    text = EXAMPLE.read_text().replace("simulate_master_curve: true", "simulate_master_curve: false")
-    text = text.replace("runs_dir: ../runs", "runs_dir: runs")
-    cfg.write_text(text)
-
-    def edit(old, new):
-        t = cfg.read_text()
-        assert old in t, old
-        cfg.write_text(t.replace(old, new))
-
-    return cfg, edit
 
 
 def _run_cli(*args):

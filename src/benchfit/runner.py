@@ -13,6 +13,7 @@ Stages and their artifacts:
 - report: figures/*.png|svg, report.html, report.md
 """
 
+import errno
 import hashlib
 import json
 import logging
@@ -114,8 +115,57 @@ def _latest_run(base: Path):
 
 
 def _next_run_name(base: Path):
-    nums = [int(p.name[4:]) for p in base.glob("run-[0-9][0-9][0-9]")]
+    nums = [int(p.name[4:]) for p in base.glob("run-[0-9][0-9][0-9]*") if p.name[4:].isdigit()]
     return f"run-{(max(nums) + 1 if nums else 1):03d}"
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def sweep_debris(base: Path):
+    """Remove temporary run directories whose process is gone (a run killed by SIGKILL or a power cut).
+
+    A temporary directory is ``.run-NNN.tmp-PID``; one whose PID is alive belongs to a run in progress
+    and is left alone. Returns the directories removed.
+    """
+    removed = []
+    for p in base.glob(".run-*.tmp-*"):
+        pid = p.name.rsplit("-", 1)[-1]
+        if not pid.isdigit() or int(pid) == os.getpid() or _pid_alive(int(pid)):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
+def _claim_run_name(tmp: Path, base: Path, name: str, manifest: dict):
+    """Rename the finished temporary directory to the next free ``run-NNN``, atomically.
+
+    Two runs of one campaign may finish together: ``rename`` onto an existing (non-empty) run directory
+    fails, and the later run takes the next number (its manifest is rewritten to say so).
+    """
+    for _ in range(1000):
+        final = base / name
+        if not final.exists():
+            try:
+                os.rename(tmp, final)
+                return name, final
+            except OSError as exc:
+                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                    raise
+        name = _next_run_name(base)
+        manifest["run"] = name
+        _write_json(tmp / "manifest.json", manifest)
+    raise OSError(f"{base}: could not claim a free run directory name")
 
 
 def _logger(log_path, quiet):
@@ -142,7 +192,8 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         input_hashes["truth"] = sha256_file(cfg.settings["truth"])
     keys = stage_keys(cfg, input_hashes)
     base = (Path(out_dir) if out_dir else cfg.runs_dir) / Path(config_path).stem
-    base.mkdir(parents=True, exist_ok=True)
+    _make_base(base)
+    sweep_debris(base)
     prev = _latest_run(base)
     prev_manifest = json.loads((prev / "manifest.json").read_text()) if prev else None
     prev_keys = {k: v["key"] for k, v in prev_manifest["stages"].items()} if prev_manifest else {}
@@ -194,16 +245,31 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         for h in list(log.handlers):
             h.close()
             log.removeHandler(h)
-        final = base / name
-        os.replace(tmp, final)
+        name, final = _claim_run_name(tmp, base, name, manifest)
     except BaseException:
         for h in list(log.handlers):
             h.close()
             log.removeHandler(h)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    status = "computed" if ctx["fitjson"]["converged"] else "computed, fit did not converge"
+    status = "computed" if ctx["fitjson"]["converged"] else "computed, fit not determined (see the report)"
     return RunResult(cfg.path, final, status, {k: v["status"] for k, v in stages.items()})
+
+
+def _make_base(base: Path):
+    """Create the campaign's runs folder; a path in the way that is not a folder is a config error."""
+    from benchfit.errors import ConfigError
+
+    for parent in (base, *base.parents):
+        if parent.exists() and not parent.is_dir():
+            raise ConfigError(f"{parent}: exists and is not a directory (the runs folder goes there; set "
+                              f"output.runs_dir or --out to a folder)")
+        if parent.is_dir():
+            break
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{base}: cannot create the runs folder ({exc.strerror})") from None
 
 
 def write_settings(d: Path, cfg):
@@ -213,13 +279,66 @@ def write_settings(d: Path, cfg):
                                       "weights_g": list(cfg.weights_g)})
 
 
-def load_settings(d: Path):
-    """A :class:`CampaignConfig` of a finished run, from its settings.json (no data files needed)."""
-    from benchfit.config.load import CampaignConfig
+@dataclass
+class FinishedRun:
+    """What later commands (predict, microphonics --run) read from a finished run directory."""
 
-    doc = json.loads((Path(d) / "settings.json").read_text())
-    return CampaignConfig(path=Path(doc["config"]), settings=doc["settings"], tables={},
-                          weights_g=tuple(doc["weights_g"]))
+    path: Path
+    cfg: object  # CampaignConfig from settings.json
+    dfit: DamperFit
+    cal: DetectorCalibration
+    fitjson: dict
+
+    @property
+    def determined(self):
+        return bool(self.fitjson.get("converged"))
+
+    def caveat(self):
+        """One line saying the run's fit is not determined, or None when it is."""
+        if self.determined:
+            return None
+        why = (self.fitjson.get("determination") or {}).get("not_determined") or ["the fit did not converge"]
+        return (f"the fit in {self.path} is not determined by its data ({why[0]}"
+                + (f"; and {len(why) - 1} more" if len(why) > 1 else "") + "): these numbers are for diagnosis only")
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        from benchfit.errors import ConfigError
+
+        raise ConfigError(f"{path}: cannot read ({exc.strerror if isinstance(exc, OSError) else exc})") from None
+    except json.JSONDecodeError as exc:
+        from benchfit.errors import ConfigError
+
+        raise ConfigError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg}); the run directory is "
+                          f"damaged, rerun the campaign") from None
+
+
+def load_finished_run(d) -> FinishedRun:
+    """Read a finished run directory; a missing, truncated or foreign file is one :class:`ConfigError`."""
+    from benchfit.config.load import CampaignConfig
+    from benchfit.errors import ConfigError
+
+    d = Path(d)
+    if not d.is_dir():
+        raise ConfigError(f"{d}: not a directory (expected a finished benchfit run directory)")
+    for n in ("damper_fit.json", "calibration.json", "settings.json", "manifest.json", "fit.json"):
+        if not (d / n).is_file():
+            raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
+    try:
+        doc = _read_json(d / "settings.json")
+        cfg = CampaignConfig(path=Path(doc["config"]), settings=doc["settings"], tables={},
+                             weights_g=tuple(doc["weights_g"]))
+        dfit = DamperFit.from_dict(_read_json(d / "damper_fit.json"))
+        cal = DetectorCalibration.from_dict(_read_json(d / "calibration.json"))
+        fitjson = _read_json(d / "fit.json")
+        fitjson["converged"]  # noqa: B018 - a fit.json without its verdict is not a benchfit run
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(f"{d}: a run file lacks what benchfit wrote there ({type(exc).__name__}: {exc}); "
+                          f"rerun the campaign") from None
+    return FinishedRun(path=d, cfg=cfg, dfit=dfit, cal=cal, fitjson=fitjson)
 
 
 def _stage_analysis(d: Path, ctx, log):
@@ -236,7 +355,9 @@ def _stage_analysis(d: Path, ctx, log):
     data = analysis.damper_data(cfg, conv, off, cal)
     t0 = time.perf_counter()
     dfit = analysis.fit_global(cfg, data, workers=ctx["workers"])
-    log.info(f"fit: {dfit.free.name}, {'converged' if dfit.free.success else 'DID NOT CONVERGE'} in "
+    verdict = ("converged and determined" if dfit.determined else
+               "converged but NOT DETERMINED by the data" if dfit.free.success else "DID NOT CONVERGE")
+    log.info(f"fit: {dfit.free.name}, {verdict} in "
              f"{time.perf_counter() - t0:.2f} s")
     const = analysis.constants(cfg, cal)
     fitjson = analysis.results_json(cfg, dfit, const)

@@ -54,6 +54,77 @@ def half_bandwidth_hz(loaded_q, f_r_hz):
     return f_r_hz / (2.0 * loaded_q)
 
 
+def _robust_noise(v_sorted):
+    """Noise of a smooth record from its second differences (MAD, Gaussian-consistent)."""
+    d2 = np.diff(v_sorted, 2)
+    if d2.size < 3:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / np.sqrt(6.0))
+
+
+def _line_ranges(lines):
+    lines = sorted(int(x) for x in lines)
+    out, start, prev = [], lines[0], lines[0]
+    for n in lines[1:]:
+        if n != prev + 1:
+            out.append((start, prev))
+            start = n
+        prev = n
+    out.append((start, prev))
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in out)
+
+
+def saturated_points(offsets_hz, detector_v, loaded_q, f_r_hz):
+    """Indices of calibration points where the detector output is clipped (flat ends).
+
+    A detector that saturates holds its rail while the offset keeps growing: at an end of the
+    offset range, three or more consecutive points sit within twice the record's noise of the
+    extreme reading. Such a run is accepted as saturation only if a fit of Eq. (24) to the other
+    points puts them beyond the rail by more than five noise levels (a dense record near its
+    turning point is not flagged).
+    """
+    df = np.asarray(offsets_hz, dtype=float)
+    v = np.asarray(detector_v, dtype=float)
+    a_nominal = 2.0 * loaded_q / f_r_hz
+    order = np.argsort(df)
+    vs = v[order]
+    sigma = _robust_noise(vs)
+    span = float(np.ptp(vs))
+    tol = max(2.0 * sigma, 1e-9 * span)
+    flagged = []
+    sign = 1.0 if vs[-1] >= vs[0] else -1.0  # the record rises (K > 0) or falls with the offset
+    for end, extreme in ((-1, max if sign > 0 else min), (0, min if sign > 0 else max)):
+        ref = extreme(vs)
+        idx = list(range(vs.size - 1, -1, -1)) if end == -1 else list(range(vs.size))
+        run = []
+        for i in idx:
+            if abs(vs[i] - ref) <= tol:
+                run.append(i)
+            else:
+                break
+        if len(run) >= 3:
+            flagged.extend(run)
+    if not flagged:
+        return np.array([], dtype=int)
+    keep = np.setdiff1d(np.arange(vs.size), flagged)
+    if keep.size < 4:
+        return order[np.array(sorted(flagged))]
+    x = df[order][keep]
+    # Eq. (24) on the other points: V = K arctan(a df) + V0, linear in (K, V0) for a given a = 2 Q_L / f_r,
+    # with a scanned about the configured value (Q_L may be refined by the fit)
+    best = None
+    for a in a_nominal * np.geomspace(0.25, 4.0, 41):
+        basis = np.column_stack([np.arctan(a * x), np.ones_like(x)])
+        coef, *_ = np.linalg.lstsq(basis, vs[keep], rcond=None)
+        ss = float(np.sum((basis @ coef - vs[keep]) ** 2))
+        if best is None or ss < best[0]:
+            best = (ss, a, coef)
+    _, a, coef = best
+    pred = coef[0] * np.arctan(a * df[order][flagged]) + coef[1]
+    beyond = np.abs(pred - vs[flagged]) > 5.0 * max(sigma, 1e-12 * span)
+    return order[np.array(sorted(np.array(flagged)[beyond]))] if beyond.any() else np.array([], dtype=int)
+
+
 @dataclass(frozen=True)
 class DetectorCalibration:
     """Detector slope K (V/rad) and offset (V), with Q_L and f_r, and their covariance.
@@ -73,16 +144,37 @@ class DetectorCalibration:
     # -- construction -----------------------------------------------------------------
     @classmethod
     def fit_record(cls, offsets_hz, detector_v, *, loaded_q, f_r_hz, fit_loaded_q="auto",
-                   excluded=()):
+                   excluded=(), lines=None):
         """Fit V = K arctan(2 Q_L df / f_r) + V0 to a calibration record (lmfit).
 
         ``fit_loaded_q``: True, False, or "auto" (fit Q_L as well when the record spans more
         than PHASE_SPAN_FOR_QL radians, where the arctan's curvature determines it).
+        ``lines``: the source line of each point, named in errors.
+
+        Raises :class:`InputError` for a record that cannot calibrate: a detector column with no
+        spread, or a detector that saturates (clipped flat ends would bias K low, every detuning
+        and friction force high by as much).
         """
         check_positive("loaded_q", loaded_q)
         check_positive("f_r_hz", f_r_hz)
         df = np.asarray(offsets_hz, dtype=float)
         v = np.asarray(detector_v, dtype=float)
+        lines = np.arange(1, v.size + 1) if lines is None else np.asarray(lines)
+        if v.size < 3:
+            raise InputError(f"calibration record: expected at least 3 points, got {v.size}")
+        if np.ptp(df) <= 0:
+            raise InputError(f"calibration record: the offset column has no spread (every offset {df[0]:g} Hz)")
+        if np.ptp(v) <= 1e-12 * max(float(np.max(np.abs(v))), 1e-300):
+            raise InputError(f"calibration record: the detector column has no spread (every reading {v[0]:g} V): "
+                             f"the detector did not respond to the offsets")
+        sat = saturated_points(df, v, loaded_q, f_r_hz)
+        if sat.size:
+            rails = ", ".join(f"{x * 1e3:.4g} mV" for x in sorted({float(np.round(v[k], 12)) for k in
+                                                                  (sat[0], sat[-1])}))
+            raise InputError(f"calibration record: the detector output saturates (flat at {rails}; lines "
+                             f"{_line_ranges(lines[sat])}): clipped points would bias K low and every "
+                             f"detuning high; exclude them (exclude: on offset_hz) or re-record within the "
+                             f"detector's range")
         span = float(np.max(np.abs(phase_error_rad(df, loaded_q, f_r_hz))))
         free_q = (span > PHASE_SPAN_FOR_QL) if fit_loaded_q == "auto" else bool(fit_loaded_q)
         # starting values from the data: the slope near zero offset

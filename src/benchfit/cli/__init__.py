@@ -5,6 +5,8 @@ stderr and exit code 2, never a traceback.
 """
 
 import argparse
+import json
+import signal
 import sys
 
 from benchfit import __version__
@@ -33,14 +35,65 @@ def build_parser():
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM (or SIGHUP) arrived: unwind like an interrupt, so that no temporary output is left behind."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, frame):
+    raise Terminated(signum)
+
+
+def _install_signal_handlers():
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            try:
+                signal.signal(sig, _on_signal)
+            except (ValueError, OSError):  # not the main thread, or not supported here
+                pass
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = {s: signal.getsignal(s) for s in (signal.SIGTERM,)}
+    _install_signal_handlers()
     try:
         return int(args.handler(args) or 0)
     except BenchfitError as exc:
-        sys.stderr.write(f"benchfit {args.command}: error: {exc}\n")
+        sys.stderr.write(f"benchfit {args.command}: error: {_one_line(exc)}\n")
+        return EXIT_USAGE
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        # a file the user named that cannot be read or written: a usage error, never a traceback
+        sys.stderr.write(f"benchfit {args.command}: error: {_os_message(exc)}\n")
         return EXIT_USAGE
     except KeyboardInterrupt:
         sys.stderr.write("benchfit: interrupted\n")
         return 130
+    except Terminated as exc:
+        sys.stderr.write(f"benchfit: terminated by signal {exc.signum}\n")
+        return 128 + int(exc.signum)
+    finally:
+        for s, h in previous.items():
+            try:
+                signal.signal(s, h)
+            except (ValueError, OSError):
+                pass
+
+
+def _one_line(exc):
+    text = str(exc)
+    return " ".join(text.split()) if "\n" in text else text
+
+
+def _os_message(exc):
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or exc}"
+    if isinstance(exc, json.JSONDecodeError):
+        return f"not valid JSON (line {exc.lineno}: {exc.msg})"
+    return str(exc)

@@ -1,11 +1,14 @@
 """``benchfit run``, ``validate``, ``schema``, ``synth`` and ``predict``: the campaign commands."""
 
-import json
 import sys
 from pathlib import Path
 
 from benchfit.cli.common import finite_float, print_json
-from benchfit.errors import BenchfitError, ConfigError, ParameterError
+from benchfit.errors import BenchfitError, ParameterError
+
+#: the damper weights a projection can mean something for: a few grams to a few kilograms
+MIN_WEIGHT_G = 1.0
+MAX_WEIGHT_G = 1.0e4
 
 
 def register(sub):
@@ -69,7 +72,7 @@ def run(args):
             worst = max(worst, 1)
             continue
         print(f"{res.run_dir}  ({res.status})")
-        if "did not converge" in res.status:
+        if "not determined" in res.status:
             worst = max(worst, 1)
     return worst
 
@@ -142,32 +145,29 @@ def _inside(out, cfg):
 
 
 def predict(args):
-    from benchfit.calibration import DetectorCalibration
-    from benchfit.fits.damper import DamperFit
-    from benchfit.runner import load_settings
+    from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
 
-    d = Path(args.run_dir)
-    for n in ("damper_fit.json", "calibration.json", "settings.json", "manifest.json"):
-        if not (d / n).is_file():
-            raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
-    if any(w <= 0 for w in args.weights):
-        raise ParameterError(f"--weights must be > 0 g, got {args.weights}")
-    if args.margin is not None and any(m < 0 for m in args.margin):
-        raise ParameterError(f"--margin must be >= 0, got {args.margin}")
-    cfg = load_settings(d)  # the run's own settings, even if the config file changed since
-    dfit = DamperFit.from_dict(json.loads((d / "damper_fit.json").read_text()))
-    cal = DetectorCalibration.from_dict(json.loads((d / "calibration.json").read_text()))
-    rows = analysis.project_stage(cfg, dfit, analysis.constants(cfg, cal), analysis.cavity(cfg),
+    if any(not (MIN_WEIGHT_G <= w <= MAX_WEIGHT_G) for w in args.weights):
+        raise ParameterError(f"--weights: expected damper weights from {MIN_WEIGHT_G:g} to {MAX_WEIGHT_G:g} g, "
+                             f"got {', '.join(f'{w:g}' for w in args.weights)}")
+    if args.margin is not None and any(not (0 <= m <= 10) for m in args.margin):
+        raise ParameterError(f"--margin: expected margins from 0 to 10, got {args.margin}")
+    run = load_finished_run(args.run_dir)  # the run's own settings, even if the config file changed since
+    rows = analysis.project_stage(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), analysis.cavity(run.cfg),
                                   candidates=list(args.weights), margins=args.margin)
+    caveat = run.caveat()
     if args.json:
         print_json(rows)
-        return 0
-    print(f"projection from {d} ({dfit.free.name})")
-    print(f"  {'weight g':>8} {'margin':>6} {'max det Hz':>10} {'95% interval':>17} {'bandwidth Hz':>12} "
-          f"{'Q_L':>10} {'P_fwd W':>8}")
-    for r in rows:
-        print(f"  {r['weight_g']:>8g} {r['margin']:>6g} {r['max_detuning_hz']:>10.3f} "
-              f"{r['max_detuning_hz_lo']:>8.3f}..{r['max_detuning_hz_hi']:<8.3f} {r['loaded_bandwidth_hz']:>12.3f} "
-              f"{r['loaded_q']:>10.4g} {r['forward_power_w']:>8.1f}")
+    else:
+        print(f"projection from {run.path} ({run.dfit.free.name})")
+        print(f"  {'weight g':>8} {'margin':>6} {'max det Hz':>10} {'95% interval':>17} {'bandwidth Hz':>12} "
+              f"{'Q_L':>10} {'P_fwd W':>8}")
+        for r in rows:
+            print(f"  {r['weight_g']:>8g} {r['margin']:>6g} {r['max_detuning_hz']:>10.3f} "
+                  f"{r['max_detuning_hz_lo']:>8.3f}..{r['max_detuning_hz_hi']:<8.3f} "
+                  f"{r['loaded_bandwidth_hz']:>12.3f} {r['loaded_q']:>10.4g} {r['forward_power_w']:>8.1f}")
+    if caveat:
+        sys.stderr.write(f"benchfit predict: warning: {caveat}\n")
+        return 1
     return 0

@@ -1,10 +1,11 @@
 """``benchfit microphonics``: analyse online phase-error records (one per cavity)."""
 
-import json
+import sys
 from pathlib import Path
 
+from benchfit.cli.campaign_cmd import MAX_WEIGHT_G, MIN_WEIGHT_G
 from benchfit.cli.common import finite_float, print_json
-from benchfit.errors import ConfigError, ParameterError
+from benchfit.errors import ParameterError
 
 
 def register(sub):
@@ -40,7 +41,10 @@ def run(args):
         raise ParameterError("give --sample-rate or --time-column")
     det = DetectorCalibration.from_coefficient(loaded_q=args.loaded_q, f_r_hz=args.f_r,
                                                k_v_per_rad=args.k_v_per_rad, offset_v=args.offset_v)
-    placement = _bench(args) if args.run else None
+    if args.installed_weight is not None and not (MIN_WEIGHT_G <= args.installed_weight <= MAX_WEIGHT_G):
+        raise ParameterError(f"--installed-weight: expected {MIN_WEIGHT_G:g} to {MAX_WEIGHT_G:g} g, "
+                             f"got {args.installed_weight:g}")
+    placement, caveat = _bench(args) if args.run else (None, None)
     out = []
     for path in args.records:
         cols = {"phase_v": _col(args.column)}
@@ -54,7 +58,7 @@ def run(args):
         out.append(ra.to_dict())
     if args.json:
         print_json(out)
-        return 0
+        return _warn(caveat)
     print(f"{'record':<16} {'rms Hz':>8} {'sigma Hz':>9} {'peak Hz':>8} {'99.9% Hz':>9} {'small-angle err':>15} "
           f"{'main peak Hz':>12}  regime")
     for r in out:
@@ -64,26 +68,30 @@ def run(args):
               f"{r['small_angle_error_at_peak_pct']:>14.1f}% {pk:>12}  {regime}")
     mean = sum(r["rms_hz"] for r in out) / len(out)
     print(f"mean rms over {len(out)} records: {mean:.3f} Hz (Eq. 24 inverted exactly at Q_L = {args.loaded_q:g})")
+    return _warn(caveat)
+
+
+def _warn(caveat):
+    if caveat:
+        sys.stderr.write(f"benchfit microphonics: warning: {caveat}\n")
+        return 1
     return 0
 
 
 def _bench(args):
-    """(slip-onset detuning, stick slope, force per hertz) of the installed damper from a finished run."""
-    from benchfit.calibration import DetectorCalibration
-    from benchfit.fits.damper import DamperFit
-    from benchfit.runner import load_settings
+    """(slip-onset detuning, stick slope, force per hertz) of the installed damper from a finished run,
+    and the run's caveat (None when its fit is determined)."""
+    from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
 
-    d = Path(args.run)
-    for n in ("damper_fit.json", "calibration.json", "settings.json", "manifest.json"):
-        if not (d / n).is_file():
-            raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
-    cfg = load_settings(d)
-    dfit = DamperFit.from_dict(json.loads((d / "damper_fit.json").read_text()))
-    cal = DetectorCalibration.from_dict(json.loads((d / "calibration.json").read_text()))
-    const = analysis.constants(cfg, cal)
-    w = args.installed_weight or cfg.settings["projection"]["reference_weight_g"] or max(cfg.weights_g)
-    row = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), [w], [0.0])[0]
-    f = dfit.free
+    run = load_finished_run(args.run)
+    cfg = run.cfg
+    const = analysis.constants(cfg, run.cal)
+    w = args.installed_weight
+    if w is None:
+        w = cfg.settings["projection"]["reference_weight_g"] or max(cfg.weights_g)
+    row = analysis.project_stage(cfg, run.dfit, const, analysis.cavity(cfg), [w], [0.0])[0]
+    f = run.dfit.free
     zo = (f.value("xi1") + f.value("c")) * f.value("omega1")
-    return row["max_detuning_hz"], f.value("g") / (2 * zo), const.k1_n_per_m.value * 2 * zo / const.s_hz_per_m.value
+    bench = (row["max_detuning_hz"], f.value("g") / (2 * zo), const.k1_n_per_m.value * 2 * zo / const.s_hz_per_m.value)
+    return bench, run.caveat()

@@ -33,6 +33,7 @@ import lmfit
 import numpy as np
 
 from benchfit.errors import InputError
+from benchfit.fits import gate
 from benchfit.fits.result import FitResult, Parameter, from_lmfit
 
 FOUR_OVER_PI = 4.0 / math.pi
@@ -70,6 +71,10 @@ class DamperData:
     omega1_config: Prior | None = None  # from configured eps, p when no common mode
     off_detuning_err_hz: np.ndarray | None = None
     scale_rel_err: float = 0.0  # calibration scale uncertainty (relative) of every detuning
+    #: the chain's relative noise: rms scatter of the damper-off drive sweep about its line (the gate's noise model)
+    chain_rel_noise: float | None = None
+    #: the damper-off drive sweep's power-law check, {"exponent", "exponent_stderr"}
+    off_linearity: dict | None = None
 
 
 def branch_amplitude(q, zeta, omega1, a1, xi1):
@@ -108,19 +113,26 @@ class DamperFit:
     identifiability: dict
     weights_g: list
     comparison: dict = field(default_factory=dict)
+    #: the determination gate (:mod:`benchfit.fits.gate`): what the data determine, check by check
+    gate: dict = field(default_factory=dict)
+
+    @property
+    def determined(self):
+        """The optimiser converged and the fit passed every check of the determination gate."""
+        return bool(self.free.success) and bool(self.gate.get("determined", False))
 
     def to_dict(self):
         return {"free": self.free.to_dict(),
                 "proportional": self.proportional.to_dict() if self.proportional else None,
                 "a1_free": self.a1_free, "identifiability": self.identifiability,
-                "weights_g": self.weights_g, "comparison": self.comparison}
+                "weights_g": self.weights_g, "comparison": self.comparison, "gate": self.gate}
 
     @classmethod
     def from_dict(cls, d):
         return cls(free=FitResult.from_dict(d["free"]),
                    proportional=FitResult.from_dict(d["proportional"]) if d["proportional"] else None,
                    a1_free=d["a1_free"], identifiability=d["identifiability"], weights_g=d["weights_g"],
-                   comparison=d.get("comparison", {}))
+                   comparison=d.get("comparison", {}), gate=d.get("gate", {}))
 
 
 def _dkey(k):
@@ -220,6 +232,7 @@ def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noi
     p.add("g", value=g0, min=g0 * 1e-3, max=g0 * 1e3)
     p.add("xi1", value=xi10, min=1e-6, max=0.5)
     p.add("c", value=c0, min=0.0, max=0.5)
+    p["c"].user_data = {"scale": xi10}  # what "at its bound 0" is measured against (c ~ xi1 on a real bench)
     om_prior = data.omega1 or data.omega1_config
     p.add("omega1", value=om0, min=1.0 + 1e-6, max=10.0, vary=omega1_vary)
     p.add("a1", value=a10, min=1e-3, max=1e4, vary=a1_free)
@@ -278,6 +291,10 @@ def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", wor
     fit = _fit_analytic(data, fit_proportional)
     if model == "exact":
         fit = _refit_exact(data, fit, workers)
+    fit.gate = gate.evaluate(data, fit.free, fit.identifiability["regimes"],
+                             "exact" if "exact" in fit.free.model else "analytic")
+    for reason in fit.gate["not_determined"]:
+        fit.free.warnings.append(f"not determined: {reason}")
     return fit
 
 
@@ -383,7 +400,46 @@ def _model_bias(data: DamperData, fit: FitResult):
     return out
 
 
-def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes):
+def _at_bounds(res):
+    """Free parameters that ended at a bound: within 1e-6 of a nonzero bound, or within 1e-3 of the
+    starting value's magnitude of a bound at zero."""
+    out = []
+    for k, p in res.params.items():
+        if not p.vary or p.expr is not None:
+            continue
+        for b in (p.min, p.max):
+            if not np.isfinite(b):
+                continue
+            scale = (p.user_data or {}).get("scale") if isinstance(p.user_data, dict) else None
+            if scale is None:
+                scale = abs(p.init_value if p.init_value is not None else p.value)
+            tol = 1e-6 * abs(b) if b != 0 else 1e-3 * scale
+            if abs(p.value - b) <= tol:
+                out.append(f"{k} = {p.value:.4g}")
+    return out
+
+
+def _regime_of_points(data, g, d, xi1, c, omega1, a1):
+    """Each point's regime at the given parameters: stick, plateau or large_motion (Eqs. 7, 10)."""
+    q1 = 2 * (xi1 + c) * omega1 * a1
+    q3 = FOUR_OVER_PI + 2 * xi1 * a1
+    out = []
+    for w, dw in zip(data.weights, d, strict=True):
+        q = g * np.asarray(w.drive_v, float) / dw
+        out.append(np.where(q <= q1, "stick", np.where(q <= q3, "plateau", "large_motion")).tolist())
+    return out
+
+
+def _analytic_log_residuals(data, pp, d_fit, a1_free):
+    g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
+    a1 = pp["a1"].value if a1_free else None
+    off = np.log(damper_off_detuning(data.off_drive_v, g, xi1)) - np.log(np.asarray(data.off_detuning_hz, float))
+    on = [np.log(damper_on_detuning(w.drive_v, g, dw, xi1, c, om, a1)) - np.log(np.asarray(w.detuning_hz, float))
+          for w, dw in zip(data.weights, d_fit, strict=True)]
+    return {"off": off.tolist(), "weights": [r.tolist() for r in on]}
+
+
+def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes, log_residuals=None):
     notes = {}
     if not omega1_vary:
         notes["omega1"] = "fixed from the configuration (eps, p)"
@@ -402,6 +458,12 @@ def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, re
     fit.extra["d_w_hz"] = [float(x) for x in d_fit]
     fit.extra["proportional"] = proportional
     fit.extra["n_prior_terms"] = n_prior
+    fit.extra["at_bounds"] = _at_bounds(res)
+    fit.extra["log_residuals"] = (log_residuals if log_residuals is not None
+                                  else _analytic_log_residuals(data, pp, d_fit, a1_free))
+    a1_cls = pp["a1"].value if a1_free else float(model_a1(pp["omega1"].value, pp["c"].value))
+    fit.extra["regime_of_point"] = _regime_of_points(data, pp["g"].value, d_fit, pp["xi1"].value, pp["c"].value,
+                                                     pp["omega1"].value, a1_cls)
     noise = getattr(res, "benchfit_noise", None)
     if noise is not None:
         fit.extra["data_noise_scale"] = noise
@@ -520,7 +582,12 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
             return np.concatenate(parts)
 
         res = lmfit.minimize(residual, pp, method="least_squares")
-        out = _to_result(data, res, dvals(res.params), proportional, False, False, 0, fit.identifiability["regimes"])
+        g_fit, d_fit = res.params["g"].value, dvals(res.params)
+        lr = {"off": (np.log(damper_off_detuning(off_v, g_fit, xi1)) - off_y).tolist(),
+              "weights": [(np.log(dw * amp(g_fit * v / dw)) - ly).tolist()
+                          for (v, ly, _), dw in zip(curves, d_fit, strict=True)]}
+        out = _to_result(data, res, d_fit, proportional, False, False, 0, fit.identifiability["regimes"],
+                         log_residuals=lr)
         out.name += " (exact stick-slip master curve)"
         out.model = "exact stick-slip peak response (event-driven simulator), interpolated in log-log; log residuals"
         a1m = float(model_a1(base.value("omega1"), base.value("c")))

@@ -186,6 +186,12 @@ def project(dfit: DamperFit, constants: Constants, cavity: Cavity, candidates_g,
         for margin in margins:
             bw = rf.required_bandwidth_hz(md, margin)
             ql = rf.loaded_q_for_bandwidth(cavity.f_r_hz, bw)
+            # a bandwidth narrower than critical coupling's (Q_L = Q0/2) gains nothing: the forward power is
+            # least near beta = 1, so such a weight is run critically coupled, with bandwidth to spare
+            limited = bool(ql > cavity.q0 / 2)
+            if limited:
+                ql = cavity.q0 / 2
+                bw = cavity.f_r_hz / ql
             pf = rf.forward_power_w(cavity.v_acc_v, cavity.r_over_q_ohm, cavity.q0, ql, cavity.f_r_hz)
             pf_edge = rf.forward_power_w(cavity.v_acc_v, cavity.r_over_q_ohm, cavity.q0, ql, cavity.f_r_hz, md)
             row = {
@@ -196,6 +202,7 @@ def project(dfit: DamperFit, constants: Constants, cavity: Cavity, candidates_g,
                 "instability_drive_v": float(res["best"]["instability_drive_v"][0]),
                 "instability_drive_2d_v": float(res["best"]["instability_drive_2d_v"][0]),
                 "loaded_bandwidth_hz": float(bw), "loaded_q": float(ql), "forward_power_w": float(pf),
+                "critically_coupled": limited,
                 "forward_power_at_max_detuning_w": float(pf_edge),
                 "power_saving_pct": (float(100.0 * (1 - pf / cavity.present_forward_power_w))
                                      if cavity.present_forward_power_w else None),
@@ -213,7 +220,7 @@ PROJECTION_COLUMNS = [
     "weight_g", "margin", "max_detuning_hz", "max_detuning_hz_lo", "max_detuning_hz_hi", "reduction_pct",
     "slip_onset_drive_v", "instability_drive_v", "loaded_bandwidth_hz", "loaded_q", "forward_power_w",
     "instability_drive_2d_v", "forward_power_at_max_detuning_w", "power_saving_pct",
-    "max_detuning_2d_analytic_hz", "max_detuning_2d_exact_hz", "ellipse_extra_detuning_hz",
+    "max_detuning_2d_analytic_hz", "max_detuning_2d_exact_hz", "ellipse_extra_detuning_hz", "critically_coupled",
 ]
 
 
@@ -253,7 +260,8 @@ def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
         "weights": list(weights),
         "statistics": {"redchi": fit.redchi, "chisqr": fit.chisqr, "n_points": fit.n_used,
                        "nvarys": fit.nvarys, "success": fit.success, "runs_z": fit.extra.get("runs_z")},
-        "converged": bool(fit.success),
+        "converged": dfit.determined,
+        "determination": dfit.gate,
         "warnings": list(fit.warnings) + (list(dfit.proportional.warnings) if dfit.proportional else []),
         "identifiability": dfit.identifiability,
         "proportional_fit": ({"d_per_kg_hz": dfit.proportional.params["d_per_kg"].to_dict(),

@@ -12,6 +12,7 @@ twice that at the bandwidth edge.
 
 import numpy as np
 
+from benchfit.errors import ParameterError
 from benchfit.model.validation import check_nonnegative, check_positive, scalar_or_array
 
 
@@ -39,7 +40,7 @@ def coupling_beta(q0, loaded_q):
     ql = check_positive("loaded_q", loaded_q)
     beta = q0 / ql - 1.0
     if np.any(beta <= 0):
-        raise ValueError(f"loaded Q {loaded_q!r} must be below Q0 {q0!r}")
+        raise ParameterError(f"loaded Q {loaded_q!r} must be below Q0 {q0!r}")
     return scalar_or_array(beta)
 
 

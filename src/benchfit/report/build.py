@@ -165,8 +165,16 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     sections = []
     head = [("campaign", s["campaign"]["name"]), ("cavity", s["campaign"]["cavity_id"]),
             ("notes", s["campaign"]["notes"]), ("config", str(cfg.path)), ("benchfit", __version__),
-            ("fit model", fitjson["model"]), ("fit converged", "yes" if fitjson["converged"] else "NO")]
+            ("fit model", fitjson["model"]),
+            ("fit converged", "yes, and determined by the data" if fitjson["converged"] else
+             "NO: the data do not determine the fit (see 'Determination'); every number below is for "
+             "diagnosis only")]
     sections.append(("Campaign", None, head))
+    gate = fitjson.get("determination") or {}
+    if gate:
+        g_rows = [("check", "result", "detail")]
+        g_rows += [(c["check"], "pass" if c["passed"] else "FAIL", c["detail"]) for c in gate["checks"]]
+        sections.append(("Determination: does the fit mean something?", None, g_rows))
     cal_rows = [("detector slope K (V/rad)", _pm(cal.fit.params["k_v_per_rad"].to_dict())),
                 ("detector offset (V)", _pm(cal.fit.params["offset_v"].to_dict())),
                 ("bench Q_L", _pm(cal.fit.params["loaded_q"].to_dict(), 5)),
@@ -229,7 +237,10 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
              f"{_fmt(r['max_detuning_hz_lo'])} .. {_fmt(r['max_detuning_hz_hi'])}", _fmt(r["reduction_pct"], 3),
              _fmt(r["slip_onset_drive_v"]), _fmt(r["instability_drive_v"]), _fmt(r["loaded_bandwidth_hz"]),
              _fmt(r["loaded_q"]), _fmt(r["forward_power_w"]), _fmt(r["power_saving_pct"], 3)) for r in rows]
-    sections.append(("Projection to candidate weights", "weights", [proj_head] + proj))
+    title = "Projection to candidate weights"
+    if not fitjson["converged"]:
+        title += " (NOT DETERMINED: for diagnosis only, not for a damper decision)"
+    sections.append((title, "weights", [proj_head] + proj))
     proj2d = [("weight (g)", "stability boundary 1D (V)", "stability boundary 2D, circular (V)",
                "max detuning 1D (Hz)", "2D circular, analytic (Hz)", "2D circular, exact (Hz)",
                "ellipse extra, dq = 0.1 q (Hz, Eq. 23)")]

@@ -31,9 +31,12 @@ def calibrate(cfg: CampaignConfig, tables):
     if "calibration" in tables:
         t = tables["calibration"]
         fit_q = {"auto": "auto", "yes": True, "no": False}[c["fit_loaded_q"]]
-        cal = DetectorCalibration.fit_record(t.column("offset_hz"), t.column("detector_v"),
-                                             loaded_q=cav["bench_loaded_q"], f_r_hz=cav["f_r_hz"],
-                                             fit_loaded_q=fit_q, excluded=t.excluded)
+        try:
+            cal = DetectorCalibration.fit_record(t.column("offset_hz"), t.column("detector_v"),
+                                                 loaded_q=cav["bench_loaded_q"], f_r_hz=cav["f_r_hz"],
+                                                 fit_loaded_q=fit_q, excluded=t.excluded, lines=t.lines)
+        except InputError as exc:
+            raise InputError(f"{t.path}: {exc}") from None
     else:
         cal = DetectorCalibration.from_coefficient(
             loaded_q=cav["bench_loaded_q"], f_r_hz=cav["f_r_hz"], k_v_per_rad=c["k_v_per_rad"],
@@ -119,7 +122,13 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
                                    t["detuning_err_hz"].to_numpy() if "detuning_err_hz" in t else None,
                                    t["freq_hz"].to_numpy() if "freq_hz" in t else None))
     d = conv["drive_sweep"]
+    lin = off["drive_linearity"]
+    v_off, y_off = d["drive_v"].to_numpy(float), d["detuning_hz"].to_numpy(float)
+    r_off = np.log(y_off) - np.log(lin.value("slope_hz_per_v") * v_off)
+    chain_noise = float(np.sqrt(np.sum(r_off**2) / max(r_off.size - 1, 1)))
     return DamperData(
+        chain_rel_noise=chain_noise,
+        off_linearity={"exponent": lin.value("exponent"), "exponent_stderr": lin.stderr("exponent")},
         off_drive_v=d["drive_v"].to_numpy(), off_detuning_hz=d["detuning_hz"].to_numpy(),
         off_detuning_err_hz=d["detuning_err_hz"].to_numpy() if "detuning_err_hz" in d else None,
         weights=weights, xi1=Prior(off["xi1"]["value"], off["xi1"]["stderr"], off["xi1"]["source"]),

@@ -1,0 +1,203 @@
+"""The determination gate: a damper fit is called converged only when the data determine it.
+
+An optimiser that stops is not a fit that means something: least squares "converges" on
+lognormal noise or on constant readings as readily as on a damper curve, and the global fit
+scales its data residuals by their own rms, so its reduced chi-square is ~1 by construction.
+The gate therefore judges the fit against an *independent* noise model and against what the
+model claims about the data. Every check is recorded, passed or not, with the numbers:
+
+- ``damper_off_linear``: the damper-off drive sweep is a linear response (power-law exponent
+  within 0.1 of 1, scatter below 20 %): it sets the gain g and the chain's noise.
+- ``goodness_of_fit``: the reduced chi-square of the log residuals against the noise model
+  sigma_i^2 = sigma_chain,i^2 + sigma_model^2 is at most 4 (residuals at most twice the noise
+  model), overall and for every weight. sigma_chain is the per-point relative error when the
+  tables give one, else the rms scatter of the damper-off drive sweep about its line (the same
+  chain, the same DSA); sigma_model is the model-form allowance, 5 % for the analytic model (its
+  flat plateau misses the partial-slip ramp, Sec. IV) and 1 % for the exact simulator.
+- ``covariance``: the covariance exists, is finite with positive variances, and no two free
+  parameters are correlated beyond |r| = 0.9995 (a singular direction is not a determination).
+- ``within_bounds``: no free parameter ended at a bound of the fit.
+- ``branches_present``: each regime the fit assigns points to is in the data: the points it
+  calls stick grow like the drive (log-log slope within 0.25 + 3 se of 1, Eq. 4), the points it
+  calls plateau stay flat (slope below 0.5, Eq. 9).
+- ``finite``: every reported value and standard error is finite.
+
+A weight whose sweep never leaves the stick branch does not fail the gate: its friction scale is
+reported as a lower bound (a warning), which is what such a sweep determines.
+"""
+
+import math
+
+import numpy as np
+
+#: model-form allowance in relative detuning per model (see the module docstring)
+SIGMA_MODEL = {"analytic": 0.05, "exact": 0.01}
+REDCHI_MAX = 4.0
+CORRELATION_MAX = 0.9995
+OFF_EXPONENT_TOL = 0.1
+OFF_SCATTER_MAX = 0.2
+STICK_SLOPE_TOL = 0.25
+PLATEAU_SLOPE_MAX = 0.5
+
+
+def _check(name, passed, detail, weight_g=None):
+    out = {"check": name, "passed": bool(passed), "detail": detail}
+    if weight_g is not None:
+        out["weight_g"] = weight_g
+    return out
+
+
+def _slope(lx, ly):
+    """Least-squares slope of ly on lx and its standard error."""
+    n = lx.size
+    sxx = float(np.sum((lx - lx.mean()) ** 2))
+    if n < 3 or sxx <= 0:
+        return None, None
+    b = float(np.sum((lx - lx.mean()) * (ly - ly.mean())) / sxx)
+    r = ly - ly.mean() - b * (lx - lx.mean())
+    s2 = float(np.sum(r**2) / (n - 2))
+    return b, math.sqrt(s2 / sxx)
+
+
+def chain_noise(data):
+    """The per-point relative noise of the chain, for the off sweep and each weight.
+
+    Per-point errors where the tables give them; otherwise the damper-off drive sweep's rms
+    scatter about its line (``data.chain_rel_noise``), floored at 0.1 %.
+    """
+    base = max(data.chain_rel_noise or 0.0, 1e-3)
+
+    def per_point(err, y):
+        if err is None:
+            return np.full(np.asarray(y).size, base)
+        return np.maximum(np.asarray(err, float) / np.asarray(y, float), 1e-9)
+
+    return (per_point(data.off_detuning_err_hz, data.off_detuning_hz),
+            [per_point(w.detuning_err_hz, w.detuning_hz) for w in data.weights])
+
+
+def evaluate(data, fit, regimes, kind):
+    """Run every check on the free fit; return ``{"determined", "checks", "not_determined", ...}``.
+
+    ``fit`` is the free-D_w :class:`~benchfit.fits.result.FitResult` with ``extra["log_residuals"]``
+    (``{"off": [...], "weights": [[...], ...]}``, log model minus log data) and
+    ``extra["at_bounds"]``; ``regimes`` the per-weight point counts at the fitted parameters with
+    ``extra["regime_of_point"]`` giving each point's regime; ``kind`` "analytic" or "exact".
+    """
+    checks = []
+    sm = SIGMA_MODEL[kind]
+
+    # -- the damper-off drive sweep: the gain and the chain's noise
+    lin = data.off_linearity or {}
+    n_exp, s_exp = lin.get("exponent"), lin.get("exponent_stderr")
+    scatter = data.chain_rel_noise
+    if n_exp is not None:
+        ok = abs(n_exp - 1.0) <= OFF_EXPONENT_TOL and (scatter is None or scatter <= OFF_SCATTER_MAX)
+        checks.append(_check("damper_off_linear", ok,
+                             f"damper-off drive sweep: exponent {n_exp:.3f}"
+                             + (f" +/- {s_exp:.2g}" if s_exp is not None else "")
+                             + (f", scatter {100 * scatter:.2g} %" if scatter is not None else "")
+                             + ("" if ok else " (a linear oscillator has exponent 1: the gain g is not determined)")))
+
+    # -- goodness of fit against the independent noise model
+    lr = fit.extra.get("log_residuals")
+    if lr is not None:
+        s_off, s_w = chain_noise(data)
+        z2_off = (np.asarray(lr["off"]) ** 2) / (s_off**2 + sm**2)
+        total, n_tot = float(np.sum(z2_off)), z2_off.size
+        per_weight = []
+        for w, r, s in zip(data.weights, lr["weights"], s_w, strict=True):
+            z2 = (np.asarray(r) ** 2) / (s**2 + sm**2)
+            total += float(np.sum(z2))
+            n_tot += z2.size
+            rc = float(np.mean(z2))
+            rms = float(np.sqrt(np.mean(np.asarray(r) ** 2)))
+            per_weight.append((w.weight_g, rc, rms))
+        dof = max(n_tot - fit.nvarys, 1)
+        redchi = total / dof
+        noise_text = (f"noise model: chain {100 * float(np.median(np.concatenate([s_off, *s_w]))):.2g} % "
+                      f"({'per-point errors' if data.off_detuning_err_hz is not None else 'damper-off drive sweep'})"
+                      f" and {100 * sm:g} % for the {kind} model's form")
+        ok = math.isfinite(redchi) and redchi <= REDCHI_MAX
+        checks.append(_check("goodness_of_fit", ok,
+                             f"reduced chi-square {redchi:.3g} against the {noise_text} (at most {REDCHI_MAX:g})"))
+        for wg, rc, rms in per_weight:
+            okw = math.isfinite(rc) and rc <= REDCHI_MAX
+            checks.append(_check("goodness_of_fit", okw,
+                                 f"{wg:g} g sweep: reduced chi-square {rc:.3g}, residual rms {100 * rms:.3g} %"
+                                 + ("" if okw else " (the sweep does not follow the damper model)"), weight_g=wg))
+
+    # -- covariance
+    cov = fit.extra.get("covar")
+    names = fit.extra.get("var_names") or []
+    if cov is None:
+        checks.append(_check("covariance", False, "no covariance: the parameters' uncertainties could not be "
+                                                  "estimated (singular problem)"))
+    else:
+        c = np.asarray(cov, dtype=float)
+        diag = np.diag(c) if c.ndim == 2 else np.array([])
+        if c.ndim != 2 or not np.all(np.isfinite(c)) or np.any(diag <= 0):
+            checks.append(_check("covariance", False, "the covariance is not finite and positive"))
+        else:
+            corr = c / np.sqrt(np.outer(diag, diag))
+            np.fill_diagonal(corr, 0.0)
+            i, j = np.unravel_index(int(np.argmax(np.abs(corr))), corr.shape)
+            worst = float(abs(corr[i, j])) if corr.size else 0.0
+            ok = worst <= CORRELATION_MAX
+            pair = f"{names[i]}|{names[j]}" if names and corr.size else ""
+            checks.append(_check("covariance", ok, f"largest correlation {worst:.5f} ({pair})"
+                                 + ("" if ok else ": a degenerate direction, these parameters are not separately "
+                                                  "determined")))
+
+    # -- bounds
+    at = fit.extra.get("at_bounds") or []
+    checks.append(_check("within_bounds", not at,
+                         "no free parameter at a bound" if not at else
+                         "at a bound of the fit: " + ", ".join(at) + " (the data push it out of the physical range)"))
+
+    # -- branches the model claims are in the data
+    regime_of_point = fit.extra.get("regime_of_point")
+    if regime_of_point is not None:
+        for w, reg in zip(data.weights, regime_of_point, strict=True):
+            v = np.asarray(w.drive_v, float)
+            y = np.asarray(w.detuning_hz, float)
+            reg = np.asarray(reg)
+            stick = reg == "stick"
+            if stick.sum() >= 3 and v[stick].max() >= 1.5 * v[stick].min():
+                b, se = _slope(np.log(v[stick]), np.log(y[stick]))
+                if b is not None:
+                    ok = abs(b - 1.0) <= STICK_SLOPE_TOL + 3 * se
+                    checks.append(_check("branches_present", ok,
+                                         f"{w.weight_g:g} g stick branch ({int(stick.sum())} points): log-log slope "
+                                         f"{b:.3f} +/- {se:.2g}, expected 1 (Eq. 4)"
+                                         + ("" if ok else ": the readings do not grow with the drive"),
+                                         weight_g=w.weight_g))
+            plat = reg == "plateau"
+            if plat.sum() >= 3 and v[plat].max() >= 1.5 * v[plat].min():
+                b, se = _slope(np.log(v[plat]), np.log(y[plat]))
+                if b is not None:
+                    ok = b <= PLATEAU_SLOPE_MAX
+                    checks.append(_check("branches_present", ok,
+                                         f"{w.weight_g:g} g plateau ({int(plat.sum())} points): log-log slope "
+                                         f"{b:.3f} +/- {se:.2g}, expected about 0 (Eq. 9)"
+                                         + ("" if ok else ": the readings keep rising, no plateau"),
+                                         weight_g=w.weight_g))
+
+    # -- finite values
+    bad = [k for k, p in fit.params.items()
+           if not math.isfinite(p.value) or (not p.fixed and p.stderr is not None and not math.isfinite(p.stderr))]
+    missing = [k for k, p in fit.params.items() if not p.fixed and p.stderr is None]
+    checks.append(_check("finite", not bad and not missing,
+                         "every value and standard error finite" if not (bad or missing) else
+                         "not finite: " + ", ".join(bad + [f"{k} (no standard error)" for k in missing])))
+
+    failed = [c for c in checks if not c["passed"]]
+    return {
+        "determined": not failed,
+        "checks": checks,
+        "not_determined": [c["detail"] for c in failed],
+        "sigma_model": sm,
+        "redchi_max": REDCHI_MAX,
+        "method": "log residuals against sigma_chain (per-point errors, or the damper-off drive sweep's scatter) "
+                  "and a model-form allowance; see benchfit.fits.gate",
+    }
