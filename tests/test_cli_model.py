@@ -54,7 +54,7 @@ def test_text_output_is_readable(capsys):
         (["--eps", "0.5"], "p must exceed eps"),
         (["--xi1", "nan"], "expected a finite number"),
         (["--xi1", "abc"], "expected a number"),
-        (["--q", "-1"], "q must be >= 0"),
+        (["--q", "-1"], "expected a number from 0 to 1e+06"),
         (["--k1", "1e5"], "need all of --k1, --phi-d and --mu-n"),
         (["--dim", "3"], "invalid choice"),
     ],

@@ -62,9 +62,9 @@ def test_unconverged_point_exit_1(capsys, monkeypatch):
 @pytest.mark.parametrize(
     ("extra", "needle"),
     [
-        (["--q", "-0.1"], "q must be >= 0"),
-        (["--q", "0.1", "--omega", "0"], "omega must be > 0"),
-        (["--q", "0.1", "--workers", "0"], "--workers must be >= 1"),
+        (["--q", "-0.1"], "expected a number from 0 to 1e+06"),
+        (["--q", "0.1", "--omega", "0"], "expected a number from 0 (exclusive) to 100"),
+        (["--q", "0.1", "--workers", "0"], "expected an integer from 1 to 256"),
         (["--q", "x"], "expected a number"),
         ([], "required: --q"),
     ],

@@ -116,7 +116,7 @@ def test_config_mistakes_one_line_exit_2_earlier_runs_untouched(campaign, tmp_pa
 def test_negative_weight_message_says_what_was_expected(campaign):
     cfg, edit = campaign
     edit("    - weight_g: 60", "    - weight_g: -60")
-    with pytest.raises(ConfigError, match=r"expected a number > 0 \(in g\), got -60"):
+    with pytest.raises(ConfigError, match=r"expected a number from 1 to 10000 \(in g\), got -60"):
         load_config(cfg)
 
 

@@ -67,8 +67,24 @@ def _key(*parts):
 
 def _write_json(path, obj):
     tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False, default=_json_default))
+    tmp.write_text(json.dumps(_finite(obj), indent=2, allow_nan=False, default=_json_default))
     os.replace(tmp, path)
+
+
+def _finite(obj):
+    """The object with every non-finite float as null: JSON has no NaN, and a number that is not one is
+    reported as missing (the determination gate says why), never as a crash after the work is done."""
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _finite(obj.tolist())
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
 
 
 def _json_default(o):
@@ -186,16 +202,20 @@ def _logger(log_path, quiet):
 def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=None):
     """Run one campaign end to end; return a :class:`RunResult` (errors propagate as exceptions)."""
     cfg = load_config(config_path)
+    base = (Path(out_dir) if out_dir else cfg.runs_dir) / Path(config_path).stem
+    _check_base(base)  # a runs folder that cannot exist is said before any data is read
     tables = analysis.ingest(cfg)  # every file checked before anything is computed or written
     input_hashes = {name: sha256_file(spec.path) for name, spec in cfg.tables.items()}
     if cfg.settings.get("truth"):
         input_hashes["truth"] = sha256_file(cfg.settings["truth"])
     keys = stage_keys(cfg, input_hashes)
-    base = (Path(out_dir) if out_dir else cfg.runs_dir) / Path(config_path).stem
     _make_base(base)
     sweep_debris(base)
     prev = _latest_run(base)
-    prev_manifest = json.loads((prev / "manifest.json").read_text()) if prev else None
+    try:
+        prev_manifest = json.loads((prev / "manifest.json").read_text()) if prev else None
+    except (OSError, ValueError):
+        prev, prev_manifest = None, None  # a damaged earlier run is not reused (and not touched)
     prev_keys = {k: v["key"] for k, v in prev_manifest["stages"].items()} if prev_manifest else {}
     if prev is not None and not force and prev_keys == keys:
         if not quiet:
@@ -223,9 +243,16 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         plan.append(("report", _stage_report))
         for stage, fn in plan:
             t0 = time.perf_counter()
+            reused = False
             if reuse(stage):
-                _copy_stage(prev, tmp, stage)
-                _load_stage(prev, stage, ctx)
+                try:
+                    _load_stage(prev, stage, ctx)
+                    _copy_stage(prev, tmp, stage)
+                    reused = True
+                except (OSError, ValueError, KeyError, TypeError) as exc:
+                    log.info(f"{stage}: {prev.name} is damaged ({type(exc).__name__}), recomputing")
+                    prev = None
+            if reused:
                 stages[stage] = {"key": keys[stage], "status": f"reused from {prev.name}", "wall_s": 0.0}
                 log.info(f"{stage}: inputs and settings unchanged, reused from {prev.name}")
             else:
@@ -256,8 +283,8 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
     return RunResult(cfg.path, final, status, {k: v["status"] for k, v in stages.items()})
 
 
-def _make_base(base: Path):
-    """Create the campaign's runs folder; a path in the way that is not a folder is a config error."""
+def _check_base(base: Path):
+    """A path in the way of the runs folder that is not a folder is a config error."""
     from benchfit.errors import ConfigError
 
     for parent in (base, *base.parents):
@@ -266,6 +293,13 @@ def _make_base(base: Path):
                               f"output.runs_dir or --out to a folder)")
         if parent.is_dir():
             break
+
+
+def _make_base(base: Path):
+    """Create the campaign's runs folder."""
+    from benchfit.errors import ConfigError
+
+    _check_base(base)
     try:
         base.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -465,11 +499,20 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True):
 
         raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES)}")
     cfg = load_config(config_path)
+    d = Path(directory)
+    if d.exists() and not d.is_dir():
+        from benchfit.errors import ConfigError
+
+        raise ConfigError(f"{d}: exists and is not a directory (--dir is the campaign's working folder)")
+    if (d / "manifest.json").is_file():
+        from benchfit.errors import ConfigError
+
+        raise ConfigError(f"{d}: a finished run directory (it has a manifest.json); stages write into a working "
+                          f"folder of their own, never into a run")
     # read only the tables the stage uses (the online records are large and only one stage needs them)
     wanted = {"analysis": lambda n: not n.startswith("record_"), "project": lambda n: False,
               "microphonics": lambda n: n.startswith("record_"), "report": lambda n: n == "calibration"}[stage]
     tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n)}
-    d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     log = _logger(d / f"{stage}.log", quiet)
     ctx = {"cfg": cfg, "tables": tables, "workers": workers}

@@ -3,12 +3,12 @@
 import sys
 from pathlib import Path
 
-from benchfit.cli.common import finite_float, print_json
+from benchfit.cli.common import bounded_float, bounded_int, print_json
+from benchfit.config.schema import WEIGHT_RANGE_G
 from benchfit.errors import BenchfitError, ParameterError
 
-#: the damper weights a projection can mean something for: a few grams to a few kilograms
-MIN_WEIGHT_G = 1.0
-MAX_WEIGHT_G = 1.0e4
+#: the damper weights a projection can mean something for (the config's range)
+MIN_WEIGHT_G, MAX_WEIGHT_G = WEIGHT_RANGE_G
 
 
 def register(sub):
@@ -17,14 +17,15 @@ def register(sub):
     p.add_argument("--out", help="directory for run directories (default: each config's output.runs_dir)")
     p.add_argument("--force", action="store_true", help="recompute every stage into a new run directory")
     p.add_argument("--quiet", action="store_true", help="print only the run directories and errors")
-    p.add_argument("--workers", type=int, default=None, help="processes for simulations (default: all CPUs)")
+    p.add_argument("--workers", type=bounded_int(1, 256), default=None,
+                   help="processes for simulations (default: all CPUs)")
     p.set_defaults(handler=run)
 
     p = sub.add_parser("stage", help="run one stage into a directory a workflow engine owns (pipeline/)")
     p.add_argument("stage", choices=("analysis", "project", "microphonics", "report"))
     p.add_argument("config", metavar="CONFIG")
     p.add_argument("--dir", required=True, help="the campaign's working directory")
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--workers", type=bounded_int(1, 256), default=None)
     p.set_defaults(handler=stage)
 
     p = sub.add_parser("validate", help="check a campaign's config and every data file, without running")
@@ -39,16 +40,20 @@ def register(sub):
     p.add_argument("--out", required=True, help="directory for the data files")
     p.add_argument("--config", help="also write a campaign YAML here (data paths relative to it)")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=None)
-    for name, default in (("eps", 0.073), ("p", 0.34), ("xi1", 0.0013), ("xi2", 0.006), ("mu", 0.35)):
-        p.add_argument(f"--{name}", type=finite_float, default=default, help=f"true {name} (default {default})")
-    p.add_argument("--weights", type=finite_float, nargs="+", default=[120.0, 85.0, 60.0], help="grams")
+    p.add_argument("--workers", type=bounded_int(1, 256), default=None)
+    for name, default, hi in (("eps", 0.073, 1e3), ("p", 0.34, 1e4), ("xi1", 0.0013, 1.0), ("xi2", 0.006, 1.0),
+                              ("mu", 0.35, 10.0)):
+        p.add_argument(f"--{name}", type=bounded_float(0.0, hi, low_inclusive=False), default=default,
+                       help=f"true {name} (default {default})")
+    p.add_argument("--weights", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G), nargs="+",
+                   default=[120.0, 85.0, 60.0], help="grams")
     p.set_defaults(handler=synth)
 
     p = sub.add_parser("predict", help="projections from a finished run, without refitting")
     p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--weights", type=finite_float, nargs="+", required=True, help="candidate weights, grams")
-    p.add_argument("--margin", type=finite_float, nargs="+", default=None,
+    p.add_argument("--weights", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G), nargs="+", required=True,
+                   help="candidate weights, grams")
+    p.add_argument("--margin", type=bounded_float(0.0, 10.0), nargs="+", default=None,
                    help="bandwidth margins (default: the run's)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=predict)
@@ -57,8 +62,6 @@ def register(sub):
 def run(args):
     from benchfit.runner import run_campaign
 
-    if args.workers is not None and args.workers < 1:
-        raise ParameterError(f"--workers must be >= 1, got {args.workers}")
     worst = 0
     for cfg in args.configs:
         try:
@@ -126,13 +129,20 @@ def synth(args):
     truth = TrueParameters(eps=args.eps, p=args.p, xi1=args.xi1, xi2=args.xi2, mu=args.mu,
                            weights_g=tuple(args.weights))
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {out}: exists and is not a directory (the data files go in a folder)")
+    cfg = Path(args.config) if args.config else None
+    if cfg is not None and (cfg.is_dir() or (cfg.parent.exists() and not cfg.parent.is_dir())):
+        raise ParameterError(f"--config {cfg}: expected a YAML file path")
     files = make_campaign(out, truth, seed=args.seed, workers=args.workers)
     print(f"wrote {len(files)} files to {out}")
-    if args.config:
-        cfg = Path(args.config)
+    if cfg is not None:
         rel = out.resolve().relative_to(cfg.resolve().parent) if _inside(out, cfg) else out.resolve()
+        cfg.parent.mkdir(parents=True, exist_ok=True)
         cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed))
-        print(f"wrote {cfg}")
+        print(f"wrote {cfg} (runs go to {cfg.parent / 'runs'}; run it with: benchfit run {cfg})")
+    else:
+        print("no campaign config written (give --config FILE.yaml for one that benchfit run can use)")
     return 0
 
 

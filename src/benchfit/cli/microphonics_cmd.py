@@ -1,10 +1,11 @@
 """``benchfit microphonics``: analyse online phase-error records (one per cavity)."""
 
+import argparse
 import sys
 from pathlib import Path
 
 from benchfit.cli.campaign_cmd import MAX_WEIGHT_G, MIN_WEIGHT_G
-from benchfit.cli.common import finite_float, print_json
+from benchfit.cli.common import bounded_float, print_json
 from benchfit.errors import ParameterError
 
 
@@ -15,16 +16,25 @@ def register(sub):
     p.add_argument("--column", default="0", help="phase column: header name or 0-based index (default 0)")
     p.add_argument("--time-column", default=None, help="time column (name or index), instead of --sample-rate")
     p.add_argument("--unit", default="V", choices=("V", "mV"), help="unit of the phase column")
-    p.add_argument("--sample-rate", type=finite_float, help="samples per second (no time column)")
-    p.add_argument("--k-v-per-rad", type=finite_float, required=True, help="LLRF phase-detector slope")
-    p.add_argument("--offset-v", type=finite_float, default=0.0)
-    p.add_argument("--loaded-q", type=finite_float, required=True, help="operating loaded Q (Eq. 24)")
-    p.add_argument("--f-r", type=finite_float, required=True, help="RF frequency, Hz")
+    p.add_argument("--sample-rate", type=bounded_float(0.0, 1.0e9, low_inclusive=False),
+                   help="samples per second (no time column)")
+    p.add_argument("--k-v-per-rad", type=_slope, required=True, help="LLRF phase-detector slope (nonzero)")
+    p.add_argument("--offset-v", type=bounded_float(-1.0e3, 1.0e3), default=0.0)
+    p.add_argument("--loaded-q", type=bounded_float(1.0, 1.0e12), required=True, help="operating loaded Q (Eq. 24)")
+    p.add_argument("--f-r", type=bounded_float(1.0e5, 1.0e11), required=True, help="RF frequency, Hz")
     p.add_argument("--run", help="a finished run directory: place the records on its fitted bench curve")
-    p.add_argument("--installed-weight", type=finite_float, help="damper installed online, g (default: the "
+    p.add_argument("--installed-weight", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G),
+                   help="damper installed online, g (default: the "
                    "run's reference weight)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=run)
+
+
+def _slope(text):
+    value = bounded_float(-1.0e6, 1.0e6)(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("expected a nonzero detector slope (V/rad), got 0")
+    return value
 
 
 def _col(text):

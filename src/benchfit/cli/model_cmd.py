@@ -1,18 +1,21 @@
 """``benchfit model``: the analytic model's thresholds and maximum response (Eqs. 1-23)."""
 
 from benchfit import model
-from benchfit.cli.common import add_damper_arguments, finite_float, print_json
+from benchfit.cli.common import DRIVE_Q, add_damper_arguments, bounded_float, print_json
 from benchfit.errors import ParameterError
 
 
 def register(sub):
     p = sub.add_parser("model", help="thresholds and maximum response of the analytic model")
     add_damper_arguments(p)
-    p.add_argument("--q", type=finite_float, nargs="+", metavar="Q", help="drives to evaluate")
+    p.add_argument("--q", type=DRIVE_Q, nargs="+", metavar="Q", help="drives to evaluate (0 to 1e6)")
     phys = p.add_argument_group("physical units (all three needed)")
-    phys.add_argument("--k1", type=finite_float, help="inner-conductor stiffness, N/m")
-    phys.add_argument("--phi-d", dest="phi_d", type=finite_float, help="mode-vector modulus at the damper")
-    phys.add_argument("--mu-n", dest="mu_n", type=finite_float, help="friction force mu N, newtons")
+    phys.add_argument("--k1", type=bounded_float(0.0, 1.0e12, low_inclusive=False),
+                      help="inner-conductor stiffness, N/m")
+    phys.add_argument("--phi-d", dest="phi_d", type=bounded_float(0.0, 100.0, low_inclusive=False),
+                      help="mode-vector modulus at the damper")
+    phys.add_argument("--mu-n", dest="mu_n", type=bounded_float(0.0, 1.0e6, low_inclusive=False),
+                      help="friction force mu N, newtons")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(handler=run)
 

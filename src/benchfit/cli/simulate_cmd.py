@@ -3,9 +3,12 @@
 import csv
 import math
 
-from benchfit.cli.common import add_damper_arguments, finite_float, print_json
+from benchfit.cli.common import DRIVE_Q, add_damper_arguments, bounded_float, bounded_int, print_json
 from benchfit.errors import ParameterError
 from benchfit.model.validation import check_nonnegative, check_params, check_positive
+
+#: a transient of this many periods is a few hundred MB of CSV; longer is a mistake, not a study
+MAX_PERIODS = 20_000
 
 
 def register(sub):
@@ -16,14 +19,15 @@ def register(sub):
                     "never given a number), 2 for bad arguments.",
     )
     add_damper_arguments(p)
-    p.add_argument("--q", type=finite_float, nargs="+", required=True, metavar="Q", help="drive levels")
-    p.add_argument("--omega", type=finite_float,
+    p.add_argument("--q", type=DRIVE_Q, nargs="+", required=True, metavar="Q", help="drive levels (0 to 1e6)")
+    p.add_argument("--omega", type=bounded_float(0.0, 100.0, low_inclusive=False),
                    help="drive frequency / omega1 (default: peak over frequency)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=bounded_int(1, 256), default=None,
                    help="processes for several drives (default: all CPUs)")
     p.add_argument("--transient-csv", dest="transient_csv", metavar="FILE",
                    help="also write the 1D transient from rest (t, u, y, u-y, slipping) at the first q")
-    p.add_argument("--periods", type=int, default=400, help="periods of the transient (default 400)")
+    p.add_argument("--periods", type=bounded_int(1, MAX_PERIODS), default=400,
+                   help=f"periods of the transient (default 400, at most {MAX_PERIODS})")
     p.add_argument("--json", action="store_true", help="a JSON list on stdout")
     p.set_defaults(handler=run)
 
@@ -89,8 +93,6 @@ def _write_transient(args, path):
 
 
 def run(args):
-    if args.workers is not None and args.workers < 1:
-        raise ParameterError(f"--workers must be >= 1, got {args.workers}")
     if args.transient_csv and args.dim != 1:
         raise ParameterError("--transient-csv is for the 1D system (--dim 1)")
     out = compute(args)

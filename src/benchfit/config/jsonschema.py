@@ -9,7 +9,16 @@ def _field_schema(f: Field):
     if f.type == "choice":
         out = {"enum": list(f.choices)}
     elif f.type == "list[number]":
-        out = {"type": "array", "items": {"type": "number"}, "minItems": 1}
+        items = {"type": "number"}
+        for k, attr in (("minimum", "minimum"), ("exclusiveMinimum", "exclusive_minimum"), ("maximum", "maximum")):
+            if getattr(f, attr) is not None:
+                items[k] = getattr(f, attr)
+        out = {"type": "array", "items": items, "minItems": 1}
+        desc = f.doc + (f" [{f.unit}]" if f.unit else "")
+        out["description"] = desc
+        if f.default is not None:
+            out["default"] = f.default
+        return out
     elif f.type == "column":
         out = {"type": ["string", "integer"]}
     else:
@@ -54,6 +63,21 @@ def json_schema():
     return out
 
 
+def _range(f: Field):
+    lo = f.minimum if f.minimum is not None else f.exclusive_minimum
+    if lo is None and f.maximum is None:
+        return ""
+    if f.type == "integer" or f.minimum == f.maximum:
+        return ""
+    if lo is not None and f.maximum is not None:
+        return f" (from {lo:g}{' exclusive' if f.minimum is None else ''} to {f.maximum:g})"
+    if f.minimum is not None:
+        return f" (>= {f.minimum:g})"
+    if f.exclusive_minimum is not None:
+        return f" (> {f.exclusive_minimum:g})"
+    return f" (<= {f.maximum:g})"
+
+
 def markdown_reference():
     """Every key with its type, unit, default and meaning."""
     lines = [f"# Campaign configuration reference (schema_version {SCHEMA_VERSION})", "",
@@ -74,7 +98,8 @@ def markdown_reference():
             else:
                 t = v.type if v.type != "choice" else "one of " + ", ".join(f"`{c}`" for c in v.choices)
                 default = "" if v.default is None else f"`{v.default}`"
-                lines.append(f"| `{key}` | {t} | {'yes' if v.required else 'no'} | {default} | {v.unit} | {v.doc} |")
+                lines.append(f"| `{key}` | {t} | {'yes' if v.required else 'no'} | {default} | {v.unit} | "
+                             f"{v.doc}{_range(v)} |")
 
     walk(CAMPAIGN, "")
     lines += ["", "Units of data columns: amplitude `V`/`Vpk`, `mV`/`mVpk`, `Vrms`, `mVrms`, `dBV` (= `dBVrms`, "

@@ -7,6 +7,7 @@ Paths are resolved relative to the config file and must exist.
 
 import difflib
 import math
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,17 @@ from benchfit.config.schema import CAMPAIGN, SCHEMA_VERSION, Field, Section
 from benchfit.errors import ConfigError
 from benchfit.ingest.readers import KINDS, ExcludeRule, TableSpec
 from benchfit.ingest.units import UNITS
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = 60
+_REPR.maxother = 60
+_REPR.maxlist = _REPR.maxdict = _REPR.maxtuple = 4
+_REPR.maxlevel = 2
+
+
+def _short(value):
+    """A value for an error message: truncated (reprlib), never the whole of an expanded structure."""
+    return _REPR.repr(value)
 
 
 class _LineLoader(yaml.SafeLoader):
@@ -29,7 +41,7 @@ def _construct_mapping(loader, node, deep=False):
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=True)
         if key in seen:
-            raise ConfigError(f"line {key_node.start_mark.line + 1}: duplicated key {key!r}")
+            raise ConfigError(f"line {key_node.start_mark.line + 1}: duplicated key {_short(key)}")
         seen.add(key)
         lines[key] = key_node.start_mark.line + 1
     loader.lines[id(mapping)] = lines
@@ -37,6 +49,66 @@ def _construct_mapping(loader, node, deep=False):
 
 
 _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+#: a campaign config is a few hundred YAML nodes, a few levels deep; far beyond is an accident or an attack
+MAX_NODES = 100_000
+MAX_DEPTH = 64
+
+
+_OPEN = (yaml.FlowSequenceStartToken, yaml.FlowMappingStartToken, yaml.BlockSequenceStartToken,
+         yaml.BlockMappingStartToken)
+_CLOSE = (yaml.FlowSequenceEndToken, yaml.FlowMappingEndToken, yaml.BlockEndToken)
+
+
+def _check_depth(path, text):
+    """Reject YAML nested beyond MAX_DEPTH from its tokens (linear, no recursion), before composing it."""
+    depth = 0
+    try:
+        for tok in yaml.scan(text, Loader=yaml.SafeLoader):
+            if isinstance(tok, _OPEN):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise ConfigError(f"{path}: line {tok.start_mark.line + 1}: YAML nested more than {MAX_DEPTH} "
+                                      f"levels deep (a campaign config is a few levels deep)")
+            elif isinstance(tok, _CLOSE):
+                depth -= 1
+    except yaml.YAMLError:
+        return  # the syntax error is reported, with its line, by the full load
+
+
+def _check_node_graph(path, root):
+    """Reject a YAML document whose expanded size or depth is beyond any campaign's, before building it.
+
+    Aliases make the node graph a DAG whose expansion can be exponential (the "billion laughs"):
+    the expanded size is counted with one visit per distinct node, so the check itself is cheap.
+    """
+    if root is None:
+        return
+    size = {}
+    stack = [(root, 0, False)]
+    while stack:
+        node, depth, done = stack.pop()
+        if depth > MAX_DEPTH:
+            line = node.start_mark.line + 1
+            raise ConfigError(f"line {line}: YAML nested more than {MAX_DEPTH} levels deep (a campaign config "
+                              f"is a few levels deep)")
+        if id(node) in size and not done:
+            continue
+        kids = []
+        if isinstance(node, yaml.MappingNode):
+            kids = [n for pair in node.value for n in pair]
+        elif isinstance(node, yaml.SequenceNode):
+            kids = list(node.value)
+        if not done:
+            stack.append((node, depth, True))
+            stack.extend((k, depth + 1, False) for k in kids if id(k) not in size)
+            continue
+        size[id(node)] = 1 + sum(size.get(id(k), 1) for k in kids)
+        if size[id(node)] > MAX_NODES:
+            line = node.start_mark.line + 1
+            raise ConfigError(f"line {line}: YAML expands to more than {MAX_NODES} values (aliases nested in "
+                              f"aliases?); a campaign config has a few hundred")
 
 
 @dataclass(frozen=True)
@@ -82,25 +154,32 @@ def load_config(path) -> CampaignConfig:
         raise ConfigError(f"{path}: config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read the config file ({exc})") from None
-    loader = _LineLoader(text)
-    loader.lines = {}
+    _check_depth(path, text)
+    loader = None
     try:
-        data = loader.get_single_data()
+        loader = _LineLoader(text)  # its reader already refuses non-printable characters
+        loader.lines = {}
+        node = loader.get_single_node()
+        _check_node_graph(path, node)
+        data = loader.construct_document(node) if node is not None else None
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: YAML nested too deeply (more than {MAX_DEPTH} levels expected at most)") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(f"{path}: {where}YAML syntax error: {problem}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     ctx = _Ctx(path, loader.lines)
     if not isinstance(data, dict):
         ctx.fail([], "expected a mapping of settings (key: value) at the top level")
     if "schema_version" in data and data["schema_version"] != SCHEMA_VERSION:
         ctx.fail(["schema_version"], f"this benchfit reads schema_version {SCHEMA_VERSION}, got "
-                 f"{data['schema_version']!r}", data, "schema_version")
+                 f"{_short(data['schema_version'])}", data, "schema_version")
     settings = _section(ctx, CAMPAIGN, data, [], path.parent)
     tables, weights = _tables(ctx, settings)
     _cross_checks(ctx, settings, data)
@@ -119,12 +198,12 @@ def _section(ctx, sec: Section, data, keypath, base):
     if sec.free_keys is not None:
         for k, v in data.items():
             if sec.allowed_free_keys and k not in sec.allowed_free_keys:
-                ctx.fail(keypath + [str(k)], f"unknown key {k!r}" + _suggest(k, sec.allowed_free_keys), data, k)
+                ctx.fail(keypath + [str(k)], f"unknown key {_short(k)}" + _suggest(k, sec.allowed_free_keys), data, k)
             out[k] = _field(ctx, sec.free_keys, v, keypath + [str(k)], base, data, k)
         return out
     for k in data:
         if k not in sec.fields:
-            ctx.fail(keypath + [str(k)], f"unknown key {k!r}" + _suggest(k, sec.fields), data, k)
+            ctx.fail(keypath + [str(k)], f"unknown key {_short(k)}" + _suggest(k, sec.fields), data, k)
     if sec.one_of:
         present = [g for g in sec.one_of if any(k in data for k in g)]
         if len(present) != 1:
@@ -171,17 +250,28 @@ def _number(ctx, spec, v, kp, obj, key):
         except ValueError:
             pass
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        ctx.fail(kp, f"expected a number{_unit(spec)}, got {v!r}", obj, key)
+        ctx.fail(kp, f"expected a number{_unit(spec)}, got {_short(v)}", obj, key)
     v = float(v)
     if not math.isfinite(v):
         ctx.fail(kp, f"expected a finite number, got {v}", obj, key)
-    if spec.exclusive_minimum is not None and v <= spec.exclusive_minimum:
-        ctx.fail(kp, f"expected a number > {spec.exclusive_minimum:g}{_unit(spec)}, got {v:g}", obj, key)
-    if spec.minimum is not None and v < spec.minimum:
-        ctx.fail(kp, f"expected a number >= {spec.minimum:g}{_unit(spec)}, got {v:g}", obj, key)
-    if spec.maximum is not None and v > spec.maximum:
-        ctx.fail(kp, f"expected a number <= {spec.maximum:g}, got {v:g}", obj, key)
+    low = spec.minimum is not None and v < spec.minimum
+    low_x = spec.exclusive_minimum is not None and v <= spec.exclusive_minimum
+    high = spec.maximum is not None and v > spec.maximum
+    if low or low_x or high:
+        ctx.fail(kp, f"expected {_range_text(spec)}{_unit(spec)}, got {v:g}", obj, key)
     return v
+
+
+def _range_text(spec):
+    lo = spec.minimum if spec.minimum is not None else spec.exclusive_minimum
+    if lo is not None and spec.maximum is not None:
+        strict = " (exclusive)" if spec.minimum is None else ""
+        return f"a number from {lo:g}{strict} to {spec.maximum:g}"
+    if spec.minimum is not None:
+        return f"a number >= {spec.minimum:g}"
+    if spec.exclusive_minimum is not None:
+        return f"a number > {spec.exclusive_minimum:g}"
+    return f"a number <= {spec.maximum:g}"
 
 
 def _unit(spec):
@@ -196,35 +286,39 @@ def _field(ctx, spec: Field, v, kp, base, obj, key):
         return _number(ctx, spec, v, kp, obj, key)
     if t == "integer":
         if isinstance(v, bool) or not isinstance(v, int):
-            ctx.fail(kp, f"expected an integer, got {v!r}", obj, key)
+            ctx.fail(kp, f"expected an integer, got {_short(v)}", obj, key)
         return int(_number(ctx, spec, v, kp, obj, key))
     if t == "boolean":
         if not isinstance(v, bool):
-            ctx.fail(kp, f"expected true or false, got {v!r}", obj, key)
+            ctx.fail(kp, f"expected true or false, got {_short(v)}", obj, key)
         return v
     if t == "string":
         if not isinstance(v, str):
-            ctx.fail(kp, f"expected a string, got {v!r}", obj, key)
+            ctx.fail(kp, f"expected a string, got {_short(v)}", obj, key)
         return v
     if t == "choice":
         if v not in spec.choices:
-            ctx.fail(kp, f"expected one of {', '.join(map(str, spec.choices))}, got {v!r}", obj, key)
+            ctx.fail(kp, f"expected one of {', '.join(map(str, spec.choices))}, got {_short(v)}", obj, key)
         return v
     if t == "column":
         if isinstance(v, bool) or not isinstance(v, (str, int)):
-            ctx.fail(kp, f"expected a column name or a 0-based index, got {v!r}", obj, key)
+            ctx.fail(kp, f"expected a column name or a 0-based index, got {_short(v)}", obj, key)
         if isinstance(v, int) and v < 0:
             ctx.fail(kp, f"expected a 0-based index >= 0, got {v}", obj, key)
         return v
     if t == "list[number]":
         if not isinstance(v, list) or not v:
-            ctx.fail(kp, f"expected a non-empty list of numbers, got {v!r}", obj, key)
-        sub = Field("number", spec.doc, unit=spec.unit, minimum=0.0)
+            ctx.fail(kp, f"expected a non-empty list of numbers, got {_short(v)}", obj, key)
+        sub = Field("number", spec.doc, unit=spec.unit, minimum=spec.minimum if spec.minimum is not None else 0.0,
+                    exclusive_minimum=spec.exclusive_minimum, maximum=spec.maximum)
         return [_number(ctx, sub, x, kp, obj, key) for x in v]
     if t == "path":
         if not isinstance(v, str) or not v:
-            ctx.fail(kp, f"expected a file path, got {v!r}", obj, key)
-        return str((base / v).resolve())
+            ctx.fail(kp, f"expected a file path, got {_short(v)}", obj, key)
+        try:
+            return str((base / v).resolve())
+        except (RuntimeError, OSError) as exc:  # a symlink loop (RuntimeError before Python 3.13)
+            ctx.fail(kp, f"cannot resolve the path {_short(v)} ({exc})", obj, key)
     raise AssertionError(t)
 
 
@@ -236,7 +330,7 @@ def _table_spec(ctx, sec_settings, kind, keypath):
     for role, unit in (sec_settings.get("units") or {}).items():
         q = roles[role].quantity
         if unit not in UNITS[q]:
-            ctx.fail(keypath + ["units", role], f"unknown unit {unit!r} for a {q} column; expected one of "
+            ctx.fail(keypath + ["units", role], f"unknown unit {_short(unit)} for a {q} column; expected one of "
                      f"{', '.join(sorted(UNITS[q]))}")
     for role, r in roles.items():
         if r.required and role not in (sec_settings.get("columns") or {}):
@@ -250,6 +344,22 @@ def _table_spec(ctx, sec_settings, kind, keypath):
     return TableSpec(path=path, kind=kind, columns=dict(sec_settings["columns"]), units=dict(sec_settings["units"]),
                      delimiter=sec_settings["delimiter"], comment=sec_settings["comment"],
                      skip_rows=sec_settings["skip_rows"], exclude=tuple(rules))
+
+
+def _check_truth(ctx, path: Path):
+    """truth.json of a synthetic campaign: a JSON object with the keys the report reads."""
+    import json
+
+    if not path.is_file():
+        ctx.fail(["truth"], f"file not found: {path}")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        ctx.fail(["truth"], f"{path}: expected a truth.json written by benchfit synth, not valid JSON "
+                 f"({type(exc).__name__})")
+    if not isinstance(doc, dict) or not {"parameters", "derived", "weights"} <= set(doc):
+        ctx.fail(["truth"], f"{path}: expected a truth.json written by benchfit synth (an object with parameters, "
+                 f"derived and weights)")
 
 
 def _tables(ctx, s):
@@ -276,7 +386,7 @@ def _tables(ctx, s):
         for i, rec in enumerate(mic["records"]):
             kp = ["microphonics", f"records[{i}]"]
             if rec["name"] in names:
-                ctx.fail(kp + ["name"], f"record name {rec['name']!r} appears twice")
+                ctx.fail(kp + ["name"], f"record name {_short(rec['name'])} appears twice")
             names.append(rec["name"])
             if "time_s" not in rec["columns"] and rec["sample_rate_hz"] is None:
                 ctx.fail(kp, "give a time_s column or sample_rate_hz")
@@ -285,8 +395,18 @@ def _tables(ctx, s):
 
 
 def _cross_checks(ctx, s, data):
-    if s.get("truth") and not Path(s["truth"]).is_file():
-        ctx.fail(["truth"], f"file not found: {s['truth']}")
+    if s.get("truth"):
+        _check_truth(ctx, Path(s["truth"]))
+    for kp in (["calibration", "k_v_per_rad"], ["microphonics", "k_v_per_rad"]):
+        sec = s.get(kp[0]) or {}
+        if sec.get(kp[1]) == 0:
+            ctx.fail(kp, "expected a nonzero detector slope (V/rad)", data.get(kp[0]), kp[1])
+    runs = Path(s["output"]["runs_dir"])
+    for parent in (runs, *runs.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                ctx.fail(["output", "runs_dir"], f"{parent} exists and is not a directory (runs go in a folder)")
+            break
     if s["common_mode"] is None and (s["constants"].get("p") is None):
         ctx.fail(["constants", "p"], "needed when no common_mode sweep is given (Omega1 then comes from eps and p)")
     if s["constants"].get("p") is not None and s["constants"]["p"]["value"] <= s["constants"]["eps"]["value"]:

@@ -9,6 +9,9 @@ from dataclasses import dataclass, field
 
 SCHEMA_VERSION = 1
 
+#: damper assembly weights that can mean something: a gram to ten kilograms
+WEIGHT_RANGE_G = (1.0, 1.0e4)
+
 
 @dataclass(frozen=True)
 class Field:
@@ -35,10 +38,11 @@ class Section:
     extra: dict = field(default_factory=dict)
 
 
-def measured(doc, unit, positive=True, required=True):
+def measured(doc, unit, positive=True, required=True, maximum=None):
     """A constant with its standard error: {value, stderr}."""
     return Section(doc + " ({value, stderr})", {
-        "value": Field("number", f"{doc}", required=True, unit=unit, exclusive_minimum=0.0 if positive else None),
+        "value": Field("number", f"{doc}", required=True, unit=unit, exclusive_minimum=0.0 if positive else None,
+                       maximum=maximum),
         "stderr": Field("number", "standard error (0 = exact)", default=0.0, unit=unit, minimum=0.0),
     }, required=required)
 
@@ -53,7 +57,7 @@ def table(doc, kind, roles, required=True, with_weight=False, extra_fields=None)
     }
     if with_weight:
         fields = {"weight_g": Field("number", "damper assembly weight", required=True, unit="g",
-                                    exclusive_minimum=0.0), **fields}
+                                    minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]), **fields}
     if extra_fields:
         fields = {**extra_fields, **fields}
     return Section(doc, {
@@ -83,42 +87,47 @@ CAMPAIGN = Section("a bench campaign", {
         "runs_dir": Field("path", "directory for run directories, relative to this config file", default="runs"),
     }),
     "cavity": Section("the cavity and its RF operating point", {
-        "f_r_hz": Field("number", "RF resonance frequency", required=True, unit="Hz", exclusive_minimum=0.0),
+        "f_r_hz": Field("number", "RF resonance frequency", required=True, unit="Hz", minimum=1.0e5, maximum=1.0e11),
         "bench_loaded_q": Field("number", "loaded Q on the bench (Eq. 24 for bench readings)", required=True,
-                                exclusive_minimum=0.0),
+                                minimum=1.0, maximum=1.0e12),
         "operating_loaded_q": Field("number", "loaded Q in operation (online records)", default=None,
-                                    exclusive_minimum=0.0),
-        "v_acc_v": Field("number", "operating accelerating voltage", required=True, unit="V", exclusive_minimum=0.0),
+                                    minimum=1.0, maximum=1.0e12),
+        "v_acc_v": Field("number", "operating accelerating voltage", required=True, unit="V", exclusive_minimum=0.0,
+                         maximum=1.0e9),
         "p_cavity_w": Field("number", "RF power dissipated in the cavity at v_acc_v (or give q0)", unit="W",
-                            exclusive_minimum=0.0),
-        "q0": Field("number", "intrinsic quality factor (or give p_cavity_w)", exclusive_minimum=0.0),
+                            exclusive_minimum=0.0, maximum=1.0e7),
+        "q0": Field("number", "intrinsic quality factor (or give p_cavity_w)", minimum=1.0, maximum=1.0e13),
         "r_over_q_ohm": Field("number", "R/Q, linac convention V^2/(P Q0)", required=True, unit="ohm",
-                              exclusive_minimum=0.0),
+                              exclusive_minimum=0.0, maximum=1.0e5),
         "present_forward_power_w": Field("number", "forward power of the present setting, for the saving", unit="W",
-                                         exclusive_minimum=0.0),
+                                         exclusive_minimum=0.0, maximum=1.0e8),
     }, required=True, one_of=(("p_cavity_w",), ("q0",))),
     "calibration": Section("phase detector calibration: a record, or a given coefficient", {
         "record": table("calibration record: generator offsets against detector output", "calibration",
                         ("offset_hz", "detector_v"), required=False),
         "fit_loaded_q": Field("choice", "fit Q_L with the detector slope", default="auto",
                               choices=("auto", "yes", "no")),
-        "k_v_per_rad": Field("number", "given detector slope", unit="V/rad"),
+        "k_v_per_rad": Field("number", "given detector slope (nonzero; the sign is the detector's)", unit="V/rad",
+                             minimum=-1.0e6, maximum=1.0e6),
         "k_stderr": Field("number", "its standard error", default=0.0, unit="V/rad", minimum=0.0),
-        "hz_per_v": Field("number", "given small-signal coefficient", unit="Hz/V", exclusive_minimum=0.0),
+        "hz_per_v": Field("number", "given small-signal coefficient", unit="Hz/V", exclusive_minimum=0.0,
+                          maximum=1.0e12),
         "hz_per_v_stderr": Field("number", "its standard error", default=0.0, unit="Hz/V", minimum=0.0),
         "reading": Field("choice", "what a reading is: 'line', the DSA amplitude of the detector output's line "
                          "at the drive frequency (the fundamental of K arctan(2 Q_L df/f_r), inverted exactly); "
                          "'peak', a peak detector voltage", default="line", choices=("line", "peak")),
     }, required=True, one_of=(("record",), ("k_v_per_rad",), ("hz_per_v",))),
     "constants": Section("model constants with their uncertainties", {
-        "k1_n_per_m": measured("inner-conductor stiffness k1", "N/m"),
-        "m1_kg": measured("inner-conductor modal mass m1", "kg", required=False),
-        "phi_d": measured("mode-vector modulus at the damper", ""),
-        "detuning_sensitivity_hz_per_m": measured("detuning per metre of tip displacement S", "Hz/m"),
-        "eps": measured("mass ratio m2/m1 (not determined by the bench curves)", ""),
-        "p": measured("stiffness ratio k2/k1 (used when no common mode was measured)", "", required=False),
+        "k1_n_per_m": measured("inner-conductor stiffness k1", "N/m", maximum=1.0e12),
+        "m1_kg": measured("inner-conductor modal mass m1", "kg", required=False, maximum=1.0e4),
+        "phi_d": measured("mode-vector modulus at the damper", "", maximum=100.0),
+        "detuning_sensitivity_hz_per_m": measured("detuning per metre of tip displacement S", "Hz/m",
+                                                  maximum=1.0e15),
+        "eps": measured("mass ratio m2/m1 (not determined by the bench curves)", "", maximum=1.0e3),
+        "p": measured("stiffness ratio k2/k1 (used when no common mode was measured)", "", required=False,
+                      maximum=1.0e4),
         "g0_m_per_s2": Field("number", "gravity, for mu = mu N / (m g0)", default=9.80665, unit="m/s^2",
-                             exclusive_minimum=0.0),
+                             minimum=1.0, maximum=100.0),
     }, required=True),
     "damper_off": Section("damper-off measurements", {
         "resonance": table("frequency sweep at low drive", "resonance", ("freq_hz", "reading_v", "reading_err_v")),
@@ -139,31 +148,36 @@ CAMPAIGN = Section("a bench campaign", {
                        choices=("analytic", "exact")),
     }),
     "projection": Section("candidate weights", {
-        "candidates_g": Field("list[number]", "weights to project", required=True, unit="g"),
-        "margins": Field("list[number]", "bandwidth margins over the maximum detuning", default=[0.1, 0.3]),
+        "candidates_g": Field("list[number]", "weights to project", required=True, unit="g",
+                              minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),
+        "margins": Field("list[number]", "bandwidth margins over the maximum detuning", default=[0.1, 0.3],
+                         minimum=0.0, maximum=10.0),
         "reference_weight_g": Field("number", "weight the reductions refer to (default: heaviest measured)",
-                                    unit="g", exclusive_minimum=0.0),
+                                    unit="g", minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),
     }, required=True),
     "report": Section("report settings", {
         "simulate_master_curve": Field("boolean", "add the exact simulated master curve to the report", default=True),
     }),
     "microphonics": Section("online phase-error records from the LLRF tuner loop (optional)", {
         "loaded_q": Field("number", "loaded Q in operation for Eq. 24 (default: cavity.operating_loaded_q)",
-                          exclusive_minimum=0.0),
-        "k_v_per_rad": Field("number", "LLRF phase-detector slope", required=True, unit="V/rad"),
+                          minimum=1.0, maximum=1.0e12),
+        "k_v_per_rad": Field("number", "LLRF phase-detector slope (nonzero)", required=True, unit="V/rad",
+                             minimum=-1.0e6, maximum=1.0e6),
         "k_stderr": Field("number", "its standard error", default=0.0, unit="V/rad", minimum=0.0),
         "offset_v": Field("number", "detector offset", default=0.0, unit="V"),
         "installed_weight_g": Field("number", "damper installed online (default: projection.reference_weight_g "
-                                    "or the heaviest measured)", unit="g", exclusive_minimum=0.0),
+                                    "or the heaviest measured)", unit="g", minimum=WEIGHT_RANGE_G[0],
+                                    maximum=WEIGHT_RANGE_G[1]),
         "youngs_modulus_rise": Field("number", "relative rise of the effective Young's modulus at 4.2 K; the "
-                                     "mechanical frequency rises by sqrt(1 + rise)", default=0.155, minimum=0.0),
+                                     "mechanical frequency rises by sqrt(1 + rise)", default=0.155, minimum=0.0,
+                                     maximum=1.0),
         "safety_factor": Field("number", "stability boundary / observed excitation required of a damper",
-                               default=2.0, exclusive_minimum=0.0),
+                               default=2.0, exclusive_minimum=0.0, maximum=1.0e3),
         "records": table("one phase-error record per cavity", "phase_record", ("time_s", "phase_v"),
                          extra_fields={
                              "name": Field("string", "cavity or record name", required=True),
                              "sample_rate_hz": Field("number", "sample rate, when there is no time column",
-                                                     unit="Hz", exclusive_minimum=0.0)}),
+                                                     unit="Hz", exclusive_minimum=0.0, maximum=1.0e9)}),
     }),
     "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
 })

@@ -439,7 +439,8 @@ def _analytic_log_residuals(data, pp, d_fit, a1_free):
     return {"off": off.tolist(), "weights": [r.tolist() for r in on]}
 
 
-def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes, log_residuals=None):
+def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes, log_residuals=None,
+               model_name="analytic"):
     notes = {}
     if not omega1_vary:
         notes["omega1"] = "fixed from the configuration (eps, p)"
@@ -476,10 +477,14 @@ def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, re
     resid = np.asarray(res.residual[:-n_prior]) if n_prior else np.asarray(res.residual)
     fit.residuals = [float(r) for r in resid]
     fit.n_used = int(resid.size)
-    z = _runs_z(resid)
+    # the runs test reads residuals in order of the drive within each sweep, whatever the file's row order
+    blocks = [np.asarray(data.off_drive_v, float)] + [np.asarray(w.drive_v, float) for w in data.weights]
+    starts = np.cumsum([0] + [b.size for b in blocks[:-1]])
+    order = np.concatenate([s0 + np.argsort(b, kind="stable") for s0, b in zip(starts, blocks, strict=True)])
+    z = _runs_z(resid[order]) if order.size == resid.size else _runs_z(resid)
     fit.extra["runs_z"] = z
     if z < -3:
-        fit.warnings.append(f"residual structure beyond the noise (runs test z = {z:.1f}): the analytic "
+        fit.warnings.append(f"residual structure beyond the noise (runs test z = {z:.1f}): the {model_name} "
                             f"model misses a systematic shape")
     if not res.success:
         fit.warnings.append(f"the fit did not converge: {res.message}")
@@ -587,7 +592,7 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
               "weights": [(np.log(dw * amp(g_fit * v / dw)) - ly).tolist()
                           for (v, ly, _), dw in zip(curves, d_fit, strict=True)]}
         out = _to_result(data, res, d_fit, proportional, False, False, 0, fit.identifiability["regimes"],
-                         log_residuals=lr)
+                         log_residuals=lr, model_name="exact stick-slip")
         out.name += " (exact stick-slip master curve)"
         out.model = "exact stick-slip peak response (event-driven simulator), interpolated in log-log; log residuals"
         a1m = float(model_a1(base.value("omega1"), base.value("c")))

@@ -10,6 +10,7 @@ detector's linear range) are returned in :attr:`Table.excluded` with their line 
 """
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -112,12 +113,21 @@ def _split(line, delim):
     return [f.strip().strip('"').strip("'") for f in line.split(delim)]
 
 
+#: a number as instruments write it: ASCII digits, optional sign, point and exponent (no "7_5", no "٣")
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_NONFINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
+
+
+def _parse_number(text):
+    """float(text) for a plainly written number; ValueError for anything else (NaN and inf parse, and
+    are rejected by the caller with their own message)."""
+    if _NUMBER.fullmatch(text) or _NONFINITE.fullmatch(text):
+        return float(text)
+    raise ValueError(text)
+
+
 def _is_number(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+    return bool(_NUMBER.fullmatch(text) or _NONFINITE.fullmatch(text))
 
 
 def _detect_delimiter(line):
@@ -125,6 +135,135 @@ def _detect_delimiter(line):
         if d in line:
             return d
     return " "
+
+
+@dataclass
+class _Head:
+    """The part of a file before the data: the header line, the first data line and where it starts."""
+
+    header: list | None
+    header_line: int | None
+    first_line: int  # 1-based line number of the first data line
+    offset: int  # byte offset of the first data line
+    delim: str
+
+
+def _open_checked(path: Path, where):
+    try:
+        if path.is_dir():
+            raise InputError(f"{where}: is a directory, expected a data file")
+        return open(path, "rb")  # noqa: SIM115 - closed by the caller
+    except FileNotFoundError:
+        raise InputError(f"{where}: file not found") from None
+    except OSError as exc:
+        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
+
+
+def _decode(raw: bytes, n, where):
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{where}: not a text file (cannot decode line {n} as UTF-8)") from None
+    return text.lstrip("\ufeff") if n == 1 else text
+
+
+def _scan_head(fh, spec, delim, where) -> _Head:
+    """Read lines until the first one whose fields are all numbers (after comments and skip_rows)."""
+    comment = tuple(spec.comment) if spec.comment else ()
+    skipped = 0
+    previous = None  # (line number, text) of the last non-comment line before the data
+    n = 0
+    while True:
+        pos = fh.tell()
+        raw = fh.readline()
+        if not raw:
+            if previous is None and skipped == 0:
+                raise InputError(f"{where}: no data lines")
+            raise InputError(f"{where}: no numeric data lines found")
+        n += 1
+        s = _decode(raw, n, where).strip()
+        if not s or (comment and s.startswith(comment)):
+            continue
+        if skipped < spec.skip_rows:
+            skipped += 1
+            continue
+        d = delim or _detect_delimiter(s)
+        fields = _split(s, d)
+        if fields and all(_is_number(f) for f in fields):
+            header = _split(previous[1], d) if previous else None
+            return _Head(header, previous[0] if previous else None, n, pos, d)
+        previous = (n, s)
+
+
+def _fast_block(fh, head: _Head, spec, index):
+    """The numeric block parsed by pandas' C reader (memory ~ the values, not Python objects per cell).
+
+    Returns (values per role, line numbers) or None when the block is not plain (comment characters,
+    blank lines, short or long lines, odd cells, non-finite values): the line-by-line reader then
+    parses it and names the offending line.
+    """
+    comment = spec.comment or ""
+    fh.seek(head.offset)
+    n_lines, n_comment, last = 0, 0, b"\n"
+    while True:
+        chunk = fh.read(1 << 20)
+        if not chunk:
+            break
+        n_lines += chunk.count(b"\n")
+        n_comment += sum(chunk.count(c.encode()) for c in comment if c.isascii())
+        last = chunk[-1:]
+    if last != b"\n":
+        n_lines += 1
+    if n_comment or any(not c.isascii() for c in comment):
+        return None
+    fh.seek(head.offset)
+    cols = sorted({col for col, _ in index.values()})
+    try:
+        df = pd.read_csv(fh, sep=r"\s+" if head.delim == " " else head.delim, header=None, usecols=cols,
+                         dtype=np.float64, engine="c", skipinitialspace=True, skip_blank_lines=False,
+                         encoding="utf-8")
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, IndexError):
+        return None
+    if len(df) != n_lines:
+        return None
+    values = {}
+    for role, (col, _) in index.items():
+        v = df[col].to_numpy(dtype=float)
+        if not np.all(np.isfinite(v)):
+            return None
+        values[role] = v
+    return values, np.arange(head.first_line, head.first_line + len(df))
+
+
+def _slow_block(fh, head: _Head, spec, index, where):
+    """The numeric block line by line: the reference reader, which names the first bad line."""
+    comment = tuple(spec.comment) if spec.comment else ()
+    fh.seek(head.offset)
+    values = {role: [] for role in index}
+    lines = []
+    for n, raw in enumerate(fh, start=head.first_line):
+        s = _decode(raw, n, where).strip()
+        if not s or (comment and s.startswith(comment)):
+            continue
+        fields = _split(s, head.delim)
+        for role, (col, label) in index.items():
+            if col >= len(fields):
+                raise InputError(f"{where}:{n}: expected a value in column {label}, the line has "
+                                 f"{len(fields)} fields")
+            cell = fields[col]
+            try:
+                v = _parse_number(cell)
+            except ValueError:
+                raise InputError(f"{where}:{n}: column {label}: {_short(cell)} is not a number") from None
+            if not math.isfinite(v):
+                raise InputError(f"{where}:{n}: column {label}: {cell} is not allowed (expected a finite number)")
+            values[role].append(v)
+        lines.append(n)
+    return {k: np.asarray(v, dtype=float) for k, v in values.items()}, np.asarray(lines, dtype=int)
+
+
+def _short(text, limit=40):
+    return repr(text if len(text) <= limit else text[:limit] + "...")
 
 
 def read_table(spec: TableSpec) -> Table:
@@ -136,66 +275,27 @@ def read_table(spec: TableSpec) -> Table:
     _check_roles(spec, roles, where)
     if spec.delimiter not in DELIMITERS:
         raise InputError(f"{where}: unknown delimiter {spec.delimiter!r}; expected one of {', '.join(DELIMITERS)}")
-    try:
-        text = Path(spec.path).read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{where}: file not found") from None
-    except IsADirectoryError:
-        raise InputError(f"{where}: is a directory, expected a data file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{where}: not a text file (cannot decode as UTF-8)") from None
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
-
-    rows = []  # (line number, text) of non-comment, non-blank lines
-    comment = tuple(spec.comment) if spec.comment else ()
-    for n, raw in enumerate(text.splitlines(), start=1):
-        s = raw.strip()
-        if not s or (comment and s.startswith(comment)):
-            continue
-        rows.append((n, s))
-    rows = rows[spec.skip_rows:]
-    if not rows:
-        raise InputError(f"{where}: no data lines")
-
-    delim = DELIMITERS[spec.delimiter]
-    # the data start at the first line whose fields are all numbers
-    start = None
-    for k, (_, s) in enumerate(rows):
-        d = delim or _detect_delimiter(s)
-        fields = _split(s, d)
-        if fields and all(_is_number(f) for f in fields):
-            start = k
-            delim = d
-            break
-    if start is None:
-        raise InputError(f"{where}: no numeric data lines found")
-    header = _split(rows[start - 1][1], delim) if start > 0 else None
-    index = _resolve_columns(spec, roles, header, rows[start - 1][0] if start > 0 else None, where)
-
-    values = {role: [] for role in index}
-    lines = []
-    for n, s in rows[start:]:
-        fields = _split(s, delim)
-        for role, (col, label) in index.items():
-            if col >= len(fields):
-                raise InputError(f"{where}:{n}: expected a value in column {label}, the line has "
-                                 f"{len(fields)} fields")
-            cell = fields[col]
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(f"{where}:{n}: column {label}: {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise InputError(f"{where}:{n}: column {label}: {cell} is not allowed (expected a finite number)")
-            values[role].append(v)
-        lines.append(n)
-    lines = np.array(lines)
+    with _open_checked(Path(spec.path), where) as fh:
+        try:
+            head = _scan_head(fh, spec, DELIMITERS[spec.delimiter], where)
+            index = _resolve_columns(spec, roles, head.header, head.header_line, where)
+            block = _fast_block(fh, head, spec, index)
+            values, lines = block if block is not None else _slow_block(fh, head, spec, index, where)
+        except OSError as exc:
+            raise InputError(f"{where}: cannot read ({exc.strerror})") from None
 
     data = {}
     for role, vals in values.items():
         unit = spec.units.get(role, roles[role].default_unit)
-        data[role] = to_canonical(vals, roles[role].quantity, unit, where=f"{where}: column {index[role][1]}")
+        label = f"{where}: column {index[role][1]}"
+        with np.errstate(over="ignore"):
+            conv = to_canonical(vals, roles[role].quantity, unit, where=label)
+        bad = np.flatnonzero(~np.isfinite(conv))
+        if bad.size:
+            k = bad[0]
+            raise InputError(f"{where}:{lines[k]}: column {index[role][1]}: {vals[k]:g} {unit} overflows on "
+                             f"conversion (expected a finite value)")
+        data[role] = conv
     df = pd.DataFrame(data)
     _check_values(df, lines, roles, index, where)
     df, lines, excluded = _apply_exclusions(df, lines, spec.exclude, where)
@@ -235,7 +335,11 @@ def _resolve_columns(spec, roles, header, header_line, where):
             raise InputError(f"{where}: column {col!r} chosen by name but the file has no header line")
         if col not in header:
             raise InputError(f"{where}:{header_line}: missing column {col!r}; the header has "
-                             f"{', '.join(repr(h) for h in header)}")
+                             f"{', '.join(repr(h) for h in header[:20])}" + (", ..." if len(header) > 20 else ""))
+        if header.count(col) > 1:
+            at = [i for i, h in enumerate(header) if h == col]
+            raise InputError(f"{where}:{header_line}: column {col!r} appears {len(at)} times in the header "
+                             f"(indices {', '.join(map(str, at))}): choose it by its 0-based index")
         index[role] = (header.index(col), repr(col))
     return index
 

@@ -8,6 +8,7 @@ import base64
 import html
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -324,7 +325,7 @@ def _truth_rows(fitjson, truth):
 
 
 def _markdown(doc):
-    out = [f"# {doc['title']}", ""]
+    out = [f"# {_md(doc['title'])}", ""]
     for title, fig, rows in doc["sections"]:
         out += [f"## {title}", ""]
         if rows and len(rows[0]) > 2 and title != "Warnings":
@@ -342,8 +343,13 @@ def _markdown(doc):
     return "\n".join(out)
 
 
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]<>|#!{}])")
+
+
 def _md(text):
-    return str(text).replace("|", "\\|").replace("\n", " ")
+    """Text for a Markdown cell: every character Markdown or inline HTML would act on is escaped (a
+    campaign name or note cannot become a link, an image, markup or a table column)."""
+    return _MD_SPECIAL.sub(r"\\\1", " ".join(str(text).split("\n"))).replace("&", "&amp;")
 
 
 _FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",

@@ -13,7 +13,7 @@ campaign:
   notes: "Made by benchfit synth, seed {seed}. Damper weights 120, 85 and 60 g."
 
 output:
-  runs_dir: ../runs            # relative to this file
+  runs_dir: {runs_dir}            # relative to this file
 
 cavity:
   f_r_hz: 106.0e6
@@ -100,7 +100,9 @@ RECORD = """\
 """
 
 
-def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3")):
+def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3"), runs_dir="runs"):
+    """A campaign YAML for synthetic data in ``data_rel`` (relative to the config); runs go to ``runs_dir``
+    relative to the config, beside it by default (the repository's example uses ``../runs``)."""
     sweeps = "".join(SWEEP.format(w=w, data=data_rel) for w in weights_g)
     records = "".join(RECORD.format(name=n, data=data_rel) for n in record_names)
-    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records)
+    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records, runs_dir=runs_dir)
