@@ -32,10 +32,9 @@ from benchfit import __version__
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import load_config
 from benchfit.fits.damper import DamperFit
-from benchfit.fits.result import FitResult
 from benchfit.ingest import read_table
-from benchfit.projection import PROJECTION_COLUMNS
-from benchfit.stages import analysis
+from benchfit.results import CampaignResult, DamperOffResult
+from benchfit.stages import analysis, steps
 
 ANALYSIS_FILES = ("ingest.json", "calibration.json", "damper_off.json", "damper_fit.json", "fit.json")
 PROJECT_FILES = ("projection.csv", "projection.json")
@@ -46,11 +45,15 @@ DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
 
 @dataclass
 class RunResult:
+    """What ``benchfit run`` did for one campaign; ``result`` holds the computed results (None when the
+    run was up to date and nothing was loaded)."""
+
     config: Path
     run_dir: Path | None
     status: str  # "computed", "up to date", "failed"
     stages: dict = field(default_factory=dict)
     message: str = ""
+    result: object = None
 
 
 def sha256_file(path):
@@ -200,11 +203,28 @@ def _logger(log_path, quiet):
 
 
 def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=None):
-    """Run one campaign end to end; return a :class:`RunResult` (errors propagate as exceptions)."""
+    """Run one campaign end to end; return a :class:`RunResult` (errors propagate as exceptions).
+
+    This is ``benchfit run``: :func:`benchfit.load_campaign` and :meth:`benchfit.Campaign.run` with a
+    run directory.
+    """
+    from types import SimpleNamespace
+
     cfg = load_config(config_path)
-    base = (Path(out_dir) if out_dir else cfg.runs_dir) / Path(config_path).stem
-    _check_base(base)  # a runs folder that cannot exist is said before any data is read
-    tables = analysis.ingest(cfg)  # every file checked before anything is computed or written
+    _check_base(_runs_base(cfg, out_dir))  # a runs folder that cannot exist is said before any data is read
+    loaded = SimpleNamespace(config=cfg, tables=analysis.ingest(cfg))  # every file checked before computing
+    return run_loaded(loaded, out_dir=out_dir, force=force, quiet=quiet, workers=workers)
+
+
+def _runs_base(cfg, out_dir):
+    return (Path(out_dir) if out_dir else cfg.runs_dir) / cfg.path.stem
+
+
+def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
+    """Run a loaded campaign (its ``config`` and checked ``tables``) into a run directory."""
+    cfg, tables = campaign.config, campaign.tables
+    base = _runs_base(cfg, out_dir)
+    _check_base(base)
     input_hashes = {name: sha256_file(spec.path) for name, spec in cfg.tables.items()}
     if cfg.settings.get("truth"):
         input_hashes["truth"] = sha256_file(cfg.settings["truth"])
@@ -218,9 +238,18 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         prev, prev_manifest = None, None  # a damaged earlier run is not reused (and not touched)
     prev_keys = {k: v["key"] for k, v in prev_manifest["stages"].items()} if prev_manifest else {}
     if prev is not None and not force and prev_keys == keys:
-        if not quiet:
-            print(f"{cfg.path.name}: up to date, nothing recomputed: {prev}", file=sys.stderr)
-        return RunResult(cfg.path, prev, "up to date", {k: "reused" for k in keys})
+        res = CampaignResult(config=cfg, tables=tables, workers=workers, run_dir=prev,
+                             stages={k: "reused" for k in keys})
+        try:
+            for stage in ("analysis", "project", "microphonics"):
+                if stage in keys:
+                    _load_stage(prev, stage, res)
+        except (OSError, ValueError, KeyError, TypeError):
+            prev = None  # damaged: recompute into a new run, leave it as it is
+        else:
+            if not quiet:
+                print(f"{cfg.path.name}: up to date, nothing recomputed: {prev}", file=sys.stderr)
+            return RunResult(cfg.path, prev, "up to date", res.stages, result=res)
 
     name = _next_run_name(base)
     tmp = base / f".{name}.tmp-{os.getpid()}"
@@ -233,7 +262,8 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
         log.info(f"benchfit {__version__}: campaign {cfg.name!r} from {cfg.path}")
         shutil.copyfile(cfg.path, tmp / "config.yaml")
         write_settings(tmp, cfg)
-        ctx = {"cfg": cfg, "tables": tables, "workers": workers}
+        res = CampaignResult(config=cfg, tables=tables, workers=workers)
+
         def reuse(st):
             return prev is not None and not force and prev_keys.get(st) == keys[st]
 
@@ -246,7 +276,7 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
             reused = False
             if reuse(stage):
                 try:
-                    _load_stage(prev, stage, ctx)
+                    _load_stage(prev, stage, res)
                     _copy_stage(prev, tmp, stage)
                     reused = True
                 except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -256,7 +286,7 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
                 stages[stage] = {"key": keys[stage], "status": f"reused from {prev.name}", "wall_s": 0.0}
                 log.info(f"{stage}: inputs and settings unchanged, reused from {prev.name}")
             else:
-                fn(tmp, ctx, log)
+                fn(tmp, res, log)
                 wall = time.perf_counter() - t0
                 stages[stage] = {"key": keys[stage], "status": "computed", "wall_s": round(wall, 3)}
                 log.info(f"{stage}: computed in {wall:.2f} s")
@@ -266,7 +296,7 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
             "inputs": {n: {"path": str(cfg.tables[n].path) if n in cfg.tables else cfg.settings["truth"],
                            "sha256": h} for n, h in input_hashes.items()},
             "versions": _versions(), "stages": stages,
-            "converged": ctx["fitjson"]["converged"], "warnings": ctx["fitjson"]["warnings"],
+            "converged": res.fit_json["converged"], "warnings": res.fit_json["warnings"],
         }
         _write_json(tmp / "manifest.json", manifest)
         for h in list(log.handlers):
@@ -279,8 +309,10 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
             log.removeHandler(h)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    status = "computed" if ctx["fitjson"]["converged"] else "computed, fit not determined (see the report)"
-    return RunResult(cfg.path, final, status, {k: v["status"] for k, v in stages.items()})
+    status = "computed" if res.fit_json["converged"] else "computed, fit not determined (see the report)"
+    res.run_dir = final
+    res.stages = {k: v["status"] for k, v in stages.items()}
+    return RunResult(cfg.path, final, status, res.stages, result=res)
 
 
 def _check_base(base: Path):
@@ -375,46 +407,18 @@ def load_finished_run(d) -> FinishedRun:
     return FinishedRun(path=d, cfg=cfg, dfit=dfit, cal=cal, fitjson=fitjson)
 
 
-def _stage_analysis(d: Path, ctx, log):
-    cfg, tables = ctx["cfg"], ctx["tables"]
+def _write_analysis(d: Path, res):
+    """ingest.json, calibration.json, data/*.csv, damper_off.json, damper_fit.json, fit.json."""
     ingest_doc = {name: {"file": str(t.path), "kind": t.kind, "points": len(t), "excluded": t.excluded}
-                  for name, t in tables.items()}
-    for name, t in tables.items():
-        log.info(f"ingest: {name}: {len(t)} points from {t.path.name}"
-                 + (f", {len(t.excluded)} excluded" if t.excluded else ""))
-    cal, conv = analysis.calibrate(cfg, tables)
-    q_src = "fitted" if cal.loaded_q_fitted else "from config"
-    log.info(f"calibrate: K = {cal.k_v_per_rad:.5g} V/rad ({cal.source}), Q_L {q_src}")
-    off = analysis.fit_damper_off(cfg, conv, tables)
-    data = analysis.damper_data(cfg, conv, off, cal)
-    t0 = time.perf_counter()
-    dfit = analysis.fit_global(cfg, data, workers=ctx["workers"])
-    verdict = ("converged and determined" if dfit.determined else
-               "converged but NOT DETERMINED by the data" if dfit.free.success else "DID NOT CONVERGE")
-    log.info(f"fit: {dfit.free.name}, {verdict} in "
-             f"{time.perf_counter() - t0:.2f} s")
-    const = analysis.constants(cfg, cal)
-    fitjson = analysis.results_json(cfg, dfit, const)
-    for w in fitjson["warnings"]:
-        log.info(f"fit warning: {w}")
-    (d / "data").mkdir()
-    for name, df in conv.items():
+                  for name, t in res.tables.items()}
+    (d / "data").mkdir(exist_ok=True)
+    for name, df in res.converted.items():
         _write_csv(d / "data" / f"{name}.csv", df)
     _write_json(d / "ingest.json", ingest_doc)
-    _write_json(d / "calibration.json", cal.to_dict())
-    _write_json(d / "damper_off.json", _off_doc(off))
-    _write_json(d / "damper_fit.json", dfit.to_dict())
-    _write_json(d / "fit.json", fitjson)
-    ctx.update(cal=cal, conv=conv, off=off, dfit=dfit, const=const, fitjson=fitjson)
-
-
-def _off_doc(off):
-    return {k: (v.to_dict() if isinstance(v, FitResult) else v) for k, v in off.items()}
-
-
-def _off_load(doc):
-    fits = ("resonance", "ringdown", "drive_linearity", "common_mode_fit")
-    return {k: (FitResult.from_dict(v) if k in fits and v else v) for k, v in doc.items()}
+    _write_json(d / "calibration.json", res.calibration.to_dict())
+    _write_json(d / "damper_off.json", res.damper_off.to_dict())
+    _write_json(d / "damper_fit.json", res.fit.to_dict())
+    _write_json(d / "fit.json", res.fit_json)
 
 
 def _write_csv(path, df):
@@ -423,40 +427,96 @@ def _write_csv(path, df):
     os.replace(tmp, path)
 
 
-def _stage_project(d: Path, ctx, log):
-    cfg = ctx["cfg"]
-    cav = analysis.cavity(cfg)
-    rows = analysis.project_stage(cfg, ctx["dfit"], ctx["const"], cav)
-    df = pd.DataFrame(rows)[[c for c in PROJECTION_COLUMNS if c in rows[0]]]
-    _write_csv(d / "projection.csv", df)
-    _write_json(d / "projection.json", {"rows": rows, "cavity": cav.__dict__})
-    ctx["rows"] = rows
-    log.info(f"project: {len(rows)} rows ({len(cfg.settings['projection']['candidates_g'])} weights)")
+def _write_project(d: Path, res):
+    """projection.csv and projection.json."""
+    _write_csv(d / "projection.csv", res.projection)
+    _write_json(d / "projection.json", {"rows": res.projection_rows, "cavity": analysis.cavity(res.config).__dict__})
 
 
-def _stage_microphonics(d: Path, ctx, log):
-    from benchfit.stages import online
-
-    res = online.analyse_online(ctx["cfg"], ctx["tables"], ctx["dfit"], ctx["fitjson"], ctx["const"], ctx["off"])
-    doc = online.to_json(res, with_arrays=True)
+def _write_microphonics(d: Path, res):
+    """microphonics.json (with the arrays the report plots) and microphonics.csv (one row per record)."""
+    doc = res.microphonics
     _write_json(d / "microphonics.json", doc)
-    recs = online.to_json(res)["records"]
-    table = pd.DataFrame([{k: v for k, v in r.items() if k not in ("peaks", "placement")} |
+    table = pd.DataFrame([{k: v for k, v in r.items() if k not in ("peaks", "placement", "histogram", "psd")} |
                           {"regime": r["placement"]["regime"],
                            "margin_to_slip_onset": r["placement"]["margin_to_slip_onset"],
                            "main_peak_hz": r["peaks"][0]["freq_hz"] if r["peaks"] else None}
-                          for r in recs])
+                          for r in doc["records"]])
     _write_csv(d / "microphonics.csv", table)
-    ctx["online"] = doc
-    s = res["summary"]
-    log.info(f"microphonics: {s['n_records']} records, mean rms {s['mean_rms_hz']:.3g} Hz, "
-             f"{'all stick' if s['all_stick'] else 'the damper slips in some records'}")
 
 
-def _stage_report(d: Path, ctx, log):
+def _stage_analysis(d: Path, res, log):
+    steps.compute_analysis(res, log)
+    _write_analysis(d, res)
+
+
+def _stage_project(d: Path, res, log):
+    steps.compute_projection(res, log)
+    _write_project(d, res)
+
+
+def _stage_microphonics(d: Path, res, log):
+    steps.compute_microphonics(res, log)
+    _write_microphonics(d, res)
+
+
+def _stage_report(d: Path, res, log):
     from benchfit.report import build_report
 
-    build_report(d, ctx, log)
+    build_report(d, res, log)
+
+
+def write_result(res, path: Path):
+    """Every artifact of a run directory, from a computed :class:`CampaignResult`, into the new folder
+    ``path`` (built beside it and renamed into place, as a run is)."""
+    from benchfit.errors import ConfigError
+
+    path = Path(path)
+    if path.exists():
+        raise ConfigError(f"{path}: exists already; to_dir writes a new folder and overwrites nothing")
+    _check_base(path.parent)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.mkdir()
+    log = _logger(tmp / "run.log", True)
+    try:
+        if res.config.path.is_file():
+            shutil.copyfile(res.config.path, tmp / "config.yaml")
+        write_settings(tmp, res.config)
+        _write_analysis(tmp, res)
+        _write_project(tmp, res)
+        if res.microphonics:
+            _write_microphonics(tmp, res)
+        _stage_report(tmp, res, log)
+        _write_json(tmp / "manifest.json", {
+            "benchfit": __version__, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "run": path.name,
+            "campaign": res.config.name, "config": {"path": str(res.config.path)}, "versions": _versions(),
+            "stages": {k: {"status": "computed in memory"} for k in ("analysis", "project", "report")},
+            "converged": res.fit_json["converged"], "warnings": res.fit_json["warnings"]})
+        _close(log)
+        os.rename(tmp, path)
+    except BaseException:
+        _close(log)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def write_report(res, path: Path):
+    """report.html, report.md and figures/ of a computed :class:`CampaignResult`, into the folder ``path``."""
+    path = Path(path)
+    _check_base(path)
+    path.mkdir(parents=True, exist_ok=True)
+    log = logging.getLogger("benchfit.report")
+    log.addHandler(logging.NullHandler())
+    _stage_report(path, res, log)
+    return path
+
+
+def _close(log):
+    for h in list(log.handlers):
+        h.close()
+        log.removeHandler(h)
 
 
 def _copy_stage(prev: Path, new: Path, stage):
@@ -470,19 +530,20 @@ def _copy_stage(prev: Path, new: Path, stage):
             shutil.copy2(src, new / n)
 
 
-def _load_stage(prev: Path, stage, ctx):
-    cfg = ctx["cfg"]
+def _load_stage(prev: Path, stage, res):
+    """Fill ``res`` with a stage's results read back from a run directory (stage reuse)."""
     if stage == "analysis":
         cal = DetectorCalibration.from_dict(json.loads((prev / "calibration.json").read_text()))
-        conv = {p.stem: pd.read_csv(p) for p in sorted((prev / "data").glob("*.csv"))}
-        off = _off_load(json.loads((prev / "damper_off.json").read_text()))
-        dfit = DamperFit.from_dict(json.loads((prev / "damper_fit.json").read_text()))
-        ctx.update(cal=cal, conv=conv, off=off, dfit=dfit, const=analysis.constants(cfg, cal),
-                   fitjson=json.loads((prev / "fit.json").read_text()))
+        res.calibration = cal
+        res.converted = {p.stem: pd.read_csv(p) for p in sorted((prev / "data").glob("*.csv"))}
+        res.damper_off = DamperOffResult.from_dict(json.loads((prev / "damper_off.json").read_text()))
+        res.fit = DamperFit.from_dict(json.loads((prev / "damper_fit.json").read_text()))
+        res.constants = analysis.constants(res.config, cal)
+        res.fit_json = json.loads((prev / "fit.json").read_text())
     elif stage == "project":
-        ctx["rows"] = json.loads((prev / "projection.json").read_text())["rows"]
+        res.projection_rows = json.loads((prev / "projection.json").read_text())["rows"]
     elif stage == "microphonics":
-        ctx["online"] = json.loads((prev / "microphonics.json").read_text())
+        res.microphonics = json.loads((prev / "microphonics.json").read_text())
 
 
 STAGES = ("analysis", "project", "microphonics", "report")
@@ -515,31 +576,27 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True):
     tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n)}
     d.mkdir(parents=True, exist_ok=True)
     log = _logger(d / f"{stage}.log", quiet)
-    ctx = {"cfg": cfg, "tables": tables, "workers": workers}
+    res = CampaignResult(config=cfg, tables=tables, workers=workers)
     try:
         for before in STAGES[: STAGES.index(stage)]:
             if before == "microphonics":
                 doc = json.loads((d / "microphonics.json").read_text()) if (d / "microphonics.json").is_file() else {}
                 if doc.get("records"):
-                    ctx["online"] = doc
+                    res.microphonics = doc
                 continue
             _require(d, before)
-            _load_stage(d, before, ctx)
+            _load_stage(d, before, res)
         if stage == "microphonics" and not cfg.settings.get("microphonics"):
             _write_json(d / "microphonics.json", {"configured": False})
-        elif stage == "report" and "fitjson" not in ctx:
-            _require(d, "analysis")
         else:
             if stage == "analysis":
                 if (d / "data").exists():
                     shutil.rmtree(d / "data")
                 write_settings(d, cfg)
             {"analysis": _stage_analysis, "project": _stage_project, "microphonics": _stage_microphonics,
-             "report": _stage_report}[stage](d, ctx, log)
+             "report": _stage_report}[stage](d, res, log)
     finally:
-        for h in list(log.handlers):
-            h.close()
-            log.removeHandler(h)
+        _close(log)
 
 
 def _require(d, stage):

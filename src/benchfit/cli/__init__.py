@@ -23,11 +23,23 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+class _CiteAction(argparse.Action):
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from benchfit.references import REFERENCES
+
+        sys.stdout.write(REFERENCES)
+        parser.exit(0)
+
+
 def build_parser():
     from benchfit.cli import campaign_cmd, microphonics_cmd, model_cmd, simulate_cmd
 
     parser = _Parser(prog="benchfit", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"benchfit {__version__}")
+    parser.add_argument("--cite", action=_CiteAction, help="print what benchfit implements and its references")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for module in (model_cmd, simulate_cmd, campaign_cmd, microphonics_cmd):

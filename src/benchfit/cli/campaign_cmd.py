@@ -4,8 +4,8 @@ import sys
 from pathlib import Path
 
 from benchfit.cli.common import bounded_float, bounded_int, print_json
-from benchfit.config.schema import WEIGHT_RANGE_G
 from benchfit.errors import BenchfitError, ParameterError
+from benchfit.ranges import WEIGHT_RANGE_G
 
 #: the damper weights a projection can mean something for (the config's range)
 MIN_WEIGHT_G, MAX_WEIGHT_G = WEIGHT_RANGE_G

@@ -7,10 +7,9 @@ dicts; ``LIST_OF`` marks a list of sub-sections.
 
 from dataclasses import dataclass, field
 
-SCHEMA_VERSION = 1
+from benchfit.ranges import WEIGHT_RANGE_G
 
-#: damper assembly weights that can mean something: a gram to ten kilograms
-WEIGHT_RANGE_G = (1.0, 1.0e4)
+SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)

@@ -121,6 +121,36 @@ class DamperFit:
         """The optimiser converged and the fit passed every check of the determination gate."""
         return bool(self.free.success) and bool(self.gate.get("determined", False))
 
+    @property
+    def params(self):
+        """Name -> {"value", "stderr", "fixed"} of the free fit, with D_w per weight as ``d_w_<w>g_hz``."""
+        out = {}
+        for k, p in self.free.plain_params.items():
+            if k.startswith("d_w") and k[3:].isdigit():
+                k = f"d_w_{self.weights_g[int(k[3:])]:g}g_hz"
+            out[k] = p
+        return out
+
+    def fit_report(self, min_correl=0.1):
+        """lmfit-style text: the free fit, the determination gate check by check, and D_w per weight."""
+        names = {f"d_w{i}": f"d_w_{w:g}g_hz" for i, w in enumerate(self.weights_g)}
+        text = self.free.fit_report(min_correl, names=names)
+        text = text.replace("    reduced chi-square =", "    reduced chi-square (data scaled by their own noise) =")
+        gate_lines = ["[[Determination]]",
+                      f"    determined by the data = {'yes' if self.determined else 'NO'}"]
+        gate_lines += [f"    {'pass' if c['passed'] else 'FAIL'}  {c['check']}: {c['detail']}"
+                       for c in self.gate.get("checks", [])]
+        head, _, rest = text.partition("[[Variables]]")
+        return head + "\n".join(gate_lines) + "\n[[Variables]]" + rest
+
+    def __str__(self):
+        return self.fit_report()
+
+    def _repr_html_(self):
+        import html
+
+        return f"<pre>{html.escape(self.fit_report())}</pre>"
+
     def to_dict(self):
         return {"free": self.free.to_dict(),
                 "proportional": self.proportional.to_dict() if self.proportional else None,

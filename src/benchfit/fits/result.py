@@ -72,6 +72,47 @@ class FitResult:
     def from_json(cls, text):
         return cls.from_dict(json.loads(text))
 
+    @property
+    def plain_params(self):
+        """Name -> {"value", "stderr", "fixed"}: plain numbers, for notebooks and JSON."""
+        return {k: {"value": p.value, "stderr": p.stderr, "fixed": p.fixed} for k, p in self.params.items()}
+
+    def fit_report(self, min_correl=0.1, names=None):
+        """An lmfit-style text report: model, statistics, variables with errors, correlations, warnings.
+
+        ``names`` renames parameters in the report (internal name -> shown name).
+        """
+        names = names or {}
+        lines = ["[[Model]]", f"    {self.model}", "[[Fit Statistics]]",
+                 f"    # data points      = {self.n_used}", f"    # variables        = {self.nvarys}"]
+        if self.chisqr is not None:
+            lines.append(f"    chi-square         = {self.chisqr:.5g}")
+        if self.redchi is not None:
+            lines.append(f"    reduced chi-square = {self.redchi:.5g}")
+        lines.append(f"    converged          = {'yes' if self.success else 'NO'}")
+        lines.append("[[Variables]]")
+        width = max((len(names.get(k, k)) for k in self.params), default=0) + 1
+        for k, p in self.params.items():
+            name = f"{names.get(k, k)}:".ljust(width + 1)
+            if p.fixed:
+                lines.append(f"    {name} {p.value:.6g} (fixed{': ' + p.note if p.note else ''})")
+            elif p.stderr is None:
+                lines.append(f"    {name} {p.value:.6g} +/- ? (not determined)")
+            else:
+                rel = f" ({100 * abs(p.stderr / p.value):.2f}%)" if p.value else ""
+                lines.append(f"    {name} {p.value:.6g} +/- {p.stderr:.4g}{rel}"
+                             + (f" ({p.note})" if p.note else ""))
+        corr = sorted(((abs(c), k, c) for k, c in self.correlations.items() if abs(c) >= min_correl), reverse=True)
+        if corr:
+            lines.append(f"[[Correlations]] (unreported correlations are < {min_correl:.3f})")
+            for _, k, c in corr:
+                a, b = k.split("|")
+                lines.append(f"    C({names.get(a, a)}, {names.get(b, b)}) = {c:+.4f}")
+        if self.warnings:
+            lines.append("[[Warnings]]")
+            lines += [f"    {w}" for w in self.warnings]
+        return "\n".join(lines)
+
     def summary(self):
         """A short text summary, one parameter a line."""
         head = f"{self.name} ({self.model}): " + ("converged" if self.success else "DID NOT CONVERGE")

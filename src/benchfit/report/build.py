@@ -63,26 +63,27 @@ def _simulated_master_curve(shape, workers):
             {"q": [c.q for c, x in zip(two, q2, strict=True) if c], "amplitude": [c.amplitude for c in two if c]})
 
 
-def build_report(d: Path, ctx, log):
+def build_report(d: Path, res, log):
+    """Figures and the HTML/Markdown report of a computed :class:`~benchfit.results.CampaignResult` into ``d``."""
     from benchfit.stages import analysis
 
-    cfg, cal, conv, off, dfit, fitjson, rows = (ctx[k] for k in ("cfg", "cal", "conv", "off", "dfit", "fitjson",
-                                                                  "rows"))
+    cfg, cal, conv, off, dfit, fitjson, rows = (res.config, res.calibration, res.converted, res.damper_off, res.fit,
+                                                res.fit_json, res.projection_rows)
     s = cfg.settings
     truth = json.loads(Path(s["truth"]).read_text()) if s.get("truth") else None
     figs = {}
 
     rec = None
-    if "calibration" in ctx.get("tables", {}):
-        rec = ctx["tables"]["calibration"].data
+    if "calibration" in (res.tables or {}):
+        rec = res.tables["calibration"].data
     fig = _fig()
     figures.calibration(fig.add_subplot(), cal, rec)
     figs["calibration"] = _save(fig, d, "calibration")
 
     fig = _fig((9.0, 3.8))
-    figures.resonance(fig.add_subplot(1, 2, 1), conv["resonance"], off["resonance"])
-    if off.get("ringdown") is not None:
-        figures.ringdown(fig.add_subplot(1, 2, 2), conv["ringdown"], off["ringdown"])
+    figures.resonance(fig.add_subplot(1, 2, 1), conv["resonance"], off.resonance)
+    if off.ringdown is not None:
+        figures.ringdown(fig.add_subplot(1, 2, 2), conv["ringdown"], off.ringdown)
     figs["damper_off"] = _save(fig, d, "damper_off")
 
     exact_amp = None
@@ -100,7 +101,7 @@ def build_report(d: Path, ctx, log):
     figs["response"] = _save(fig, d, "response_curves")
 
     grid = np.linspace(20, 1.25 * max(max(cfg.weights_g), max(s["projection"]["candidates_g"])), 40)
-    band = analysis.project_stage(cfg, dfit, ctx["const"], analysis.cavity(cfg), list(grid), [0.0], two_d=False)
+    band = analysis.project_stage(cfg, dfit, res.constants, analysis.cavity(cfg), list(grid), [0.0], two_d=False)
     fig = _fig()
     figures.max_detuning_vs_weight(fig.add_subplot(), fitjson, band, truth)
     figs["weights"] = _save(fig, d, "max_detuning_vs_weight")
@@ -111,7 +112,7 @@ def build_report(d: Path, ctx, log):
     if exact_curve:
         sim1 = exact_curve
     elif s["report"]["simulate_master_curve"]:
-        sim1, sim2 = _simulated_master_curve(shape_d, ctx.get("workers"))
+        sim1, sim2 = _simulated_master_curve(shape_d, res.workers)
         if sim1["not_converged"]:
             log.info(f"report: exact master curve did not converge at q = {sim1['not_converged']}")
     fig = _fig()
@@ -127,7 +128,7 @@ def build_report(d: Path, ctx, log):
         figures.elliptical_path(fig.add_subplot(), ellipse)
         figs["ellipse"] = _save(fig, d, "elliptical_path")
 
-    online = ctx.get("online")
+    online = res.microphonics
     if online:
         recs = online["records"][:4]
         fig = _fig((9.0, 3.2 * len(recs)))
@@ -181,21 +182,21 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
                 ("bench Q_L", _pm(cal.fit.params["loaded_q"].to_dict(), 5)),
                 ("source", cal.source)]
     sections.append(("Calibration (Eq. 24, inverted exactly)", "calibration", cal_rows))
-    r = off["resonance"]
+    r = off.resonance
     o_rows = [("f0 (Hz)", _pm(r.params["f0_hz"].to_dict(), 6)), ("Q", _pm(r.params["q"].to_dict())),
               ("xi1 from the sweep", _pm(r.params["xi"].to_dict()))]
-    if off.get("ringdown") is not None:
-        o_rows.append(("xi1 from the ringdown", _pm(off["ringdown"].params["xi"].to_dict())))
-        cmp = off["damping_comparison"]
+    if off.ringdown is not None:
+        o_rows.append(("xi1 from the ringdown", _pm(off.ringdown.params["xi"].to_dict())))
+        cmp = off.damping_comparison
         o_rows.append(("sweep vs ringdown", f"{cmp['difference_sigma']:.1f} standard errors apart"
                        + ("" if cmp["agree"] else " — DISAGREE")))
-    lin = off["drive_linearity"]
-    o_rows += [("xi1 used (prior of the global fit)", f"{off['xi1']['value']:.5g} ± {off['xi1']['stderr']:.2g} "
-                f"({off['xi1']['source']})"),
+    lin = off.drive_linearity
+    o_rows += [("xi1 used (prior of the global fit)", f"{off.xi1['value']:.5g} ± {off.xi1['stderr']:.2g} "
+                f"({off.xi1['source']})"),
                ("damper-off slope (Hz/V)", _pm(lin.params["slope_hz_per_v"].to_dict())),
                ("linearity exponent (expected 1)", _pm(lin.params["exponent"].to_dict()))]
-    if off.get("common_mode"):
-        cm = off["common_mode"]
+    if off.common_mode:
+        cm = off.common_mode
         o_rows += [("common mode (Hz)", f"{cm['f_common_hz']:.5g} ± {cm['f_common_stderr_hz']:.2g}"),
                    ("Omega1 = f_common/f0", f"{cm['omega1']:.5g} ± {cm['omega1_stderr']:.2g}")]
     sections.append(("Damper off and common mode", "damper_off", o_rows))
@@ -225,11 +226,11 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     sections.append(("What the data determine", None, i_rows))
     warn = list(fitjson["warnings"])
     for key in ("resonance", "ringdown", "drive_linearity", "common_mode_fit"):
-        fr = off.get(key)
+        fr = getattr(off, key)
         if fr is not None:
             warn += [f"{fr.name}: {w}" for w in fr.warnings]
-    if off.get("damping_comparison") and not off["damping_comparison"]["agree"]:
-        warn.append(off["damping_comparison"]["warning"])
+    if off.damping_comparison and not off.damping_comparison["agree"]:
+        warn.append(off.damping_comparison["warning"])
     warn += [f"calibration: {w}" for w in cal.fit.warnings]
     sections.append(("Warnings", None, [(w,) for w in warn] or [("none",)]))
     proj_head = ("weight (g)", "margin", "max detuning (Hz)", "95 % interval", "reduction (%)", "slip onset (V)",

@@ -16,6 +16,7 @@ from benchfit.fits import common_mode, compare_damping, fit_drive_linearity, fit
 from benchfit.fits.damper import DamperData, Prior, WeightCurve, exact_shape_parameters, fit_damper
 from benchfit.ingest import read_table
 from benchfit.projection import Cavity, Constants, Measured, fit_json, project, rf, weight_results
+from benchfit.results import DamperOffResult
 
 
 def ingest(cfg: CampaignConfig):
@@ -68,36 +69,45 @@ def scale_rel_err(cal: DetectorCalibration):
     return math.hypot(rel_k, rel_q)
 
 
-def fit_damper_off(cfg: CampaignConfig, conv, tables):
-    """f0, Q, xi1 from the sweep (and ringdown), the drive linearity, and the common mode."""
+def fit_damper_off(cfg: CampaignConfig, conv, tables) -> DamperOffResult:
+    """f0, Q, xi1 from the sweep (and ringdown), the drive linearity, and the common mode.
+
+    Parameters
+    ----------
+    cfg : CampaignConfig
+    conv : dict
+        The converted tables (:func:`calibrate`), by name.
+    tables : dict
+        The checked tables (for their excluded points).
+
+    Returns
+    -------
+    DamperOffResult
+    """
     res_t = conv["resonance"]
     resonance = fit_resonance(res_t["freq_hz"], res_t["detuning_hz"], res_t.get("detuning_err_hz"),
                               name="damper-off resonance", excluded=tables["resonance"].excluded)
-    out = {"resonance": resonance, "ringdown": None, "damping_comparison": None}
+    ringdown = damping = None
     xi = (resonance.value("xi"), resonance.stderr("xi"))
     if "ringdown" in conv:
         r = conv["ringdown"]
-        ring = fit_ringdown(r["time_s"], r["detuning_hz"], resonance.value("f0_hz"),
-                            resonance.stderr("f0_hz") or 0.0, excluded=tables["ringdown"].excluded)
-        out["ringdown"] = ring
-        cmp = compare_damping(resonance, ring)
-        out["damping_comparison"] = cmp
-        xi = weighted_xi(cmp)
+        ringdown = fit_ringdown(r["time_s"], r["detuning_hz"], resonance.value("f0_hz"),
+                                resonance.stderr("f0_hz") or 0.0, excluded=tables["ringdown"].excluded)
+        damping = compare_damping(resonance, ringdown)
+        xi = weighted_xi(damping)
     d = conv["drive_sweep"]
-    out["drive_linearity"] = fit_drive_linearity(d["drive_v"], d["detuning_hz"], d.get("detuning_err_hz"),
-                                                 excluded=tables["drive_sweep"].excluded)
-    out["xi1"] = {"value": xi[0], "stderr": xi[1] if xi[1] else 0.1 * xi[0],
-                  "source": "inverse-variance mean of sweep and ringdown" if "ringdown" in conv else "sweep"}
+    linearity = fit_drive_linearity(d["drive_v"], d["detuning_hz"], d.get("detuning_err_hz"),
+                                    excluded=tables["drive_sweep"].excluded)
+    xi1 = {"value": xi[0], "stderr": xi[1] if xi[1] else 0.1 * xi[0],
+           "source": "inverse-variance mean of sweep and ringdown" if "ringdown" in conv else "sweep"}
+    cm_fit = cm = None
     if "common_mode" in conv:
         cm_t = conv["common_mode"]
         cm_fit = fit_resonance(cm_t["freq_hz"], cm_t["detuning_hz"], cm_t.get("detuning_err_hz"),
                                name="common mode (damper stuck)", excluded=tables["common_mode"].excluded)
-        out["common_mode_fit"] = cm_fit
-        out["common_mode"] = common_mode(cm_fit, resonance)
-    else:
-        out["common_mode_fit"] = None
-        out["common_mode"] = None
-    return out
+        cm = common_mode(cm_fit, resonance)
+    return DamperOffResult(resonance=resonance, drive_linearity=linearity, xi1=xi1, ringdown=ringdown,
+                           damping_comparison=damping, common_mode_fit=cm_fit, common_mode=cm)
 
 
 def damper_data(cfg: CampaignConfig, conv, off, cal):
@@ -112,8 +122,8 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
         s_om = 0.5 * om * math.hypot(sp / (1 + p), se / (1 + e))
         om_cfg = Prior(om, max(s_om, 1e-6), "configured eps and p")
     om_meas = None
-    if off["common_mode"] is not None:
-        cm = off["common_mode"]
+    if off.common_mode is not None:
+        cm = off.common_mode
         om_meas = Prior(cm["omega1"], max(cm["omega1_stderr"], 1e-9), "common-mode sweep")
     weights = []
     for w in cfg.weights_g:
@@ -122,7 +132,7 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
                                    t["detuning_err_hz"].to_numpy() if "detuning_err_hz" in t else None,
                                    t["freq_hz"].to_numpy() if "freq_hz" in t else None))
     d = conv["drive_sweep"]
-    lin = off["drive_linearity"]
+    lin = off.drive_linearity
     v_off, y_off = d["drive_v"].to_numpy(float), d["detuning_hz"].to_numpy(float)
     r_off = np.log(y_off) - np.log(lin.value("slope_hz_per_v") * v_off)
     chain_noise = float(np.sqrt(np.sum(r_off**2) / max(r_off.size - 1, 1)))
@@ -131,7 +141,7 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
         off_linearity={"exponent": lin.value("exponent"), "exponent_stderr": lin.stderr("exponent")},
         off_drive_v=d["drive_v"].to_numpy(), off_detuning_hz=d["detuning_hz"].to_numpy(),
         off_detuning_err_hz=d["detuning_err_hz"].to_numpy() if "detuning_err_hz" in d else None,
-        weights=weights, xi1=Prior(off["xi1"]["value"], off["xi1"]["stderr"], off["xi1"]["source"]),
+        weights=weights, xi1=Prior(off.xi1["value"], off.xi1["stderr"], off.xi1["source"]),
         omega1=om_meas, omega1_config=om_cfg, eps=eps, scale_rel_err=scale_rel_err(cal))
 
 

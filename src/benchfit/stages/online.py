@@ -60,7 +60,7 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off):
         place_on_bench_curve(ra, row["max_detuning_hz"], stick_slope, force_per_hz)
         records.append(ra)
     # cold common mode: bench value raised by the Young's modulus at 4.2 K
-    f_bench = off["common_mode"]["f_common_hz"] if off.get("common_mode") else off["resonance"].value("f0_hz") * om
+    f_bench = off.common_mode["f_common_hz"] if off.common_mode else off.resonance.value("f0_hz") * om
     ratio = math.sqrt(1.0 + mic["youngs_modulus_rise"])
     f_cold = f_bench * ratio
     cold = {"f_common_bench_hz": f_bench, "frequency_ratio": ratio, "f_common_cold_hz": f_cold,

@@ -1,0 +1,180 @@
+"""Result objects of a campaign: plain data, with the run directory and the report as views of them.
+
+:class:`CampaignResult` is what :meth:`benchfit.Campaign.run` returns and what ``benchfit run``
+writes: the runner fills one stage by stage, and its files are serialisations of these fields.
+"""
+
+import html
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from benchfit.fits.result import FitResult
+
+
+@dataclass
+class DamperOffResult:
+    """The damper-off fits (Sec. IV) and the common mode with the damper stuck (Eq. 3).
+
+    Attributes
+    ----------
+    resonance : FitResult
+        f0, Q and xi1 from the low-drive frequency sweep.
+    ringdown : FitResult or None
+        xi1 from the ringdown envelope, when measured.
+    damping_comparison : dict or None
+        Sweep against ringdown: difference in standard errors and whether they agree.
+    drive_linearity : FitResult
+        The damper-off drive sweep: slope (Hz per drive volt) and the power-law exponent.
+    xi1 : dict
+        ``{"value", "stderr", "source"}``: the xi1 prior of the global fit.
+    common_mode_fit : FitResult or None
+        The damper-on low-drive sweep (stuck common mode), when measured.
+    common_mode : dict or None
+        Omega1 = f_common / f0 with its standard error.
+    """
+
+    resonance: FitResult
+    drive_linearity: FitResult
+    xi1: dict
+    ringdown: FitResult | None = None
+    damping_comparison: dict | None = None
+    common_mode_fit: FitResult | None = None
+    common_mode: dict | None = None
+
+    FITS = ("resonance", "ringdown", "drive_linearity", "common_mode_fit")
+
+    def fits(self):
+        """The fits that exist, by name."""
+        return {k: getattr(self, k) for k in self.FITS if getattr(self, k) is not None}
+
+    def to_dict(self):
+        out = {}
+        for k in ("resonance", "ringdown", "damping_comparison", "drive_linearity", "xi1", "common_mode_fit",
+                  "common_mode"):
+            v = getattr(self, k)
+            out[k] = v.to_dict() if isinstance(v, FitResult) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, d):
+        kw = dict(d)
+        for k in cls.FITS:
+            kw[k] = FitResult.from_dict(kw[k]) if kw.get(k) else None
+        return cls(**kw)
+
+
+@dataclass
+class CampaignResult:
+    """Everything a campaign computes, stage by stage (a field is None until its stage has run).
+
+    Attributes
+    ----------
+    config : benchfit.config.CampaignConfig
+        The validated configuration.
+    tables : dict
+        Name -> :class:`benchfit.ingest.Table`, the checked data in canonical units.
+    calibration : benchfit.calibration.DetectorCalibration
+        The phase-detector calibration (Eq. 24).
+    converted : dict
+        Name -> DataFrame of every bench table with ``detuning_hz`` added.
+    damper_off : DamperOffResult
+    fit : benchfit.fits.DamperFit
+        The global damper fit, with its determination gate (``fit.determined``).
+    constants : benchfit.projection.Constants
+    fit_json : dict
+        The ``fit.json`` document (per-weight mu N, plateau, thresholds with errors).
+    projection_rows : list of dict
+        One row per candidate weight and margin (``projection.csv``).
+    microphonics : dict or None
+        The online records' analysis, when the campaign has records.
+    run_dir : pathlib.Path or None
+        Where ``benchfit run`` wrote it, if it did.
+    """
+
+    config: object
+    tables: dict
+    workers: int | None = None
+    calibration: object = None
+    converted: dict | None = None
+    damper_off: DamperOffResult | None = None
+    fit: object = None
+    constants: object = None
+    fit_json: dict | None = None
+    projection_rows: list | None = None
+    microphonics: dict | None = None
+    run_dir: Path | None = None
+    stages: dict = field(default_factory=dict)
+
+    # -- views ----------------------------------------------------------------------------------------
+    @property
+    def projection(self):
+        """The projection as a DataFrame with the columns of ``projection.csv``."""
+        from benchfit.projection import PROJECTION_COLUMNS
+
+        if self.projection_rows is None:
+            return None
+        rows = self.projection_rows
+        cols = [c for c in PROJECTION_COLUMNS if rows and c in rows[0]]
+        return pd.DataFrame(rows)[cols] if rows else pd.DataFrame(columns=PROJECTION_COLUMNS)
+
+    @property
+    def determined(self):
+        """True when the global fit converged and its data determine it (the determination gate)."""
+        return bool(self.fit_json and self.fit_json.get("converged"))
+
+    def to_dir(self, path):
+        """Write every artifact ``benchfit run`` writes into the new directory ``path``; return it.
+
+        Raises
+        ------
+        ConfigError
+            ``path`` exists already (nothing is overwritten).
+        """
+        from benchfit.runner import write_result
+
+        return write_result(self, Path(path))
+
+    def report(self, path):
+        """Write the report (report.html, report.md, figures/) into the directory ``path``; return it."""
+        from benchfit.runner import write_report
+
+        return write_report(self, Path(path))
+
+    def summary_rows(self):
+        """(label, text) pairs: the decision-relevant numbers, for ``__str__`` and notebooks."""
+        rows = [("campaign", self.config.name)]
+        if self.fit_json is not None:
+            rows.append(("fit", "converged and determined by the data" if self.determined else
+                         "NOT determined by the data: " + "; ".join(
+                             (self.fit_json.get("determination") or {}).get("not_determined", [])[:2])))
+            for w in self.fit_json["weights"]:
+                rows.append((f"{w['weight_g']:g} g", f"mu N = {_pm(w['mu_n'])} N, plateau {_pm(w['plateau_hz'])} Hz"))
+        if self.projection_rows:
+            for r in self.projection_rows:
+                rows.append((f"project {r['weight_g']:g} g, margin {r['margin']:g}",
+                             f"max detuning {r['max_detuning_hz']:.3g} Hz "
+                             f"({r['max_detuning_hz_lo']:.3g}..{r['max_detuning_hz_hi']:.3g}), "
+                             f"forward power {r['forward_power_w']:.4g} W"))
+        return rows
+
+    def __str__(self):
+        rows = self.summary_rows()
+        width = max(len(k) for k, _ in rows)
+        return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+    def _repr_html_(self):
+        body = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
+                       for k, v in self.summary_rows())
+        return f"<table>{body}</table>"
+
+
+def _pm(p):
+    v, s = p.get("value"), p.get("stderr")
+    if v is None:
+        return "not determined"
+    if s is None or not math.isfinite(s):
+        return f"{v:.4g}"
+    return f"{v:.4g} ± {s:.2g}"

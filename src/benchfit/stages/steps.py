@@ -1,0 +1,82 @@
+"""The stages of a campaign, each filling its fields of a :class:`~benchfit.results.CampaignResult`.
+
+analysis (calibrate, damper-off fits, global damper fit) -> project -> microphonics. The report is
+a view (:mod:`benchfit.report`). Nothing here writes a file: :meth:`benchfit.Campaign.run` calls
+these in memory, and the runner calls the same functions and then writes what they produced, so
+the Python API and ``benchfit run`` cannot disagree.
+"""
+
+import logging
+import time
+
+from benchfit.stages import analysis
+
+_QUIET = logging.getLogger("benchfit.stages")
+_QUIET.addHandler(logging.NullHandler())
+
+
+def compute_analysis(result, log=None):
+    """Calibrate, fit the damper-off data and the global damper model; fills ``calibration``,
+    ``converted``, ``damper_off``, ``fit``, ``constants`` and ``fit_json``.
+
+    Parameters
+    ----------
+    result : CampaignResult
+        With ``config`` and ``tables`` (the checked data).
+    log : logging.Logger, optional
+        Receives one line per step.
+
+    Raises
+    ------
+    InputError
+        A table that cannot be converted or fitted (named with its file).
+    """
+    log = log or _QUIET
+    cfg, tables = result.config, result.tables
+    for name, t in tables.items():
+        log.info(f"ingest: {name}: {len(t)} points from {t.path.name}"
+                 + (f", {len(t.excluded)} excluded" if t.excluded else ""))
+    cal, conv = analysis.calibrate(cfg, tables)
+    log.info(f"calibrate: K = {cal.k_v_per_rad:.5g} V/rad ({cal.source}), Q_L "
+             f"{'fitted' if cal.loaded_q_fitted else 'from config'}")
+    off = analysis.fit_damper_off(cfg, conv, tables)
+    data = analysis.damper_data(cfg, conv, off, cal)
+    t0 = time.perf_counter()
+    dfit = analysis.fit_global(cfg, data, workers=result.workers)
+    verdict = ("converged and determined" if dfit.determined else
+               "converged but NOT DETERMINED by the data" if dfit.free.success else "DID NOT CONVERGE")
+    log.info(f"fit: {dfit.free.name}, {verdict} in {time.perf_counter() - t0:.2f} s")
+    const = analysis.constants(cfg, cal)
+    fitjson = analysis.results_json(cfg, dfit, const)
+    for w in fitjson["warnings"]:
+        log.info(f"fit warning: {w}")
+    result.calibration, result.converted, result.damper_off = cal, conv, off
+    result.fit, result.constants, result.fit_json = dfit, const, fitjson
+    return result
+
+
+def compute_projection(result, log=None):
+    """Project every candidate weight and margin (``projection_rows``); needs the analysis."""
+    log = log or _QUIET
+    cfg = result.config
+    result.projection_rows = analysis.project_stage(cfg, result.fit, result.constants, analysis.cavity(cfg))
+    log.info(f"project: {len(result.projection_rows)} rows "
+             f"({len(cfg.settings['projection']['candidates_g'])} weights)")
+    return result
+
+
+def compute_microphonics(result, log=None):
+    """Analyse the online records (``microphonics``); needs the analysis. No-op without records."""
+    from benchfit.stages import online
+
+    log = log or _QUIET
+    if not result.config.settings.get("microphonics"):
+        result.microphonics = None
+        return result
+    res = online.analyse_online(result.config, result.tables, result.fit, result.fit_json, result.constants,
+                                result.damper_off)
+    result.microphonics = online.to_json(res, with_arrays=True)
+    s = res["summary"]
+    log.info(f"microphonics: {s['n_records']} records, mean rms {s['mean_rms_hz']:.3g} Hz, "
+             f"{'all stick' if s['all_stick'] else 'the damper slips in some records'}")
+    return result

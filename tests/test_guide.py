@@ -1,0 +1,43 @@
+"""The user guide's code blocks run, in order, as written (docs/guide.md cannot go stale)."""
+
+import os
+import re
+from pathlib import Path
+
+import matplotlib
+
+ROOT = Path(__file__).resolve().parents[1]
+GUIDE = ROOT / "docs" / "guide.md"
+
+
+def test_guide_code_runs(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", GUIDE.read_text(), flags=re.S)
+    assert len(blocks) >= 6
+    matplotlib.use("Agg")
+    namespace = {}
+    cwd = os.getcwd()
+    os.chdir(ROOT)  # the guide runs from the repository's top folder
+    try:
+        for k, code in enumerate(blocks):
+            exec(compile(code, f"{GUIDE.name}[block {k}]", "exec"), namespace)  # noqa: S102
+    finally:
+        os.chdir(cwd)
+    out = capsys.readouterr().out
+    assert "[[Determination]]" in out and "determined by the data = yes" in out
+    assert "forward_power_w" in out and "report.html" in out
+
+
+def test_guide_names_the_paper_and_cite_prints_it(capsys):
+    from benchfit.cli import main
+
+    text = GUIDE.read_text()
+    assert "Damping of vibrations in superconducting quarter wave resonators" in text and "Den Hartog" in text
+    try:
+        main(["--cite"])
+    except SystemExit as exc:
+        assert exc.code == 0
+    out = capsys.readouterr().out
+    assert "Damping of vibrations in superconducting quarter wave resonators" in out and "Den Hartog" in out
+    import benchfit
+
+    assert "Damping of vibrations in superconducting quarter wave resonators" in benchfit.__doc__
