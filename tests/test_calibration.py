@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from benchfit.calibration import (
     DetectorCalibration,
@@ -144,3 +146,21 @@ def test_line_uncertainty_matches_finite_differences():
     up = DetectorCalibration.from_coefficient(loaded_q=5e6, f_r_hz=F_R, k_v_per_rad=1.01).apply(1.2, kind="line")[0]
     dn = DetectorCalibration.from_coefficient(loaded_q=5e6, f_r_hz=F_R, k_v_per_rad=0.99).apply(1.2, kind="line")[0]
     assert err == pytest.approx(abs(up - dn) / 2, rel=1e-3)
+
+
+@settings(max_examples=200, deadline=None)
+@given(k=st.floats(0.05, 20.0) | st.floats(-20.0, -0.05), loaded_q=st.floats(1e2, 1e8),
+       frac=st.lists(st.floats(-0.99, 0.99), min_size=1, max_size=20), kind=st.sampled_from(["line", "peak", "sample"]),
+       offset=st.floats(-0.1, 0.1))
+def test_calibration_contract_inverse_of_apply_is_identity(k, loaded_q, frac, kind, offset):
+    """The calibration contract on arbitrary calibrations: apply(inverse(df)) == df (and back), within
+    the detector's +-90 degree range (frac is the detuning over the half-bandwidth scale)."""
+    cal = DetectorCalibration.from_coefficient(loaded_q=loaded_q, f_r_hz=F_R, k_v_per_rad=k, offset_v=offset)
+    half_bw = F_R / (2 * loaded_q)
+    df = np.array(frac) * 20 * half_bw  # up to ~87 degrees of phase
+    if kind in ("line", "peak"):
+        df = np.abs(df)
+    raw = cal.inverse(df, kind=kind)
+    back, _ = cal.apply(raw, kind=kind)
+    np.testing.assert_allclose(back, df, rtol=1e-9, atol=1e-9 * half_bw)
+    np.testing.assert_allclose(cal.inverse(back, kind=kind), raw, rtol=1e-9, atol=1e-12)

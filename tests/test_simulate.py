@@ -18,8 +18,8 @@ from benchfit.simulate import (
     transient,
 )
 from benchfit.simulate.energy import cycle_energy
-from benchfit.simulate.modes import SystemParams
 from benchfit.simulate.oned import System1D, first_harmonic
+from benchfit.simulate.pieces import SystemParams
 from tests.conftest import PAPER
 
 OM1 = model.stuck_resonance(PAPER["eps"], PAPER["p"])

@@ -44,7 +44,7 @@ except PackageNotFoundError:  # running from a source tree without installation
 _API = {
     "Campaign": "benchfit.campaign", "load_campaign": "benchfit.campaign",
     "CampaignResult": "benchfit.results", "DamperOffResult": "benchfit.results",
-    "DamperFit": "benchfit.fits.damper", "FitResult": "benchfit.fits.result", "Parameter": "benchfit.fits.result",
+    "DamperFit": "benchfit.fits.damper", "FitResult": "benchfit.fitresult", "Parameter": "benchfit.fitresult",
     "BenchfitError": "benchfit.errors", "ConfigError": "benchfit.errors", "InputError": "benchfit.errors",
     "ParameterError": "benchfit.errors", "REFERENCES": "benchfit.references",
 }

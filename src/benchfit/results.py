@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchfit.fits.result import FitResult
+from benchfit.fitresult import FitResult
 
 
 @dataclass

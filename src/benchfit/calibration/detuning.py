@@ -24,7 +24,7 @@ import lmfit
 import numpy as np
 
 from benchfit.errors import InputError, ParameterError
-from benchfit.fits.result import FitResult, Parameter, from_lmfit
+from benchfit.fitresult import FitResult, Parameter, from_lmfit
 from benchfit.model.validation import check_positive
 
 #: phase span (rad) of a calibration record above which Q_L is fitted with K ("auto")
@@ -254,7 +254,7 @@ class DetectorCalibration:
         if kind == "sample":
             phase = (raw - self.offset_v) / k
             return phase, raw, -phase / k, np.full_like(phase, -1.0 / k)
-        raise ValueError(f"kind must be 'line', 'peak' or 'sample', got {kind!r}")
+        raise ParameterError(f"kind must be 'line', 'peak' or 'sample', got {kind!r}")
 
     def apply(self, raw_v, kind="line"):
         """Detuning (Hz) and its standard error from the calibration, per point (Eq. 24 inverted exactly).
@@ -285,7 +285,7 @@ class DetectorCalibration:
             return np.abs(phase * self.k_v_per_rad)
         if kind == "sample":
             return phase * self.k_v_per_rad + self.offset_v
-        raise ValueError(f"kind must be 'line', 'peak' or 'sample', got {kind!r}")
+        raise ParameterError(f"kind must be 'line', 'peak' or 'sample', got {kind!r}")
 
     def small_signal_hz_per_v(self):
         """Slope of detuning against detector volts at zero: f_r / (2 Q_L |K|)."""

@@ -136,13 +136,10 @@ class _Ctx:
         self.lines = lines
 
     def fail(self, keypath, msg, obj=None, key=None):
-        line = ""
-        if obj is not None and key is not None:
-            n = self.lines.get(id(obj), {}).get(key)
-            if n:
-                line = f" (line {n})"
+        n = self.lines.get(id(obj), {}).get(key) if obj is not None and key is not None else None
         where = ".".join(keypath) if keypath else "(top level)"
-        raise ConfigError(f"{self.path}: {where}{line}: {msg}")
+        raise ConfigError(f"{self.path}: {where}{f' (line {n})' if n else ''}: {msg}", file=str(self.path),
+                          key=".".join(keypath) if keypath else None, line=n)
 
 
 def load_config(path) -> CampaignConfig:

@@ -1,5 +1,6 @@
 """Fits: the result type, the damper-off and common-mode fits (and the global damper fit)."""
 
+from benchfit.fitresult import FitResult, Parameter
 from benchfit.fits.damper_off import (
     common_mode,
     compare_damping,
@@ -9,7 +10,6 @@ from benchfit.fits.damper_off import (
     oscillator_amplitude,
     weighted_xi,
 )
-from benchfit.fits.result import FitResult, Parameter
 
 __all__ = [
     "FitResult",

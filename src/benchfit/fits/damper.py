@@ -33,11 +33,9 @@ import lmfit
 import numpy as np
 
 from benchfit.errors import InputError
+from benchfit.fitresult import FitResult, Parameter, from_lmfit
 from benchfit.fits import gate
-from benchfit.fits.result import FitResult, Parameter, from_lmfit
-
-FOUR_OVER_PI = 4.0 / math.pi
-G0 = 9.80665
+from benchfit.model import FOUR_OVER_PI, branch_regime, branch_response, reduced_slip_onset_amplitude
 
 
 @dataclass(frozen=True)
@@ -77,25 +75,16 @@ class DamperData:
     off_linearity: dict | None = None
 
 
-def branch_amplitude(q, zeta, omega1, a1, xi1):
-    """Maximum response A(q) with the corners (q1, A1), (q3, A1) (Eqs. 4, 9, 10)."""
-    q1 = 2.0 * zeta * omega1 * a1
-    q3 = FOUR_OVER_PI + 2.0 * xi1 * a1
-    stick = q / (2.0 * zeta * omega1)
-    large = np.maximum(q - FOUR_OVER_PI, 0.0) / (2.0 * xi1)
-    return np.where(q <= q1, stick, np.where(q <= q3, a1, large))
-
-
 def model_a1(omega1, c):
     """A1 = 1 / hypot(Omega1^2 - 1, 2 c Omega1)  (Eq. 5 with p - eps Omega1^2 = Omega1^2 - 1)."""
-    return 1.0 / np.hypot(omega1**2 - 1.0, 2.0 * c * omega1)
+    return reduced_slip_onset_amplitude(omega1, c)
 
 
 def damper_on_detuning(drive_v, g, d_w, xi1, c, omega1, a1=None):
     """df = D_w A(g V / D_w) for one weight, in Hz."""
     a1 = model_a1(omega1, c) if a1 is None else a1
     q = g * np.asarray(drive_v, dtype=float) / d_w
-    return d_w * branch_amplitude(q, xi1 + c, omega1, a1, xi1)
+    return d_w * branch_response(q, xi1 + c, omega1, a1, xi1)
 
 
 def damper_off_detuning(drive_v, g, xi1):
@@ -214,14 +203,12 @@ def _start_values(data: DamperData):
 
 
 def _classify(data, g, d, xi1, c, omega1, a1):
-    """Count, per weight, the points in each regime at the given parameters."""
+    """Count, per weight, the points in each regime at the given parameters (Eq. 9's branches)."""
     out = []
-    q1 = 2 * (xi1 + c) * omega1 * a1
-    q3 = FOUR_OVER_PI + 2 * xi1 * a1
-    for w, dw in zip(data.weights, d, strict=True):
-        q = g * np.asarray(w.drive_v, float) / dw
-        out.append({"weight_g": w.weight_g, "stick": int(np.sum(q <= q1)),
-                    "plateau": int(np.sum((q > q1) & (q <= q3))), "large_motion": int(np.sum(q > q3))})
+    for w, reg in zip(data.weights, _regime_of_points(data, g, d, xi1, c, omega1, a1), strict=True):
+        reg = np.asarray(reg)
+        out.append({"weight_g": w.weight_g, "stick": int(np.sum(reg == "stick")),
+                    "plateau": int(np.sum(reg == "plateau")), "large_motion": int(np.sum(reg == "large_motion"))})
     return out
 
 
@@ -256,8 +243,65 @@ def _fit_once(data: DamperData, proportional, a1_free, start, omega1_vary):
     return result, dv, n_prior
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    """The data as every damper fit uses them: log detunings and their relative errors, the weights' masses."""
+
+    off_v: np.ndarray
+    off_y: np.ndarray
+    off_s: np.ndarray
+    curves: list  # (drive V, log detuning, relative error) per weight
+    masses: list  # kg
+
+    @classmethod
+    def of(cls, data: DamperData):
+        return cls(off_v=np.asarray(data.off_drive_v, float), off_y=np.log(np.asarray(data.off_detuning_hz, float)),
+                   off_s=_sig(data.off_detuning_err_hz, data.off_detuning_hz),
+                   curves=[(np.asarray(w.drive_v, float), np.log(np.asarray(w.detuning_hz, float)),
+                            _sig(w.detuning_err_hz, w.detuning_hz)) for w in data.weights],
+                   masses=[w.weight_g * 1e-3 for w in data.weights])
+
+    def add_friction_scales(self, params, d0, proportional, span):
+        """D_w per weight (``d_w<k>``), or one ``d_per_kg`` with D_w = d m_w, each within start / span .. x span."""
+        if proportional:
+            dscale = float(np.median([dw / m for dw, m in zip(d0, self.masses, strict=True)]))
+            params.add("d_per_kg", value=dscale, min=dscale / span, max=dscale * span)
+        else:
+            for k, dw in enumerate(d0):
+                params.add(_dkey(k), value=dw, min=dw / span, max=dw * span)
+
+    def friction_scales(self, params, proportional):
+        """D_w of every weight from the parameters."""
+        if proportional:
+            return [params["d_per_kg"].value * m for m in self.masses]
+        return [params[_dkey(k)].value for k in range(len(self.masses))]
+
+    def data_residual(self, g, xi1, d_w, on_amplitude, noise=1.0):
+        """Log residuals, off sweep then each weight, divided by their relative errors (and ``noise``).
+
+        ``on_amplitude(q)`` is the damper-on model's nondimensional peak response at drive q
+        (analytic, Eq. 9, or the exact master curve): df = D_w A(g V / D_w).
+        """
+        parts = [(np.log(damper_off_detuning(self.off_v, g, xi1)) - self.off_y) / (self.off_s * noise)]
+        for (v, ly, sg), dw in zip(self.curves, d_w, strict=True):
+            parts.append((np.log(dw * on_amplitude(g * v / dw)) - ly) / (sg * noise))
+        return parts
+
+    def log_residuals(self, g, xi1, d_w, on_amplitude):
+        """Log model minus log data (unweighted), the determination gate's input."""
+        parts = self.data_residual(g, xi1, d_w, on_amplitude)
+        return {"off": (parts[0] * self.off_s).tolist(),
+                "weights": [(r * c[2]).tolist() for r, c in zip(parts[1:], self.curves, strict=True)]}
+
+
+def _analytic_amplitude(xi1, c, omega1, a1=None):
+    a1 = model_a1(omega1, c) if a1 is None else a1
+    return lambda q: branch_response(q, xi1 + c, omega1, a1, xi1)
+
+
 def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noise):
     g0, xi10, c0, om0, a10, d0 = start
+    prep = _Prepared.of(data)
     p = lmfit.Parameters()
     p.add("g", value=g0, min=g0 * 1e-3, max=g0 * 1e3)
     p.add("xi1", value=xi10, min=1e-6, max=0.5)
@@ -266,31 +310,12 @@ def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noi
     om_prior = data.omega1 or data.omega1_config
     p.add("omega1", value=om0, min=1.0 + 1e-6, max=10.0, vary=omega1_vary)
     p.add("a1", value=a10, min=1e-3, max=1e4, vary=a1_free)
-    masses = [w.weight_g * 1e-3 for w in data.weights]
-    if proportional:
-        dscale = float(np.median([dw / m for dw, m in zip(d0, masses, strict=True)]))
-        p.add("d_per_kg", value=dscale, min=dscale * 1e-3, max=dscale * 1e3)
-    else:
-        for k, dw in enumerate(d0):
-            p.add(_dkey(k), value=dw, min=dw * 1e-3, max=dw * 1e3)
-
-    off_v = np.asarray(data.off_drive_v, float)
-    off_y = np.log(np.asarray(data.off_detuning_hz, float))
-    off_s = _sig(data.off_detuning_err_hz, data.off_detuning_hz)
-    curves = [(np.asarray(w.drive_v, float), np.log(np.asarray(w.detuning_hz, float)),
-               _sig(w.detuning_err_hz, w.detuning_hz)) for w in data.weights]
-
-    def dvals(pp):
-        if proportional:
-            return [pp["d_per_kg"].value * m for m in masses]
-        return [pp[_dkey(k)].value for k in range(len(masses))]
+    prep.add_friction_scales(p, d0, proportional, 1e3)
 
     def residual(pp):
         g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
-        a1 = pp["a1"].value if a1_free else None
-        parts = [(np.log(damper_off_detuning(off_v, g, xi1)) - off_y) / (off_s * noise)]
-        for (v, ly, s), dw in zip(curves, dvals(pp), strict=True):
-            parts.append((np.log(damper_on_detuning(v, g, dw, xi1, c, om, a1)) - ly) / (s * noise))
+        amp = _analytic_amplitude(xi1, c, om, pp["a1"].value if a1_free else None)
+        parts = prep.data_residual(g, xi1, prep.friction_scales(pp, proportional), amp, noise)
         # priors as extra residuals (Gaussian penalties), not scaled by the data noise
         parts.append(np.array([(xi1 - data.xi1.value) / data.xi1.stderr]))
         if omega1_vary:
@@ -299,7 +324,7 @@ def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noi
 
     result = lmfit.minimize(residual, p, method="least_squares", scale_covar=False)
     n_prior = 1 + (1 if omega1_vary else 0)
-    return result, dvals(result.params), n_prior
+    return result, prep.friction_scales(result.params, proportional), n_prior
 
 
 def _sig(err, y):
@@ -451,22 +476,14 @@ def _at_bounds(res):
 
 def _regime_of_points(data, g, d, xi1, c, omega1, a1):
     """Each point's regime at the given parameters: stick, plateau or large_motion (Eqs. 7, 10)."""
-    q1 = 2 * (xi1 + c) * omega1 * a1
-    q3 = FOUR_OVER_PI + 2 * xi1 * a1
-    out = []
-    for w, dw in zip(data.weights, d, strict=True):
-        q = g * np.asarray(w.drive_v, float) / dw
-        out.append(np.where(q <= q1, "stick", np.where(q <= q3, "plateau", "large_motion")).tolist())
-    return out
+    return [branch_regime(g * np.asarray(w.drive_v, float) / dw, xi1 + c, omega1, a1, xi1).tolist()
+            for w, dw in zip(data.weights, d, strict=True)]
 
 
 def _analytic_log_residuals(data, pp, d_fit, a1_free):
-    g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
-    a1 = pp["a1"].value if a1_free else None
-    off = np.log(damper_off_detuning(data.off_drive_v, g, xi1)) - np.log(np.asarray(data.off_detuning_hz, float))
-    on = [np.log(damper_on_detuning(w.drive_v, g, dw, xi1, c, om, a1)) - np.log(np.asarray(w.detuning_hz, float))
-          for w, dw in zip(data.weights, d_fit, strict=True)]
-    return {"off": off.tolist(), "weights": [r.tolist() for r in on]}
+    amp = _analytic_amplitude(pp["xi1"].value, pp["c"].value, pp["omega1"].value,
+                              pp["a1"].value if a1_free else None)
+    return _Prepared.of(data).log_residuals(pp["g"].value, pp["xi1"].value, d_fit, amp)
 
 
 def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes, log_residuals=None,
@@ -584,12 +601,7 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
     def amp(q):
         return np.exp(interp(np.log(q)))
 
-    off_v = np.asarray(data.off_drive_v, float)
-    off_y = np.log(np.asarray(data.off_detuning_hz, float))
-    off_s = _sig(data.off_detuning_err_hz, data.off_detuning_hz)
-    curves = [(np.asarray(w.drive_v, float), np.log(np.asarray(w.detuning_hz, float)),
-               _sig(w.detuning_err_hz, w.detuning_hz)) for w in data.weights]
-    masses = [w.weight_g * 1e-3 for w in data.weights]
+    prep = _Prepared.of(data)
 
     def run(proportional):
         pp = lmfit.Parameters()
@@ -597,30 +609,15 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         pp.add("xi1", value=xi1, vary=False)
         pp.add("c", value=base.value("c"), vary=False)
         pp.add("omega1", value=base.value("omega1"), vary=False)
-        if proportional:
-            dpk = float(np.median([d / m for d, m in zip(d0, masses, strict=True)]))
-            pp.add("d_per_kg", value=dpk, min=dpk / 10, max=dpk * 10)
-        else:
-            for k, dw in enumerate(d0):
-                pp.add(_dkey(k), value=dw, min=dw / 10, max=dw * 10)
-
-        def dvals(par):
-            if proportional:
-                return [par["d_per_kg"].value * m for m in masses]
-            return [par[_dkey(k)].value for k in range(len(masses))]
+        prep.add_friction_scales(pp, d0, proportional, 10.0)
 
         def residual(par):
-            g = par["g"].value
-            parts = [(np.log(damper_off_detuning(off_v, g, xi1)) - off_y) / off_s]
-            for (v, ly, sg), dw in zip(curves, dvals(par), strict=True):
-                parts.append((np.log(dw * amp(g * v / dw)) - ly) / sg)
-            return np.concatenate(parts)
+            return np.concatenate(prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional),
+                                                     amp))
 
         res = lmfit.minimize(residual, pp, method="least_squares")
-        g_fit, d_fit = res.params["g"].value, dvals(res.params)
-        lr = {"off": (np.log(damper_off_detuning(off_v, g_fit, xi1)) - off_y).tolist(),
-              "weights": [(np.log(dw * amp(g_fit * v / dw)) - ly).tolist()
-                          for (v, ly, _), dw in zip(curves, d_fit, strict=True)]}
+        g_fit, d_fit = res.params["g"].value, prep.friction_scales(res.params, proportional)
+        lr = prep.log_residuals(g_fit, xi1, d_fit, amp)
         out = _to_result(data, res, d_fit, proportional, False, False, 0, fit.identifiability["regimes"],
                          log_residuals=lr, model_name="exact stick-slip")
         out.name += " (exact stick-slip master curve)"

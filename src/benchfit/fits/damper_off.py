@@ -19,13 +19,15 @@ import lmfit
 import numpy as np
 
 from benchfit.errors import InputError
-from benchfit.fits.result import FitResult, Parameter, from_lmfit
+from benchfit.fitresult import FitResult, Parameter, from_lmfit
 
 
 def oscillator_amplitude(f, a0, f0, q):
-    """Driven linear oscillator: a0 / sqrt((1 - (f/f0)^2)^2 + (f/(q f0))^2)."""
-    r = np.asarray(f, dtype=float) / f0
-    return a0 / np.sqrt((1.0 - r**2) ** 2 + (r / q) ** 2)
+    """Driven linear oscillator: a0 / sqrt((1 - (f/f0)^2)^2 + (f/(q f0))^2).
+
+    This is lmfit's own ``damped_oscillator`` line shape with sigma = xi = 1/(2Q).
+    """
+    return lmfit.lineshapes.damped_oscillator(np.asarray(f, dtype=float), a0, f0, 1.0 / (2.0 * q))
 
 
 def _log_sigma(y, err):

@@ -79,7 +79,7 @@ def chain_noise(data):
 def evaluate(data, fit, regimes, kind):
     """Run every check on the free fit; return ``{"determined", "checks", "not_determined", ...}``.
 
-    ``fit`` is the free-D_w :class:`~benchfit.fits.result.FitResult` with ``extra["log_residuals"]``
+    ``fit`` is the free-D_w :class:`~benchfit.fitresult.FitResult` with ``extra["log_residuals"]``
     (``{"off": [...], "weights": [[...], ...]}``, log model minus log data) and
     ``extra["at_bounds"]``; ``regimes`` the per-weight point counts at the fitted parameters with
     ``extra["regime_of_point"]`` giving each point's regime; ``kind`` "analytic" or "exact".

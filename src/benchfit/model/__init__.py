@@ -5,6 +5,7 @@ Functions take the nondimensional parameters of Eq. (1) by name: ``eps`` = m2/m1
 :func:`thresholds` collects the characteristic numbers in one dictionary.
 """
 
+from benchfit.errors import ParameterError
 from benchfit.model.linear import (
     damper_off_resonant_response,
     damper_off_response,
@@ -13,11 +14,14 @@ from benchfit.model.linear import (
 )
 from benchfit.model.oned import (
     FOUR_OVER_PI,
+    branch_regime,
+    branch_response,
     combined_damping,
     full_slip_drive,
     instability_drive,
     large_motion_response,
     max_response,
+    reduced_slip_onset_amplitude,
     slip_onset_amplitude,
     slip_onset_drive,
     stick_resonant_response,
@@ -34,6 +38,7 @@ from benchfit.model.twod import (
     max_response_2d,
 )
 from benchfit.model.units import (
+    STANDARD_GRAVITY,
     amplitude_from_displacement,
     displacement_m,
     drive_from_force,
@@ -46,7 +51,7 @@ from benchfit.model.units import (
 def thresholds(eps, p, xi1, xi2, dim=1):
     """Characteristic numbers of the model: omega1, zeta, A1, q1, q2, q3 (and delta in 2D)."""
     if dim not in (1, 2):
-        raise ValueError(f"dim must be 1 or 2, got {dim!r}")
+        raise ParameterError(f"dim must be 1 or 2, got {dim!r}")
     out = {
         "omega1": stuck_resonance(eps, p),
         "zeta": combined_damping(eps, p, xi1, xi2),
@@ -66,13 +71,17 @@ def thresholds(eps, p, xi1, xi2, dim=1):
 def response(q, eps, p, xi1, xi2, dim=1):
     """Maximum response A(q), 1D (Eq. 9 family) or 2D circular drive (Eq. 20 family)."""
     if dim not in (1, 2):
-        raise ValueError(f"dim must be 1 or 2, got {dim!r}")
+        raise ParameterError(f"dim must be 1 or 2, got {dim!r}")
     fn = max_response if dim == 1 else max_response_2d
     return fn(q, eps, p, xi1, xi2)
 
 
 __all__ = [
     "FOUR_OVER_PI",
+    "STANDARD_GRAVITY",
+    "branch_regime",
+    "branch_response",
+    "reduced_slip_onset_amplitude",
     "amplitude_from_displacement",
     "combined_damping",
     "damper_off_resonant_response",

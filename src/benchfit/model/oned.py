@@ -75,6 +75,37 @@ def large_motion_response(q, xi1):
     return scalar_or_array(np.maximum(q - FOUR_OVER_PI, 0.0) / (2.0 * xi1))
 
 
+def reduced_slip_onset_amplitude(omega1, c):
+    """A1 = 1 / hypot(Omega1^2 - 1, 2 c Omega1), Eq. 5 with p - eps Omega1^2 = Omega1^2 - 1 and
+    c = xi2 sqrt(eps p): the two combinations of eps, p and xi2 a 1D bench curve determines."""
+    return 1.0 / np.hypot(np.asarray(omega1, dtype=float) ** 2 - 1.0, 2.0 * np.asarray(c, dtype=float) * omega1)
+
+
+def _branch_corners(zeta, omega1, a1, xi1):
+    return 2.0 * zeta * omega1 * a1, FOUR_OVER_PI + 2.0 * xi1 * a1  # q1 (Eqs. 4, 5), q3 (Eq. 10)
+
+
+def branch_response(q, zeta, omega1, a1, xi1):
+    """Maximum response A(q) of Eq. 9 from its corners' parameters: the stick branch q/(2 zeta Omega1) up to
+    q1 = 2 zeta Omega1 A1, the plateau A1 up to q3 = 4/pi + 2 xi1 A1, then (q - 4/pi)/(2 xi1).
+
+    The parametrisation the bench fit uses (zeta, Omega1, A1, xi1 directly; no validation, it is the fit's
+    inner loop); :func:`max_response` is the same in eps, p, xi1, xi2.
+    """
+    q = np.asarray(q, dtype=float)
+    q1, q3 = _branch_corners(zeta, omega1, a1, xi1)
+    stick = q / (2.0 * zeta * omega1)
+    large = np.maximum(q - FOUR_OVER_PI, 0.0) / (2.0 * xi1)
+    return np.where(q <= q1, stick, np.where(q <= q3, a1, large))
+
+
+def branch_regime(q, zeta, omega1, a1, xi1):
+    """The branch of Eq. 9 each drive falls on: "stick", "plateau" or "large_motion"."""
+    q = np.asarray(q, dtype=float)
+    q1, q3 = _branch_corners(zeta, omega1, a1, xi1)
+    return np.where(q <= q1, "stick", np.where(q <= q3, "plateau", "large_motion"))
+
+
 def max_response(q, eps, p, xi1, xi2):
     """Maximum response A(q) of the damped system in 1D (Eqs. 4, 5, 9 and 10).
 
@@ -84,12 +115,8 @@ def max_response(q, eps, p, xi1, xi2):
     """
     q = check_nonnegative("q", q)
     a1 = slip_onset_amplitude(eps, p, xi1, xi2)
-    q1 = slip_onset_drive(eps, p, xi1, xi2)
-    q3 = instability_drive(eps, p, xi1, xi2)
-    stick = stick_resonant_response(q, eps, p, xi1, xi2)
-    large = large_motion_response(q, xi1)
-    out = np.where(q <= q1, stick, np.where(q <= q3, a1, large))
-    return scalar_or_array(out)
+    zeta = combined_damping(eps, p, xi1, xi2)
+    return scalar_or_array(branch_response(q, zeta, stuck_resonance(eps, p), a1, np.asarray(xi1, dtype=float)))
 
 
 def stick_response(q, omega, eps, p, xi1, xi2):

@@ -7,6 +7,9 @@ import numpy as np
 
 from benchfit.model.validation import check_positive, scalar_or_array
 
+#: standard gravity (m/s^2): the default of a campaign's constants.g0_m_per_s2, for mu = mu N / (m g0)
+STANDARD_GRAVITY = 9.80665
+
 
 def _scales(k1_n_per_m, phi_d, mu_n):
     k1 = check_positive("k1", k1_n_per_m)

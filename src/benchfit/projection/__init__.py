@@ -1,6 +1,6 @@
 """Projection of a fitted damper to candidate weights, and the RF bandwidth and power it implies."""
 
-from benchfit.projection.derived import (
+from benchfit.projection.weights import (
     PROJECTION_COLUMNS,
     Cavity,
     Constants,

@@ -153,7 +153,8 @@ def build_report(d: Path, res, log):
 
 def band_q_mid(dfit):
     """q at the geometric centre of the damping-effective range (q1, q3) of a fit."""
-    from benchfit.fits.damper import FOUR_OVER_PI, model_a1
+    from benchfit.fits.damper import model_a1
+    from benchfit.model import FOUR_OVER_PI
 
     f = dfit.free
     a1 = float(model_a1(f.value("omega1"), f.value("c")))

@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchfit.simulate.modes import SystemParams
-from benchfit.simulate.oned import STICK, System1D
+from benchfit.simulate.oned import System1D
+from benchfit.simulate.pieces import SystemParams
+from benchfit.simulate.trajectory import STICK
 
 _NODES, _WEIGHTS = np.polynomial.legendre.leggauss(24)
 

@@ -1,5 +1,8 @@
 """The event-driven 1D propagation of :mod:`benchfit.simulate.oned`, compiled with numba.
 
+It reads a :class:`~benchfit.simulate.oned.System1D`'s public pieces (``stick``, ``slip``, ``prm``)
+and imports nothing of the reference loop; :mod:`benchfit.simulate.backend` dispatches.
+
 Same pieces, same closed-form event functions, same search grid and the same safeguarded
 Newton refinement, in one compiled loop; :mod:`benchfit.simulate.oned` stays the readable
 reference, and the tests check that both give the same trajectory to rounding.
@@ -7,10 +10,12 @@ reference, and the tests check that both give the same trajectory to rounding.
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
-from benchfit.simulate.oned import GRID_PER_PERIOD, STICK, Propagation, Segment, System1D
+from benchfit.errors import ComputationError
+from benchfit.simulate.trajectory import GRID_PER_PERIOD, STICK, Propagation, Segment
 
 try:
     import numba
@@ -24,11 +29,46 @@ def available():
     return numba is not None
 
 
-def _pack(system: System1D):
+class KernelArrays(NamedTuple):
+    """Everything the compiled kernel needs of a system, by name (index 0 stick, 1 slip +1, 2 slip -1)."""
+
+    lam: np.ndarray  # (3, 4) eigenvalues of each piece
+    V: np.ndarray  # (3, 4, 4) eigenvectors
+    Vi: np.ndarray  # (3, 4, 4) their inverses
+    X: np.ndarray  # (3, 4) modal amplitudes of the harmonic particular solution
+    xs: np.ndarray  # (3, 4) static particular solution (the friction offset in slip)
+    E_uni: np.ndarray  # (3, GRID_PER_PERIOD, 4) modal exponentials on the uniform search grid
+    E_lead: np.ndarray  # (3, n_lead, 4) and on the geometric lead-in grid
+    E_span: np.ndarray  # (3, 4) over one grid span
+    W_uni: np.ndarray  # drive phasors on the uniform grid
+    W_lead: np.ndarray  # and on the lead-in grid
+    span: float  # the search grid's span
+    h_uni: np.ndarray  # uniform grid steps
+    h_lead: np.ndarray  # lead-in grid steps
+    A_slip: np.ndarray  # (2, 4, 4) slip state matrices
+    bc: np.ndarray  # drive column of the slip field
+    b0: np.ndarray  # (2, 4) constant (friction) column of each slip field
+    row: np.ndarray  # stick acceleration row
+    f_state: np.ndarray  # friction needed to hold the stick, per state component
+    f2: np.ndarray  # its modal form
+    real: np.ndarray  # omega, period, p, 1 + eps, q, f_cos, eps
+
+
+class SegmentLog(NamedTuple):
+    """Preallocated per-segment output of the kernel (mode, start, duration, modal start, stick offset)."""
+
+    mode: np.ndarray
+    t0: np.ndarray
+    h: np.ndarray
+    z0: np.ndarray
+    d: np.ndarray
+
+
+def _pack(system):
     """Arrays of the three pieces (0 stick, 1 slip +1, 2 slip -1) for the compiled kernel."""
     prm = system.prm
     st = system.stick
-    base = st._base
+    base = st.base
     sp, sm = system.slip[1], system.slip[-1]
     lam = np.zeros((3, 4), np.complex128)
     V = np.zeros((3, 4, 4), np.complex128)
@@ -59,8 +99,10 @@ def _pack(system: System1D):
     A_slip = np.array([sp.A, sm.A])
     b0 = np.array([sp.b0, sm.b0])
     real = np.array([prm.omega, prm.period, prm.p, m, prm.q, st.f_cos, prm.eps])
-    return (lam, V, Vi, X, xs, E_uni, E_lead, E_span, grids[1].W_uni, grids[1].W_lead, grids[1].span,
-            grids[1].h_uni, grids[1].h_lead, A_slip, sp.bc, b0, st.A4[1].copy(), st.f_state, st.f2, real)
+    return KernelArrays(lam=lam, V=V, Vi=Vi, X=X, xs=xs, E_uni=E_uni, E_lead=E_lead, E_span=E_span,
+                        W_uni=grids[1].W_uni, W_lead=grids[1].W_lead, span=grids[1].span, h_uni=grids[1].h_uni,
+                        h_lead=grids[1].h_lead, A_slip=A_slip, bc=sp.bc, b0=b0, row=st.A4[1].copy(),
+                        f_state=st.f_state, f2=st.f2, real=real)
 
 
 if numba is not None:
@@ -286,8 +328,14 @@ def _field(mode, x, t, A_slip, bc, b0, row, real):
 
 
 @njit
-def _kernel(t0, x0, mode0, t_end, want_jac, lam, V, Vi, X, xs, E_uni, E_lead, E_span, W_uni, W_lead, span, h_uni,
-            h_lead, A_slip, bc, b0, row, f_state, f2, real, seg_mode, seg_t0, seg_h, seg_z0, seg_d):
+def _kernel(t0, x0, mode0, t_end, want_jac, k, log):
+    """Propagate from (t0, x0) in mode0 to t_end with the arrays ``k`` (:class:`KernelArrays`), writing
+    each segment into ``log`` (:class:`SegmentLog`)."""
+    lam, V, Vi, X, xs = k.lam, k.V, k.Vi, k.X, k.xs
+    E_uni, E_lead, E_span, W_uni, W_lead, span, h_uni, h_lead = (k.E_uni, k.E_lead, k.E_span, k.W_uni, k.W_lead,
+                                                                  k.span, k.h_uni, k.h_lead)
+    A_slip, bc, b0, row, f_state, f2, real = k.A_slip, k.bc, k.b0, k.row, k.f_state, k.f2, k.real
+    seg_mode, seg_t0, seg_h, seg_z0, seg_d = log.mode, log.t0, log.h, log.z0, log.d
     omega, p, f_cos = real[0], real[2], real[5]
     e_slip = np.array([0.0, 1.0, 0.0, -1.0])
     x = x0.copy()
@@ -371,7 +419,7 @@ def _kernel(t0, x0, mode0, t_end, want_jac, lam, V, Vi, X, xs, E_uni, E_lead, E_
 _PACKS = {}
 
 
-def propagate_fast(system: System1D, t0, x0, t_end, mode=None, jacobian=False, max_segments=MAX_SEGMENTS,
+def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segments=MAX_SEGMENTS,
                    segments=True):
     """Compiled counterpart of :meth:`System1D.propagate` (same arguments, same result type).
 
@@ -388,15 +436,12 @@ def propagate_fast(system: System1D, t0, x0, t_end, mode=None, jacobian=False, m
     if mode is None:
         mode = system.initial_mode(x0, t0)
     m0 = 0 if mode == STICK else (1 if mode > 0 else 2)
-    seg_mode = np.zeros(max_segments, np.int64)
-    seg_t0 = np.zeros(max_segments)
-    seg_h = np.zeros(max_segments)
-    seg_z0 = np.zeros((max_segments, 4), np.complex128)
-    seg_d = np.zeros(max_segments)
-    x, m, t, J, nseg, nev, ok = _kernel(float(t0), x0, m0, float(t_end), bool(jacobian), *arrays, seg_mode, seg_t0,
-                                        seg_h, seg_z0, seg_d)
+    log = SegmentLog(mode=np.zeros(max_segments, np.int64), t0=np.zeros(max_segments), h=np.zeros(max_segments),
+                     z0=np.zeros((max_segments, 4), np.complex128), d=np.zeros(max_segments))
+    seg_mode, seg_t0, seg_h, seg_z0, seg_d = log
+    x, m, t, J, nseg, nev, ok = _kernel(float(t0), x0, m0, float(t_end), bool(jacobian), arrays, log)
     if not ok:
-        raise RuntimeError(f"more than {max_segments} stick-slip segments before t = {t_end}")
+        raise ComputationError(f"more than {max_segments} stick-slip segments before t = {t_end}")
     out = []
     for i in range(nseg if segments else 0):
         md = int(seg_mode[i])

@@ -1,7 +1,7 @@
 """Event-driven exact propagation of the 1D stick-slip system (Eq. 2).
 
 The motion is a chain of linear pieces (stick, slip +1, slip -1), each solved in closed form
-(:mod:`benchfit.simulate.modes`). Events are located on the closed-form event functions:
+(:mod:`benchfit.simulate.pieces`). Events are located on the closed-form event functions:
 
 - slip -> stick when the relative velocity u' - y' reaches zero; the damper then sticks if
   the friction needed to hold it is within 1 (nondimensional mu N), else it slips back;
@@ -10,53 +10,22 @@ The motion is a chain of linear pieces (stick, slip +1, slip -1), each solved in
 At stick -> slip the relative acceleration is zero and the relative velocity grows like
 tau^2, so the search for the end of a slip starts past the start of the piece and never
 re-sticks at once (no chattering). No friction regularisation is used anywhere.
+
+This is the readable reference loop; :mod:`benchfit.simulate.fast` compiles the same loop and
+:mod:`benchfit.simulate.backend` chooses between them.
 """
 
 import math
-import os
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from benchfit.simulate.modes import StickPiece, SystemParams, first_crossing, refine_root, slip_piece
+from benchfit.errors import ComputationError
+from benchfit.simulate.pieces import StickPiece, SystemParams, first_crossing, refine_root, slip_piece
+from benchfit.simulate.trajectory import GRID_PER_PERIOD, STICK, Propagation, Segment
 
-STICK = 0
-GRID_PER_PERIOD = 64
 # the first grid steps of a piece are geometric, to catch short slips that start tangentially
 _LEAD = np.array([1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5])
 _REL_VELOCITY = np.array([0.0, 1.0, 0.0, -1.0])
-
-
-@dataclass
-class Segment:
-    """One linear piece of a trajectory: mode, start time, duration and its exact solution."""
-
-    mode: int  # 0 stick, +1 / -1 slip direction
-    t0: float
-    h: float
-    piece: object
-    z0: np.ndarray
-    d: float = 0.0  # stick offset u - y
-
-    def states(self, tau):
-        """Full states (u, u', y, y') at times t0 + tau (rows)."""
-        x = self.piece.state(self.t0, self.z0, tau)
-        if self.mode != STICK:
-            return x
-        u, v = x[..., 0], x[..., 1]
-        return np.stack([u, v, u - self.d, v], axis=-1)
-
-
-@dataclass
-class Propagation:
-    """Result of :func:`propagate`: end state and mode, the segments, optionally the Jacobian."""
-
-    x: np.ndarray
-    mode: int
-    t: float
-    segments: list = field(default_factory=list)
-    jacobian: np.ndarray | None = None
-    n_events: int = 0
 
 
 class System1D:
@@ -67,7 +36,7 @@ class System1D:
         self.stick = StickPiece(prm)
         self.slip = {+1: slip_piece(prm, +1), -1: slip_piece(prm, -1)}
         dt = prm.period / GRID_PER_PERIOD
-        self.stick._base.attach_grid(dt, GRID_PER_PERIOD, _LEAD)
+        self.stick.base.attach_grid(dt, GRID_PER_PERIOD, _LEAD)
         for piece in self.slip.values():
             piece.attach_grid(dt, GRID_PER_PERIOD, _LEAD)
 
@@ -131,16 +100,6 @@ class System1D:
         return seg, True
 
     # -- trajectories -----------------------------------------------------------------
-    def run(self, t0, x0, t_end, mode=None, jacobian=False, segments=True):
-        """:meth:`propagate`, through the compiled kernel of :mod:`benchfit.simulate.fast` when numba
-        is available (set BENCHFIT_PURE_PYTHON=1 to use this module's reference loop)."""
-        from benchfit.simulate import fast
-
-        if fast.available() and not os.environ.get("BENCHFIT_PURE_PYTHON"):
-            return fast.propagate_fast(self, t0, x0, t_end, mode=mode, jacobian=jacobian, segments=segments,
-                                       max_segments=max(fast.MAX_SEGMENTS, int(8 * (t_end - t0) / self.prm.period)))
-        return self.propagate(t0, x0, t_end, mode=mode, jacobian=jacobian)
-
     def propagate(self, t0, x0, t_end, mode=None, jacobian=False, max_events=100_000):
         """Propagate from (t0, x0) to t_end exactly; return a :class:`Propagation`.
 
@@ -159,7 +118,7 @@ class System1D:
         n_events = 0
         while t < t_end:
             if n_events >= max_events:
-                raise RuntimeError(f"more than {max_events} stick-slip events before t = {t_end}")
+                raise ComputationError(f"more than {max_events} stick-slip events before t = {t_end}")
             if mode == STICK:
                 seg, sign = self._stick_piece(t, x, t_end)
             else:

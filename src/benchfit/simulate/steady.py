@@ -20,8 +20,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from benchfit.model.validation import check_nonnegative, check_params, check_positive
-from benchfit.simulate.modes import StickPiece, SystemParams
-from benchfit.simulate.oned import STICK, System1D, first_harmonic, sample
+from benchfit.simulate import backend
+from benchfit.simulate.oned import System1D, first_harmonic, sample
+from benchfit.simulate.pieces import StickPiece, SystemParams
+from benchfit.simulate.trajectory import STICK
 
 FRICTION_LAW = "exact Coulomb (event-driven)"
 
@@ -145,16 +147,16 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         x = _initial_state(system, amplitude_guess)
         t_section = 0.0
         if settle_periods > 1:
-            run = system.run(0.0, x, (settle_periods - 1) * period, segments=False)
+            run = backend.propagate(system, 0.0, x, (settle_periods - 1) * period, segments=False)
             x, t_section = run.x, run.t
     else:
         x = np.array(x0, dtype=float)
     if x0 is None or abs(x[1] - x[3]) < 1e-9 * max(1.0, float(np.max(np.abs(x)))):
         # move the section into a slip segment so that the section state is unconstrained
-        probe = system.run(t_section, x, t_section + period)
+        probe = backend.propagate(system, t_section, x, t_section + period)
         ts = _mid_slip_time(probe.segments, t_section, period)
         if ts is not None:
-            head = system.run(t_section, x, ts, segments=False)
+            head = backend.propagate(system, t_section, x, ts, segments=False)
             x, t_section = head.x, ts
         else:
             x, t_section = probe.x, probe.t
@@ -168,7 +170,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     x_prev = x
     run = None
     while iterations < max_iter:
-        run = system.run(t_section, x, t_section + period, jacobian=True)
+        run = backend.propagate(system, t_section, x, t_section + period, jacobian=True)
         r = run.x - x
         scale = max(1.0, float(np.max(np.abs(x))))
         new_res = float(np.max(np.abs(r))) / scale
@@ -199,12 +201,12 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         converged = False
         message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
     if not converged or run is None:
-        run = system.run(t_section, x, t_section + period)
+        run = backend.propagate(system, t_section, x, t_section + period)
     # on convergence the last Newton run is the orbit itself
     amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
     events = run.n_events
     if converged and verify_periods:
-        check = system.run(run.t, run.x, run.t + verify_periods * period, segments=False)
+        check = backend.propagate(system, run.t, run.x, run.t + verify_periods * period, segments=False)
         drift = float(np.max(np.abs(check.x - x))) / max(1.0, float(np.max(np.abs(x))))
         if drift > 100 * tol:
             converged = False

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from benchfit.model import FOUR_OVER_PI, instability_drive, slip_onset_drive, stuck_resonance
-from benchfit.simulate.modes import SystemParams
+from benchfit.simulate.pieces import SystemParams
 from benchfit.simulate.steady import SteadyState, steady_state, stick_steady_state
 
 

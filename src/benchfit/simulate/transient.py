@@ -5,9 +5,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchfit.model.validation import check_nonnegative, check_params, check_positive
-from benchfit.simulate.modes import SystemParams
-from benchfit.simulate.oned import STICK, System1D, sample
+from benchfit.simulate import backend
+from benchfit.simulate.oned import System1D, sample
+from benchfit.simulate.pieces import SystemParams
 from benchfit.simulate.steady import FRICTION_LAW
+from benchfit.simulate.trajectory import STICK
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,7 @@ def transient(eps, p, xi1, xi2, q, omega, n_periods, points_per_period=64):
     check_positive("omega", omega)
     prm = SystemParams(eps, p, xi1, xi2, q, omega)
     system = System1D(prm)
-    run = system.run(0.0, np.zeros(4), n_periods * prm.period)
+    run = backend.propagate(system, 0.0, np.zeros(4), n_periods * prm.period)
     t, x = sample(run.segments, points_per_period, prm.period)
     slipping = np.concatenate([
         np.full(max(2, int(np.ceil(points_per_period * s.h / prm.period)) + 1), s.mode != STICK)

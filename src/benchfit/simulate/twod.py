@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from benchfit.errors import ComputationError
+
 FRICTION_LAW_2D = "exact Coulomb (adaptive DOP853 with events)"
 
 
@@ -246,7 +248,7 @@ def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60, rtol=1e-8):
     omega = stuck_resonance(eps, p) if omega is None else omega
     circ = circular_steady_state(eps, p, xi1, xi2, q, omega)
     if circ is None:
-        raise ValueError(f"no circular orbit at q = {q}, omega = {omega}")
+        raise ComputationError(f"no circular orbit at q = {q}, omega = {omega}")
     system = System2D(eps, p, xi1, xi2, q, omega, dq=dq)
     period = 2 * math.pi / omega
     tr, _ = system.simulate(periods * period, z0=circular_initial_state(circ), rtol=rtol, atol=1e-3 * rtol)

@@ -153,7 +153,7 @@ def constants(cfg: CampaignConfig, cal):
 
     return Constants(k1_n_per_m=m("k1_n_per_m"), phi_d=m("phi_d"), s_hz_per_m=m("detuning_sensitivity_hz_per_m"),
                      normal_load_is_weight=cfg.settings["dampers"]["normal_load_is_weight"],
-                     scale_rel_err=scale_rel_err(cal))
+                     scale_rel_err=scale_rel_err(cal), g0_m_per_s2=k["g0_m_per_s2"])
 
 
 def cavity(cfg: CampaignConfig):

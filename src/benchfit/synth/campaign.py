@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from benchfit import model
+from benchfit.errors import ComputationError
 from benchfit.simulate import master_curve, peak_over_frequency
 from benchfit.synth.chain import Chain, TrueParameters
 from benchfit.synth.online import make_online_records
@@ -101,7 +102,7 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
                            progress=progress)
         bad = [r.q for r in res if not r.converged]
         if bad:
-            raise RuntimeError(f"simulator did not converge at q = {bad} for {w:g} g")
+            raise ComputationError(f"simulator did not converge at q = {bad} for {w:g} g")
         amp = np.array([r.amplitude for r in res])
         om = np.array([r.omega for r in res])
         df = truth.d_w_hz(w) * amp

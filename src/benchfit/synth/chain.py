@@ -10,8 +10,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from benchfit.calibration.detuning import phase_error_rad
+from benchfit.model import STANDARD_GRAVITY
 
-G0 = 9.80665
+G0 = STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)

@@ -255,13 +255,13 @@ class StickPiece:
         self.f_state = np.array([-e / m, self.k_v, prm.p / m, 0.0])
         self.f_cos = e * prm.q / m
 
-        self._base = LinearPiece(self.A2, [0, prm.q / m], [0, 0], prm.omega)
+        self.base = LinearPiece(self.A2, [0, prm.q / m], [0, 0], prm.omega)
         # f in the reduced coordinates (u, u') for a given offset d: f = f2 . (u, u') - p d/(1+eps)
         self.f2 = np.array([(prm.p - e) / m, self.k_v])
 
     def piece(self, d):
         """The (u, u') piece for offset d: the static part moves to u = p d/(1 + p)."""
-        piece = copy.copy(self._base)
+        piece = copy.copy(self.base)
         piece.xs = np.array([self.prm.p * d / (1.0 + self.prm.p), 0.0])
         piece.b0 = np.array([0.0, self.prm.p * d / (1.0 + self.prm.eps)])
         return piece
@@ -287,7 +287,7 @@ class StickPiece:
         p d/(1 + p); y = u - d0 and y' = u'. The y0' column is zero: a perturbation of the
         relative velocity has been removed by the saltation matrix at the stick event.
         """
-        phi = self._base.flow_matrix(h)
+        phi = self.base.flow_matrix(h)
         g = (np.eye(2) - phi)[:, 0] * (self.prm.p / (1.0 + self.prm.p))
         J = np.zeros((4, 4))
         J[0:2, 0] = phi[:, 0] + g

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchfit.fits.damper import FOUR_OVER_PI, G0, DamperFit, model_a1
-from benchfit.fits.result import FitResult
+from benchfit.fitresult import FitResult
+from benchfit.fits.damper import DamperFit
+from benchfit.model import FOUR_OVER_PI, STANDARD_GRAVITY
+from benchfit.model import reduced_slip_onset_amplitude as model_a1
 from benchfit.projection import rf
 
 N_SAMPLES = 4000
@@ -35,6 +37,7 @@ class Constants:
     s_hz_per_m: Measured
     normal_load_is_weight: bool = True
     scale_rel_err: float = 0.0  # calibration scale uncertainty of the detuning
+    g0_m_per_s2: float = STANDARD_GRAVITY  # for mu = mu N / (m g0)
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,7 @@ def weight_results(dfit: DamperFit, constants: Constants, seed=0):
             vals[label] = {
                 "d_w_hz": d,
                 "mu_n": mu_n,
-                "mu": mu_n / (w * 1e-3 * G0),
+                "mu": mu_n / (w * 1e-3 * constants.g0_m_per_s2),
                 "plateau_hz": d * a1p,
                 "slip_onset_drive_v": 2 * zeta * om * a1m * d / g,
                 "instability_drive_v": (FOUR_OVER_PI + 2 * xi1 * a1m) * d / g,
