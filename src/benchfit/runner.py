@@ -57,6 +57,7 @@ class RunResult:
 
 
 def sha256_file(path):
+    """SHA-256 of a file's bytes (the manifest's record of every input)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -113,6 +114,7 @@ def _versions():
 
 
 def stage_keys(cfg, input_hashes):
+    """A key per stage from the settings and input hashes it depends on: equal keys, the stage is reused."""
     s = cfg.settings
     analysis_settings = {k: v for k, v in s.items() if k not in ("projection", "report", "output", "campaign",
                                                                   "truth", "microphonics")}

@@ -51,6 +51,8 @@ class WeightCurve:
 
 @dataclass(frozen=True)
 class Prior:
+    """A Gaussian prior (value, standard error) and where it comes from."""
+
     value: float
     stderr: float
     source: str = ""

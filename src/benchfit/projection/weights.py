@@ -32,6 +32,8 @@ class Measured:
 
 @dataclass(frozen=True)
 class Constants:
+    """The configuration's physical constants with their errors, to turn D_w into mu N (Sec. IV)."""
+
     k1_n_per_m: Measured
     phi_d: Measured
     s_hz_per_m: Measured

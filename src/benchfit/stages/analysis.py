@@ -7,7 +7,6 @@ No file is written here: the runner owns the run directory and writes the artifa
 import math
 
 import numpy as np
-import pandas as pd
 
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import CampaignConfig
@@ -111,6 +110,21 @@ def fit_damper_off(cfg: CampaignConfig, conv, tables) -> DamperOffResult:
 
 
 def damper_data(cfg: CampaignConfig, conv, off, cal):
+    """The global fit's input: every sweep in hertz and volts, the priors, the chain's noise.
+
+    Parameters
+    ----------
+    cfg : CampaignConfig
+    conv : dict
+        Converted tables by name (:func:`calibrate`).
+    off : DamperOffResult
+        The damper-off fits (xi1 prior, common mode, drive linearity).
+    cal : DetectorCalibration
+
+    Returns
+    -------
+    DamperData
+    """
     s = cfg.settings
     k = s["constants"]
     eps = Prior(k["eps"]["value"], k["eps"]["stderr"], "configuration")
@@ -146,6 +160,12 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
 
 
 def constants(cfg: CampaignConfig, cal):
+    """The configuration's physical constants (k1, phi_d, S, g0) and the calibration's scale error.
+
+    Returns
+    -------
+    Constants
+    """
     k = cfg.settings["constants"]
 
     def m(key):
@@ -157,6 +177,12 @@ def constants(cfg: CampaignConfig, cal):
 
 
 def cavity(cfg: CampaignConfig):
+    """The cavity's RF operating point (f_r, V_acc, R/Q, Q0) for the power projection.
+
+    Returns
+    -------
+    Cavity
+    """
     c = cfg.settings["cavity"]
     q0 = c["q0"] if c["q0"] is not None else rf.q0_from_cavity_power(c["v_acc_v"], c["p_cavity_w"], c["r_over_q_ohm"])
     return Cavity(f_r_hz=c["f_r_hz"], v_acc_v=c["v_acc_v"], r_over_q_ohm=c["r_over_q_ohm"], q0=float(q0),
@@ -164,10 +190,34 @@ def cavity(cfg: CampaignConfig):
 
 
 def fit_global(cfg: CampaignConfig, data: DamperData, workers=None):
+    """The global damper fit with the configured model (``fit.model``), gate included.
+
+    Returns
+    -------
+    DamperFit
+    """
     return fit_damper(data, model=cfg.settings["fit"]["model"], workers=workers)
 
 
 def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margins=None, two_d=True):
+    """Projection rows for candidate weights and margins (default: the configuration's).
+
+    Parameters
+    ----------
+    cfg : CampaignConfig
+    dfit : DamperFit
+    const : Constants
+    cav : Cavity
+    candidates, margins : list of float, optional
+        Weights in grams and bandwidth margins; default the configuration's.
+    two_d : bool
+        Also the 2D (circular and elliptical drive) columns.
+
+    Returns
+    -------
+    list of dict
+        One row per (weight, margin), the columns of ``projection.csv``.
+    """
     p = cfg.settings["projection"]
     shape = exact_shape_parameters(dfit.free, cfg.settings["constants"]["eps"]["value"]) if two_d else None
     rows = project(dfit, const, cav, candidates or p["candidates_g"], margins or p["margins"],
@@ -176,10 +226,7 @@ def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margin
 
 
 def results_json(cfg: CampaignConfig, dfit, const):
+    """The ``fit.json`` document: shared parameters, per-weight results with errors, the determination."""
     k = cfg.settings["constants"]
     weights = weight_results(dfit, const)
     return fit_json(dfit, weights, k["eps"]["value"], k["eps"]["stderr"])
-
-
-def converted_frame(conv, name):
-    return pd.DataFrame(conv[name])

@@ -19,6 +19,7 @@ from benchfit.stages import analysis
 
 
 def sample_rate(table, rec_settings):
+    """Samples per second of a record: from its time column (checked uniform) or the configured rate."""
     if table.has("time_s"):
         t = table.column("time_s")
         dt = np.diff(t)
@@ -36,6 +37,7 @@ def sample_rate(table, rec_settings):
 
 
 def analyse_online(cfg, tables, dfit, fitjson, const, off):
+    """Every online record against the fitted bench model; returns records, summary, cold frequency, choice."""
     s = cfg.settings
     mic = s["microphonics"]
     cav = s["cavity"]
@@ -100,6 +102,7 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off):
 
 
 def to_json(result, with_arrays=False):
+    """The microphonics result as JSON-ready data (``with_arrays``: histograms and spectra too)."""
     return {"records": [r.to_dict(with_arrays=with_arrays) for r in result["records"]],
             "summary": result["summary"], "cold_frequency": result["cold_frequency"],
             "damper_choice": result["damper_choice"], "detector": result["detector"]}
