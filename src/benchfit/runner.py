@@ -356,6 +356,7 @@ class FinishedRun:
     dfit: DamperFit
     cal: DetectorCalibration
     fitjson: dict
+    damper_off: DamperOffResult | None = None
 
     @property
     def determined(self):
@@ -403,10 +404,12 @@ def load_finished_run(d) -> FinishedRun:
         cal = DetectorCalibration.from_dict(_read_json(d / "calibration.json"))
         fitjson = _read_json(d / "fit.json")
         fitjson["converged"]  # noqa: B018 - a fit.json without its verdict is not a benchfit run
+        off = DamperOffResult.from_dict(_read_json(d / "damper_off.json")) if (d / "damper_off.json").is_file() \
+            else None
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{d}: a run file lacks what benchfit wrote there ({type(exc).__name__}: {exc}); "
                           f"rerun the campaign") from None
-    return FinishedRun(path=d, cfg=cfg, dfit=dfit, cal=cal, fitjson=fitjson)
+    return FinishedRun(path=d, cfg=cfg, dfit=dfit, cal=cal, fitjson=fitjson, damper_off=off)
 
 
 def _write_analysis(d: Path, res):

@@ -47,6 +47,9 @@ def register(sub):
                        help=f"true {name} (default {default})")
     p.add_argument("--weights", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G), nargs="+",
                    default=[120.0, 85.0, 60.0], help="grams")
+    p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
+                   help="instead of a bench campaign: a microphonics survey of N online records (some with a "
+                        "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")
     p.set_defaults(handler=synth)
 
     p = sub.add_parser("predict", help="projections from a finished run, without refitting")
@@ -131,6 +134,15 @@ def synth(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"--out {out}: exists and is not a directory (the data files go in a folder)")
+    if args.survey:
+        from benchfit.synth.online import make_survey
+
+        files, doc = make_survey(out, args.survey, seed=args.seed)
+        print(f"wrote {len(files)} records and survey_truth.json to {out}; analyse them with:\n"
+              f"  benchfit microphonics {out}/cav* --sample-rate {doc['sample_rate_hz']:g} --k-v-per-rad "
+              f"{doc['k_v_per_rad']:g} --loaded-q {doc['loaded_q']:g} --f-r {doc['f_r_hz']:g} "
+              f"--mode-hz {doc['mode_hz']:g} --grid --out {out}/survey")
+        return 0
     cfg = Path(args.config) if args.config else None
     if cfg is not None and (cfg.is_dir() or (cfg.parent.exists() and not cfg.parent.is_dir())):
         raise ParameterError(f"--config {cfg}: expected a YAML file path")

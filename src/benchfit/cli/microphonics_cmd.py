@@ -5,8 +5,8 @@ import sys
 from pathlib import Path
 
 from benchfit.cli.campaign_cmd import MAX_WEIGHT_G, MIN_WEIGHT_G
-from benchfit.cli.common import bounded_float, print_json
-from benchfit.errors import ParameterError
+from benchfit.cli.common import bounded_float, bounded_int, print_json
+from benchfit.errors import InputError, ParameterError
 
 
 def register(sub):
@@ -26,6 +26,15 @@ def register(sub):
     p.add_argument("--installed-weight", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G),
                    help="damper installed online, g (default: the "
                    "run's reference weight)")
+    p.add_argument("--dataset", help="the array in an .npz or HDF5 record (default: the only one)")
+    p.add_argument("--decimate", type=bounded_int(1, 1000), default=1,
+                   help="decimate each record by this factor (anti-aliased) first")
+    p.add_argument("--mode-hz", type=bounded_float(0.0, 1.0e4, low_inclusive=False),
+                   help="the cold mode frequency to mark (default: from --run)")
+    p.add_argument("--grid", action="store_true",
+                   help="also write the survey: table, grid of cavities, spectrogram pages, survey.html")
+    p.add_argument("--out", help="folder for the survey (default with --grid: ./microphonics_survey)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=run)
 
@@ -45,40 +54,63 @@ def run(args):
     from benchfit.calibration import DetectorCalibration
     from benchfit.ingest import TableSpec, read_table
     from benchfit.microphonics import analyse_record, place_on_bench_curve
+    from benchfit.microphonics.survey import survey_table
+    from benchfit.progress import progress
     from benchfit.stages.online import sample_rate
 
-    if args.time_column is None and args.sample_rate is None:
-        raise ParameterError("give --sample-rate or --time-column")
     det = DetectorCalibration.from_coefficient(loaded_q=args.loaded_q, f_r_hz=args.f_r,
                                                k_v_per_rad=args.k_v_per_rad, offset_v=args.offset_v)
-    if args.installed_weight is not None and not (MIN_WEIGHT_G <= args.installed_weight <= MAX_WEIGHT_G):
-        raise ParameterError(f"--installed-weight: expected {MIN_WEIGHT_G:g} to {MAX_WEIGHT_G:g} g, "
-                             f"got {args.installed_weight:g}")
-    placement, caveat = _bench(args) if args.run else (None, None)
+    placement, caveat, f_cold = _bench(args) if args.run else (None, None, None)
+    f_cold = args.mode_hz or f_cold
+    out_dir = Path(args.out) if args.out else (Path("microphonics_survey") if args.grid else None)
+    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
+        raise ParameterError(f"--out {out_dir}: exists and is not a directory")
+    names = _names([Path(p) for p in args.records])
     out = []
-    for path in args.records:
+    for path, name in progress(list(zip(args.records, names, strict=True)), "records", args.quiet):
         cols = {"phase_v": _col(args.column)}
         if args.time_column is not None:
             cols["time_s"] = _col(args.time_column)
-        t = read_table(TableSpec(path=Path(path), kind="phase_record", columns=cols, units={"phase_v": args.unit}))
+        t = read_table(TableSpec(path=Path(path), kind="phase_record", columns=cols, units={"phase_v": args.unit},
+                                 dataset=args.dataset))
         fs = sample_rate(t, {"sample_rate_hz": args.sample_rate})
-        ra = analyse_record(Path(path).stem, t.column("phase_v"), fs, det)
+        try:
+            ra = analyse_record(name, t.column("phase_v"), fs, det, decimation=args.decimate,
+                                spectrogram_f_max_hz=3 * f_cold if f_cold else None)
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from None
         if placement:
             place_on_bench_curve(ra, *placement)
-        out.append(ra.to_dict())
+        out.append(ra)
+    table = survey_table(out)
+    order = {n: k for k, n in enumerate(table["cavity"])}
+    out.sort(key=lambda r: order[r.name])
+    if out_dir is not None:
+        from benchfit.report.survey import write_survey
+
+        write_survey(out_dir, out, f_cold, title=f"benchfit microphonics survey: {len(out)} records")
     if args.json:
-        print_json(out)
+        print_json([r.to_dict() for r in out])
         return _warn(caveat)
-    print(f"{'record':<16} {'rms Hz':>8} {'sigma Hz':>9} {'peak Hz':>8} {'99.9% Hz':>9} {'small-angle err':>15} "
-          f"{'main peak Hz':>12}  regime")
-    for r in out:
-        pk = f"{r['peaks'][0]['freq_hz']:.2f}" if r["peaks"] else "-"
-        regime = r["placement"].get("regime", "-") if r["placement"] else "-"
-        print(f"{r['name']:<16} {r['rms_hz']:>8.3f} {r['sigma_hz']:>9.3f} {r['peak_hz']:>8.3f} {r['p999_hz']:>9.3f} "
-              f"{r['small_angle_error_at_peak_pct']:>14.1f}% {pk:>12}  {regime}")
-    mean = sum(r["rms_hz"] for r in out) / len(out)
-    print(f"mean rms over {len(out)} records: {mean:.3f} Hz (Eq. 24 inverted exactly at Q_L = {args.loaded_q:g})")
+    print(f"{'record':<16} {'rms Hz':>7} {'sigma Hz':>8} {'99% Hz':>7} {'peak Hz':>7} {'margin':>6}  "
+          f"{'Gaussian':<8} {'regime':<8} dominant peaks")
+    for r in table.itertuples():
+        margin = f"{r.margin_to_slip_onset:.3g}" if r.margin_to_slip_onset is not None else "-"
+        print(f"{r.cavity:<16} {r.rms_hz:>7.3f} {r.sigma_hz:>8.3f} {r.p99_hz:>7.3f} {r.peak_hz:>7.3f} {margin:>6}  "
+              f"{'NO' if r.non_gaussian else 'yes':<8} {(r.regime or '-').split(' ')[0]:<8} {r.dominant_peaks}")
+    mean = sum(r.rms_hz for r in out) / len(out)
+    flagged = table.loc[table.non_gaussian, "cavity"].tolist()
+    print(f"mean rms over {len(out)} records: {mean:.3f} Hz (Eq. 24 inverted exactly at Q_L = {args.loaded_q:g}); "
+          f"non-Gaussian: {', '.join(flagged) if flagged else 'none'}")
+    if out_dir is not None:
+        print(f"survey written to {out_dir}/ (survey.html, survey.csv, survey.json, figures/)")
     return _warn(caveat)
+
+
+def _names(paths):
+    """A record's name is its file stem; stems that repeat get their folder in front."""
+    stems = [p.stem for p in paths]
+    return [f"{p.parent.name}/{p.stem}" if stems.count(p.stem) > 1 else p.stem for p in paths]
 
 
 def _warn(caveat):
@@ -93,6 +125,7 @@ def _bench(args):
     and the run's caveat (None when its fit is determined)."""
     from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
+    from benchfit.stages.online import cold_common_mode_hz
 
     run = load_finished_run(args.run)
     cfg = run.cfg
@@ -104,4 +137,7 @@ def _bench(args):
     f = run.dfit.free
     zo = (f.value("xi1") + f.value("c")) * f.value("omega1")
     bench = (row["max_detuning_hz"], f.value("g") / (2 * zo), const.k1_n_per_m.value * 2 * zo / const.s_hz_per_m.value)
-    return bench, run.caveat()
+    f_cold = None
+    if run.damper_off is not None and cfg.settings.get("microphonics"):
+        f_cold = cold_common_mode_hz(cfg, run.dfit, run.damper_off)[2]
+    return bench, run.caveat(), f_cold

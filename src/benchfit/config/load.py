@@ -15,7 +15,7 @@ import yaml
 
 from benchfit.config.schema import CAMPAIGN, SCHEMA_VERSION, Field, Section
 from benchfit.errors import ConfigError
-from benchfit.ingest.readers import KINDS, ExcludeRule, TableSpec
+from benchfit.ingest.readers import BINARY_RECORDS, KINDS, ExcludeRule, TableSpec
 from benchfit.ingest.units import UNITS
 
 _REPR = reprlib.Repr()
@@ -329,8 +329,9 @@ def _table_spec(ctx, sec_settings, kind, keypath):
         if unit not in UNITS[q]:
             ctx.fail(keypath + ["units", role], f"unknown unit {_short(unit)} for a {q} column; expected one of "
                      f"{', '.join(sorted(UNITS[q]))}")
+    binary = kind == "phase_record" and path.suffix.lower() in BINARY_RECORDS
     for role, r in roles.items():
-        if r.required and role not in (sec_settings.get("columns") or {}):
+        if r.required and not binary and role not in (sec_settings.get("columns") or {}):
             ctx.fail(keypath + ["columns"], f"missing column role {role!r} (a {kind} table needs "
                      f"{', '.join(k for k, v in roles.items() if v.required)})")
     rules = []
@@ -338,9 +339,10 @@ def _table_spec(ctx, sec_settings, kind, keypath):
         if rule["above"] is None and rule["below"] is None:
             ctx.fail(keypath + [f"exclude[{i}]"], "give 'above' or 'below'")
         rules.append(ExcludeRule(rule["column"], rule["above"], rule["below"], rule["reason"]))
-    return TableSpec(path=path, kind=kind, columns=dict(sec_settings["columns"]), units=dict(sec_settings["units"]),
-                     delimiter=sec_settings["delimiter"], comment=sec_settings["comment"],
-                     skip_rows=sec_settings["skip_rows"], exclude=tuple(rules))
+    return TableSpec(path=path, kind=kind, columns=dict(sec_settings.get("columns") or {}),
+                     units=dict(sec_settings["units"] or {}), delimiter=sec_settings["delimiter"],
+                     comment=sec_settings["comment"], skip_rows=sec_settings["skip_rows"], exclude=tuple(rules),
+                     dataset=sec_settings.get("dataset"))
 
 
 def _check_truth(ctx, path: Path):
@@ -385,7 +387,8 @@ def _tables(ctx, s):
             if rec["name"] in names:
                 ctx.fail(kp + ["name"], f"record name {_short(rec['name'])} appears twice")
             names.append(rec["name"])
-            if "time_s" not in rec["columns"] and rec["sample_rate_hz"] is None:
+            hdf5 = Path(rec["file"]).suffix.lower() in (".h5", ".hdf5")  # its dataset may carry sample_rate_hz
+            if "time_s" not in (rec["columns"] or {}) and rec["sample_rate_hz"] is None and not hdf5:
                 ctx.fail(kp, "give a time_s column or sample_rate_hz")
             tables[f"record_{rec['name']}"] = _table_spec(ctx, rec, "phase_record", kp)
     return tables, tuple(weights)

@@ -175,8 +175,12 @@ CAMPAIGN = Section("a bench campaign", {
         "records": table("one phase-error record per cavity", "phase_record", ("time_s", "phase_v"),
                          extra_fields={
                              "name": Field("string", "cavity or record name", required=True),
-                             "sample_rate_hz": Field("number", "sample rate, when there is no time column",
-                                                     unit="Hz", exclusive_minimum=0.0, maximum=1.0e9)}),
+                             "sample_rate_hz": Field("number", "sample rate, when there is no time column "
+                                                     "(an HDF5 dataset's attribute sample_rate_hz also gives it)",
+                                                     unit="Hz", exclusive_minimum=0.0, maximum=1.0e9),
+                             "dataset": Field("string", "the array in an .npz or HDF5 record (default: the only one)"),
+                             "decimate": Field("integer", "decimate the record by this factor (anti-aliased) before "
+                                               "the analysis", default=1, minimum=1, maximum=1000)}),
     }),
     "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
 })
@@ -184,6 +188,13 @@ CAMPAIGN = Section("a bench campaign", {
 CAMPAIGN.fields["dampers"].fields["sweeps"] = Section(
     CAMPAIGN.fields["dampers"].fields["sweeps"].doc, CAMPAIGN.fields["dampers"].fields["sweeps"].fields,
     required=True, list_of=True, extra={"kind": "drive_sweep"})
-CAMPAIGN.fields["microphonics"].fields["records"] = Section(
-    CAMPAIGN.fields["microphonics"].fields["records"].doc, CAMPAIGN.fields["microphonics"].fields["records"].fields,
-    required=True, list_of=True, extra={"kind": "phase_record"})
+_records = CAMPAIGN.fields["microphonics"].fields["records"]
+_record_fields = dict(_records.fields)
+# an .npy, .npz or HDF5 record is one array: its columns are needed only for text tables
+_record_fields["columns"] = Section(_record_fields["columns"].doc + "; text tables only", {}, required=False,
+                                    free_keys=_record_fields["columns"].free_keys,
+                                    allowed_free_keys=_record_fields["columns"].allowed_free_keys)
+_record_fields["file"] = Field("path", "record file, relative to this config file: a text table, NumPy .npy/.npz "
+                               "or HDF5 (.h5, .hdf5)", required=True)
+CAMPAIGN.fields["microphonics"].fields["records"] = Section(_records.doc, _record_fields, required=True, list_of=True,
+                                                            extra={"kind": "phase_record"})

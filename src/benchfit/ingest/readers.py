@@ -85,6 +85,7 @@ class TableSpec:
     comment: str = "#"
     skip_rows: int = 0
     exclude: tuple = ()
+    dataset: str | None = None  # the array in an .npz or HDF5 record
 
 
 @dataclass
@@ -96,6 +97,7 @@ class Table:
     data: pd.DataFrame
     lines: np.ndarray
     excluded: list = field(default_factory=list)
+    attrs: dict = field(default_factory=dict)  # what the file says of itself (an HDF5 record's sample_rate_hz)
 
     def __len__(self):
         return len(self.data)
@@ -272,6 +274,10 @@ def read_table(spec: TableSpec) -> Table:
         raise InputError(f"{spec.path}: unknown table kind {spec.kind!r}; expected one of {', '.join(KINDS)}")
     roles, min_points = KINDS[spec.kind]
     where = str(spec.path)
+    if spec.kind == "phase_record" and Path(spec.path).suffix.lower() in BINARY_RECORDS:
+        for role, unit in spec.units.items():
+            check_unit(roles[role].quantity, unit, f"{where}: column role {role!r}") if role in roles else None
+        return _binary_record(spec, roles, min_points, where)
     _check_roles(spec, roles, where)
     if spec.delimiter not in DELIMITERS:
         raise InputError(f"{where}: unknown delimiter {spec.delimiter!r}; expected one of {', '.join(DELIMITERS)}")
@@ -304,6 +310,79 @@ def read_table(spec: TableSpec) -> Table:
                          f"{spec.kind} table")
     return Table(kind=spec.kind, path=Path(spec.path), data=df.reset_index(drop=True), lines=lines,
                  excluded=excluded)
+
+
+#: record files that are arrays, not text: NumPy .npy (one 1-D array) and .npz, HDF5
+BINARY_RECORDS = (".npy", ".npz", ".h5", ".hdf5")
+
+
+def _binary_record(spec: TableSpec, roles, min_points, where):
+    """A phase record from a NumPy or HDF5 file: one 1-D array of detector volts (``dataset`` picks it)."""
+    path = Path(spec.path)
+    if not path.is_file():
+        raise InputError(f"{where}: file not found")
+    suffix = path.suffix.lower()
+    attrs = {}
+    try:
+        if suffix == ".npy":
+            arr = np.load(path, mmap_mode="r", allow_pickle=False)
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                arr = z[_pick(list(z.files), spec.dataset, where, "array")]
+        else:
+            arr, attrs = _hdf5_dataset(path, spec.dataset, where)
+    except InputError:
+        raise
+    except (ValueError, OSError, EOFError, KeyError) as exc:
+        raise InputError(f"{where}: not a readable {suffix} record ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())[:120]})") from None
+    arr = np.asarray(arr)
+    if arr.ndim != 1:
+        raise InputError(f"{where}: expected a 1-D array of detector samples, got shape {arr.shape}")
+    if arr.size == 0:
+        raise InputError(f"{where}: the record is empty")
+    if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
+        raise InputError(f"{where}: expected real numbers, got dtype {arr.dtype}")
+    unit = spec.units.get("phase_v", roles["phase_v"].default_unit)
+    values = to_canonical(np.asarray(arr, dtype=float), roles["phase_v"].quantity, unit, where=where)
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise InputError(f"{where}: sample {bad[0]} is {values[bad[0]]} (expected a finite number)")
+    if values.size < min_points:
+        raise InputError(f"{where}: {values.size} samples, at least {min_points} needed for a phase record")
+    if "time_s" in spec.columns:
+        raise InputError(f"{where}: an array record has no time column; give its sample_rate_hz")
+    return Table(kind=spec.kind, path=path, data=pd.DataFrame({"phase_v": values}),
+                 lines=np.arange(values.size), attrs=attrs)
+
+
+def _pick(names, wanted, where, what):
+    if wanted is not None:
+        if wanted not in names:
+            raise InputError(f"{where}: no {what} {wanted!r}; the file has {', '.join(map(repr, names)) or 'none'}")
+        return wanted
+    if len(names) != 1:
+        raise InputError(f"{where}: {len(names)} {what}s ({', '.join(map(repr, names[:10]))}): name one with "
+                         f"dataset (--dataset)")
+    return names[0]
+
+
+def _hdf5_dataset(path, wanted, where):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        names = []
+        f.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
+        key = _pick(names, wanted.strip("/") if wanted else None, where, "dataset")
+        ds = f[key]
+        arr = ds[()]
+        attrs = {}
+        if "sample_rate_hz" in ds.attrs:
+            try:
+                attrs["sample_rate_hz"] = float(np.asarray(ds.attrs["sample_rate_hz"]).reshape(-1)[0])
+            except (TypeError, ValueError, IndexError):
+                raise InputError(f"{where}: dataset {key!r}: attribute sample_rate_hz is not a number") from None
+    return arr, attrs
 
 
 def _check_roles(spec, roles, where):

@@ -19,8 +19,9 @@ import lmfit
 import numpy as np
 from scipy import signal
 
-from benchfit.calibration import DetectorCalibration, detuning_small_angle_hz
+from benchfit.calibration import DetectorCalibration
 from benchfit.errors import InputError
+from benchfit.microphonics.gaussianity import gaussianity, peak_kind
 
 
 @dataclass
@@ -44,13 +45,25 @@ class RecordAnalysis:
     psd: dict = field(default_factory=dict)
     placement: dict = field(default_factory=dict)
     gaussian_fit_success: bool = True
+    gaussianity: dict = field(default_factory=dict)  # skewness, kurtosis, Anderson-Darling, verdict
+    spectrogram: dict = field(default_factory=dict)  # coarse, in dB: {"t_s", "f_hz", "db"}
+    decimation: int = 1
+
+    @property
+    def non_gaussian(self):
+        return bool(self.gaussianity.get("non_gaussian", False))
 
     def to_dict(self, with_arrays=False):
         d = asdict(self)
         if not with_arrays:
             d.pop("histogram")
             d.pop("psd")
+            d.pop("spectrogram")
         return d
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
 
 def record_detuning(phase_v, detector: DetectorCalibration):
@@ -75,7 +88,11 @@ def gaussian_fit(detuning_hz, bins=None):
 
 
 def spectrum_peaks(detuning_hz, fs, n_peaks=5, f_min=5.0, f_max=None, nperseg=None):
-    """Welch PSD and its most prominent peaks above f_min (frequency refined by a parabola in log PSD)."""
+    """Welch PSD and its most prominent peaks above f_min (frequency refined by a parabola in log PSD),
+    each named a narrow line or a broadband mode from its half-power width.
+
+    A peak is 6 dB prominent and 10 dB above the local median background (+-20 Hz).
+    """
     x = np.asarray(detuning_hz, dtype=float)
     nperseg = nperseg or int(min(x.size, max(256, 2 ** int(math.log2(fs * 8)))))
     f, p = signal.welch(x - x.mean(), fs=fs, nperseg=nperseg)
@@ -83,8 +100,14 @@ def spectrum_peaks(detuning_hz, fs, n_peaks=5, f_min=5.0, f_max=None, nperseg=No
     band = (f >= f_min) & (f <= f_max)
     lp = 10 * np.log10(np.maximum(p, 1e-300))
     idx, props = signal.find_peaks(lp, prominence=6.0)
-    idx = [i for i in idx if band[i]]
-    prom = {i: pr for i, pr in zip(signal.find_peaks(lp, prominence=6.0)[0], props["prominences"], strict=True)}
+    prom = dict(zip(idx, props["prominences"], strict=True))
+    # a peak must also stand 10 dB above the local background (the median over +-20 Hz), or a noise
+    # fluctuation of the Welch estimate would be listed as a line
+    from scipy.ndimage import median_filter
+
+    df_bin = f[1] - f[0]
+    background = median_filter(p, size=max(3, int(40.0 / df_bin) | 1), mode="nearest")
+    idx = [i for i in idx if band[i] and p[i] >= 10.0 * background[i]]
     idx.sort(key=lambda i: -p[i])
     peaks = []
     df = f[1] - f[0]
@@ -94,36 +117,107 @@ def spectrum_peaks(detuning_hz, fs, n_peaks=5, f_min=5.0, f_max=None, nperseg=No
             y0, y1, y2 = lp[i - 1], lp[i], lp[i + 1]
             den = y0 - 2 * y1 + y2
             shift = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+        kind, width, q = peak_kind(f, p, i, df)
         peaks.append({"freq_hz": float(f[i] + shift * df), "psd_hz2_per_hz": float(p[i]),
-                      "prominence_db": float(prom[i]), "resolution_hz": float(df)})
+                      "prominence_db": float(prom[i]), "resolution_hz": float(df), "kind": kind,
+                      "width_hz": width, "q": q})
     return f, p, peaks
 
 
-def analyse_record(name, phase_v, sample_rate_hz, detector: DetectorCalibration, n_peaks=5):
-    """Everything the record says on its own (no bench model)."""
-    phase_v = np.asarray(phase_v, dtype=float)
-    if phase_v.size < 64:
-        raise InputError(f"{name}: {phase_v.size} samples, at least 64 needed for a spectrum")
+def coarse_spectrogram(detuning_hz, fs, f_max=None, n_times=64, n_freqs=128):
+    """A spectrogram (scipy.signal) reduced to at most n_times x n_freqs cells, in dB of Hz^2/Hz: enough to
+    see a mode wander or a line come and go, small enough to keep with the results."""
+    x = np.asarray(detuning_hz, dtype=float)
+    nperseg = int(min(x.size // 4, max(256, 2 ** int(math.log2(max(fs * 2, 2))))))
+    nperseg = max(nperseg, 16)
+    f, t, sxx = signal.spectrogram(x - x.mean(), fs=fs, nperseg=nperseg, noverlap=nperseg // 2)
+    f_max = min(f_max or fs / 2, fs / 2)
+    keep = f <= f_max
+    f, sxx = f[keep], sxx[keep]
+    ft = max(1, int(math.ceil(f.size / n_freqs)))
+    tt = max(1, int(math.ceil(t.size / n_times)))
+    nf, nt = f.size // ft, t.size // tt
+    sxx = sxx[: nf * ft, : nt * tt].reshape(nf, ft, nt, tt).mean(axis=(1, 3))
+    db = np.round(10 * np.log10(np.maximum(sxx, 1e-30)), 1)
+    return {"t_s": t[: nt * tt].reshape(nt, tt).mean(axis=1).tolist(),
+            "f_hz": f[: nf * ft].reshape(nf, ft).mean(axis=1).tolist(), "db": db.tolist()}
+
+
+def decimate(x, factor):
+    """Anti-aliased decimation by an integer factor (scipy.signal.decimate, in stages of at most 10)."""
+    x = np.asarray(x, dtype=float)
+    factor = int(factor)
+    if factor < 1:
+        raise InputError(f"decimation factor must be >= 1, got {factor}")
+    while factor > 1:
+        divisors = [k for k in range(min(factor, 10), 1, -1) if factor % k == 0]
+        if not divisors:  # a prime above 10: one FIR stage
+            return signal.decimate(x, factor, ftype="fir", zero_phase=True)
+        x = signal.decimate(x, divisors[0], zero_phase=True)
+        factor //= divisors[0]
+    return x
+
+
+def analyse_record(name, phase_v, sample_rate_hz, detector: DetectorCalibration, n_peaks=5, decimation=1,
+                   spectrogram_f_max_hz=None):
+    """Everything the record says on its own (no bench model).
+
+    Parameters
+    ----------
+    name : str
+    phase_v : array
+        Detector volts, one per sample.
+    sample_rate_hz : float
+    detector : DetectorCalibration
+        The LLRF detector at the operating Q_L (Eq. 24 inverted exactly).
+    decimation : int
+        Decimate (anti-aliased) by this factor before the analysis.
+    spectrogram_f_max_hz : float, optional
+        Upper frequency of the kept spectrogram (default: the Nyquist frequency).
+
+    Returns
+    -------
+    RecordAnalysis
+
+    Raises
+    ------
+    InputError
+        Too few samples, or a reading beyond the detector's range.
+    """
     det = record_detuning(phase_v, detector)
-    phase = (phase_v - detector.offset_v) / detector.k_v_per_rad
-    small = detuning_small_angle_hz(phase, detector.loaded_q, detector.f_r_hz)
+    fs = float(sample_rate_hz)
+    if decimation > 1:
+        det = decimate(det, decimation)
+        fs /= decimation
+    if det.size < 64:
+        raise InputError(f"{name}: {det.size} samples, at least 64 needed for a spectrum")
     res, hist = gaussian_fit(det)
     sig = res.params["sigma"]
-    f, p, peaks = spectrum_peaks(det, sample_rate_hz, n_peaks=n_peaks)
-    absd = np.abs(det - det.mean())
+    f, p, peaks = spectrum_peaks(det, fs, n_peaks=n_peaks)
+    mean = float(det.mean())
+    absd = np.abs(det - mean)
     k = int(np.argmax(absd))
     peak = float(absd[k])
-    peak_small = float(abs(small[k] - small.mean()))
+    # the small-angle line is linear in the phase: its spread and its value at the peak sample
+    small_per_rad = detector.f_r_hz / (2.0 * detector.loaded_q)
+    phase = np.arctan(det * (2.0 * detector.loaded_q / detector.f_r_hz))
+    phase_std, phase_mean, phase_k = float(np.std(phase)), float(np.mean(phase)), float(phase[k])
+    del phase
+    peak_small = abs(small_per_rad * (phase_k - phase_mean))
+    p99, p999 = (float(v) for v in np.percentile(absd, [99, 99.9]))
+    rms = float(np.sqrt(np.mean(absd**2)))
+    del absd
     keep = slice(None, None, max(1, len(f) // 2000))
     return RecordAnalysis(
-        name=name, n_samples=int(det.size), duration_s=det.size / sample_rate_hz, sample_rate_hz=sample_rate_hz,
-        mean_hz=float(det.mean()), rms_hz=float(np.sqrt(np.mean((det - det.mean()) ** 2))),
+        name=name, n_samples=int(det.size), duration_s=det.size / fs, sample_rate_hz=fs,
+        mean_hz=mean, rms_hz=rms,
         sigma_hz=float(abs(sig.value)), sigma_stderr_hz=float(sig.stderr) if sig.stderr else None,
-        peak_hz=peak, p99_hz=float(np.percentile(absd, 99)), p999_hz=float(np.percentile(absd, 99.9)),
-        sigma_small_angle_hz=float(np.std(small)), peak_small_angle_hz=peak_small,
+        peak_hz=peak, p99_hz=p99, p999_hz=p999,
+        sigma_small_angle_hz=small_per_rad * phase_std, peak_small_angle_hz=peak_small,
         small_angle_error_at_peak_pct=100.0 * (peak_small / peak - 1.0) if peak > 0 else 0.0,
         peaks=peaks, histogram=hist, psd={"f_hz": f[keep].tolist(), "psd": p[keep].tolist()},
-        gaussian_fit_success=bool(res.success),
+        gaussian_fit_success=bool(res.success), gaussianity=gaussianity(det),
+        spectrogram=coarse_spectrogram(det, fs, spectrogram_f_max_hz), decimation=int(decimation),
     )
 
 

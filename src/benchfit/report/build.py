@@ -20,21 +20,22 @@ from benchfit.fits.damper import exact_shape_parameters
 from benchfit.report import figures
 
 
-def _fig(size=(7.0, 4.5)):
-    fig = Figure(figsize=size, layout="constrained")
+def _fig(size=(7.0, 4.5), layout="constrained"):
+    fig = Figure(figsize=size, layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig, d: Path, name):
+def _save(fig, d: Path, name, formats=("png", "svg")):
     out = d / "figures"
     out.mkdir(exist_ok=True)
     png = out / f"{name}.png"
     fig.savefig(png.with_suffix(".png.part"), format="png", dpi=110)
     png.with_suffix(".png.part").replace(png)
-    svg = out / f"{name}.svg"
-    fig.savefig(svg.with_suffix(".svg.part"), format="svg")
-    svg.with_suffix(".svg.part").replace(svg)
+    if "svg" in formats:
+        svg = out / f"{name}.svg"
+        fig.savefig(svg.with_suffix(".svg.part"), format="svg")
+        svg.with_suffix(".svg.part").replace(svg)
     return png
 
 
@@ -130,6 +131,8 @@ def build_report(d: Path, res, log):
 
     online = res.microphonics
     if online:
+        from benchfit.report.survey import survey_figures
+
         recs = online["records"][:4]
         fig = _fig((9.0, 3.2 * len(recs)))
         for i, rec in enumerate(recs):
@@ -137,12 +140,15 @@ def build_report(d: Path, res, log):
             figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), rec,
                                      online["cold_frequency"]["f_common_cold_hz"])
         figs["online"] = _save(fig, d, "microphonics")
+        if any("gaussianity" in r for r in online["records"]):  # survey pages (runs made before them have none)
+            figs.update(survey_figures(d, online["records"], online["cold_frequency"]["f_common_cold_hz"], _fig,
+                                       _save))
         fig = _fig()
         figures.damper_choice(fig.add_subplot(), online["damper_choice"])
         figs["choice"] = _save(fig, d, "damper_choice")
 
     doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse)
-    md = _markdown(doc)
+    md = _markdown(doc, figs)
     (d / "report.md.part").write_text(md, encoding="utf-8")
     (d / "report.md.part").replace(d / "report.md")
     page = _html(doc, figs)
@@ -262,7 +268,7 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
             ("exact minus analytic along u", f"{du:+.4g} ({du / ellipse.da:+.2f} dA)"),
         ]))
     if online:
-        sections += _online_sections(online)
+        sections += _online_sections(online, figs)
     if truth is not None:
         sections.append(("Fitted values next to the truth (synthetic campaign)", None, _truth_rows(fitjson, truth)))
     sections.append(("Analytic model against the exact simulation", "master", [
@@ -270,7 +276,7 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
 
 
-def _online_sections(online):
+def _online_sections(online, figs=None):
     head = ("record", "duration (s)", "rms (Hz)", "Gaussian sigma (Hz)", "peak (Hz)", "99.9 % (Hz)",
             "small-angle error at peak (%)", "main peak (Hz)", "regime", "margin to slip onset")
     rows = [head]
@@ -301,8 +307,13 @@ def _online_sections(online):
     verdict = (f"lightest safe damper: {ch['lightest_safe_g']:g} g (minimum {ch['minimum_weight_g']:.3g} g), "
                f"forward power {_fmt(ch.get('forward_power_w'))} W" if ch["lightest_safe_g"] is not None
                else f"no candidate is safe: at least {ch['minimum_weight_g']:.3g} g needed")
-    return [("Online microphonics records", "online", rows), ("Online summary", None, summary),
-            ("Damper choice (stability against detuning)", "choice", cand + [(verdict, "", "", "", "", "")])]
+    out = [("Online microphonics records", "online", rows), ("Online summary", None, summary),
+           ("Damper choice (stability against detuning)", "choice", cand + [(verdict, "", "", "", "", "")])]
+    if figs is not None and any(k.startswith("cavity:") for k in figs):
+        from benchfit.report.survey import survey_sections
+
+        out += survey_sections(online["records"], figs)
+    return out
 
 
 def _truth_rows(fitjson, truth):
@@ -326,7 +337,7 @@ def _truth_rows(fitjson, truth):
     return rows
 
 
-def _markdown(doc):
+def _markdown(doc, figs=None):
     out = [f"# {_md(doc['title'])}", ""]
     for title, fig, rows in doc["sections"]:
         out += [f"## {title}", ""]
@@ -340,7 +351,8 @@ def _markdown(doc):
         else:
             out += [f"- **{_md(k)}**: {_md(v)}" for k, v in rows]
         if fig:
-            out += ["", f"![{title}](figures/{_figname(fig)}.png)"]
+            name = Path(figs[fig]).name if figs and fig in figs else f"{_figname(fig)}.png"
+            out += ["", f"![{_md(title)}](figures/{name})"]
         out.append("")
     return "\n".join(out)
 

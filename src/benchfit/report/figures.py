@@ -182,3 +182,42 @@ def elliptical_path(ax, path):
     ax.set_title(f"Elliptical drive: q = {path.q:.3g}, dq = {path.dq:.3g}")
     ax.legend(fontsize=8, loc="lower right")
     return ax
+
+
+def spectrogram(ax, rec, f_cold=None):
+    """Detuning spectrogram (dB of Hz^2/Hz) with the projected cold mode marked: a mode that wanders or
+    a line that comes and goes shows here."""
+    sg = rec.get("spectrogram") or {}
+    if not sg.get("db"):
+        ax.text(0.5, 0.5, "no spectrogram", ha="center", va="center", transform=ax.transAxes)
+        return ax
+    t, f, db = np.asarray(sg["t_s"]), np.asarray(sg["f_hz"]), np.asarray(sg["db"])
+    mesh = ax.pcolormesh(t, f, db, shading="nearest", cmap="viridis", vmin=np.percentile(db, 5), rasterized=True)
+    ax.figure.colorbar(mesh, ax=ax, label="dB (Hz^2/Hz)", pad=0.01)
+    if f_cold:
+        ax.axhline(f_cold, color="w", ls="--", lw=0.8)
+        ax.text(t[0], f_cold, f" cold mode {f_cold:.1f} Hz", color="w", va="bottom", fontsize=7)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("frequency (Hz)")
+    ax.set_title(f"{rec['name']}: spectrogram")
+    return ax
+
+
+def survey_panel(ax_hist, ax_psd, rec, f_cold=None):
+    """One cavity of the survey grid: histogram with its Gaussian, and the spectrum."""
+    microphonics_histogram(ax_hist, rec)
+    flag = " NON-GAUSSIAN" if (rec.get("gaussianity") or {}).get("non_gaussian") else ""
+    ax_hist.set_title(f"{rec['name']}: rms {rec['rms_hz']:.2f} Hz{flag}", fontsize=8,
+                      color="C3" if flag else "k")
+    ax_hist.legend().set_visible(False)
+    ax_hist.set_xlabel("detuning (Hz)", fontsize=7)
+    ax_hist.set_ylabel("")
+    microphonics_psd(ax_psd, rec, f_cold)
+    if ax_psd.get_legend():
+        ax_psd.get_legend().set_visible(False)
+    ax_psd.set_title(rec["name"], fontsize=8)
+    ax_psd.set_xlabel("frequency (Hz)", fontsize=7)
+    ax_psd.set_ylabel("")
+    for ax in (ax_hist, ax_psd):
+        ax.tick_params(labelsize=6)
+    return ax_hist, ax_psd

@@ -15,6 +15,7 @@ import numpy as np
 from benchfit.calibration import DetectorCalibration
 from benchfit.errors import InputError
 from benchfit.microphonics import analyse_record, lightest_safe_weight, place_on_bench_curve
+from benchfit.progress import progress
 from benchfit.stages import analysis
 
 
@@ -33,38 +34,69 @@ def sample_rate(table, rec_settings):
         if given and abs(given - fs) > 1e-3 * fs:
             raise InputError(f"{table.path}: sample_rate_hz {given:g} disagrees with the time column ({fs:g} Hz)")
         return fs
-    return float(rec_settings["sample_rate_hz"])
+    given, own = rec_settings.get("sample_rate_hz"), table.attrs.get("sample_rate_hz")
+    if own is not None:
+        if not (0 < own <= 1e9):
+            raise InputError(f"{table.path}: the file's sample_rate_hz {own:g} is not a sample rate")
+        if given and abs(given - own) > 1e-6 * own:
+            raise InputError(f"{table.path}: sample_rate_hz {given:g} disagrees with the file's own ({own:g} Hz)")
+        return float(own)
+    if not given:
+        raise InputError(f"{table.path}: no sample rate: give sample_rate_hz (--sample-rate) or a time column")
+    return float(given)
 
 
-def analyse_online(cfg, tables, dfit, fitjson, const, off):
-    """Every online record against the fitted bench model; returns records, summary, cold frequency, choice."""
+def online_detector(cfg):
+    """The LLRF phase detector at the operating loaded Q (Eq. 24 for online records)."""
+    s = cfg.settings
+    mic, cav = s["microphonics"], s["cavity"]
+    return DetectorCalibration.from_coefficient(loaded_q=mic["loaded_q"] or cav["operating_loaded_q"],
+                                                f_r_hz=cav["f_r_hz"], k_v_per_rad=mic["k_v_per_rad"],
+                                                k_stderr=mic["k_stderr"], offset_v=mic["offset_v"])
+
+
+def cold_common_mode_hz(cfg, dfit, off):
+    """The stuck common mode at 4.2 K: the bench value times sqrt(1 + Young's modulus rise)."""
+    f_bench = (off.common_mode["f_common_hz"] if off.common_mode
+               else off.resonance.value("f0_hz") * dfit.free.value("omega1"))
+    ratio = math.sqrt(1.0 + cfg.settings["microphonics"]["youngs_modulus_rise"])
+    return f_bench, ratio, f_bench * ratio
+
+
+def analyse_one(rec, table, detector, f_cold_hz):
+    """One record on its own (what a batch workflow runs per record): :class:`RecordAnalysis`."""
+    fs = sample_rate(table, rec)
+    try:
+        return analyse_record(rec["name"], table.column("phase_v"), fs, detector,
+                              decimation=rec.get("decimate") or 1, spectrogram_f_max_hz=3.0 * f_cold_hz)
+    except InputError as exc:
+        raise InputError(f"{table.path}: {exc}") from None
+
+
+def analyse_online(cfg, tables, dfit, fitjson, const, off, analysed=None, quiet=True):
+    """Every online record against the fitted bench model; returns records, summary, cold frequency, choice.
+
+    ``analysed``: record name -> :class:`RecordAnalysis` already computed (a batch workflow's per-record
+    results); the others are analysed here, with a progress bar on long surveys unless ``quiet``.
+    """
     s = cfg.settings
     mic = s["microphonics"]
     cav = s["cavity"]
-    loaded_q = mic["loaded_q"] or cav["operating_loaded_q"]
-    detector = DetectorCalibration.from_coefficient(loaded_q=loaded_q, f_r_hz=cav["f_r_hz"],
-                                                    k_v_per_rad=mic["k_v_per_rad"], k_stderr=mic["k_stderr"],
-                                                    offset_v=mic["offset_v"])
+    detector = online_detector(cfg)
+    loaded_q = detector.loaded_q
     installed = mic["installed_weight_g"] or s["projection"]["reference_weight_g"] or max(cfg.weights_g)
     row = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), [installed], [0.0])[0]
     f = dfit.free
     g, xi1, c, om = f.value("g"), f.value("xi1"), f.value("c"), f.value("omega1")
     stick_slope = g / (2 * (xi1 + c) * om)  # Hz per bench drive volt at the stuck resonance
     force_per_hz = const.k1_n_per_m.value * 2 * (xi1 + c) * om / const.s_hz_per_m.value
+    f_bench, ratio, f_cold = cold_common_mode_hz(cfg, dfit, off)
+    analysed = analysed or {}
     records = []
-    for rec in mic["records"]:
-        t = tables[f"record_{rec['name']}"]
-        fs = sample_rate(t, rec)
-        try:
-            ra = analyse_record(rec["name"], t.column("phase_v"), fs, detector)
-        except InputError as exc:
-            raise InputError(f"{t.path}: {exc}") from None
+    for rec in progress(mic["records"], "records", quiet):
+        ra = analysed.get(rec["name"]) or analyse_one(rec, tables[f"record_{rec['name']}"], detector, f_cold)
         place_on_bench_curve(ra, row["max_detuning_hz"], stick_slope, force_per_hz)
         records.append(ra)
-    # cold common mode: bench value raised by the Young's modulus at 4.2 K
-    f_bench = off.common_mode["f_common_hz"] if off.common_mode else off.resonance.value("f0_hz") * om
-    ratio = math.sqrt(1.0 + mic["youngs_modulus_rise"])
-    f_cold = f_bench * ratio
     cold = {"f_common_bench_hz": f_bench, "frequency_ratio": ratio, "f_common_cold_hz": f_cold,
             "youngs_modulus_rise": mic["youngs_modulus_rise"], "records": []}
     for ra in records:
@@ -92,6 +124,7 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off):
         "mean_sigma_hz": float(np.mean([r.sigma_hz for r in records])),
         "max_peak_hz": float(max(r.peak_hz for r in records)),
         "all_stick": all(r.placement["regime"] == "stick" for r in records),
+        "non_gaussian": [r.name for r in records if r.non_gaussian],
         "installed_weight_g": installed,
         "slip_onset_detuning_hz": row["max_detuning_hz"],
         "operating_loaded_q": loaded_q,

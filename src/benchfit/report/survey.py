@@ -1,0 +1,112 @@
+"""The microphonics survey as figures and pages: a grid of cavities (histogram and spectrum, eight a page),
+a page per cavity (spectrogram, histogram, spectrum and the numbers), and the survey table worst first.
+
+Used by the campaign report and by ``benchfit microphonics ... --grid --out DIR``.
+"""
+
+import json
+import re
+from pathlib import Path
+
+from benchfit.microphonics.survey import survey_table
+from benchfit.report import figures
+
+PER_PAGE = 8
+
+
+def _safe(name):
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name))[:60] or "record"
+
+
+def _fmt(x, digits=4):
+    import math
+
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+def survey_figures(d: Path, records, f_cold, fig_factory, save):
+    """Grid pages and per-cavity figures into ``d/figures``; returns {key: png path}."""
+    figs = {}
+    table = survey_table(records)
+    order = {n: k for k, n in enumerate(table["cavity"])} if not table.empty else {}
+    recs = sorted(records, key=lambda r: order.get(r["name"], 0))  # worst first, like the table
+    for page, start in enumerate(range(0, len(recs), PER_PAGE), start=1):
+        chunk = recs[start:start + PER_PAGE]
+        rows = (len(chunk) + 1) // 2
+        fig = fig_factory((11.0, 2.3 * rows), layout=None)  # a fixed layout: constrained layout doubles the cost
+        fig.subplots_adjust(left=0.05, right=0.99, bottom=0.12 / rows ** 0.5, top=1 - 0.08 / rows ** 0.5,
+                            wspace=0.3, hspace=0.6)
+        for i, rec in enumerate(chunk):
+            r, c = divmod(i, 2)
+            k = 4 * r + 2 * c
+            figures.survey_panel(fig.add_subplot(rows, 4, k + 1), fig.add_subplot(rows, 4, k + 2), rec, f_cold)
+        figs[f"grid:{page}"] = save(fig, d, f"survey_grid_{page:02d}", ("png",))
+    for rec in recs:
+        fig = fig_factory((9.0, 6.5), layout=None)
+        axes = fig.subplot_mosaic([["spectrogram", "spectrogram"], ["histogram", "spectrum"]],
+                                  gridspec_kw={"left": 0.08, "right": 0.97, "bottom": 0.08, "top": 0.95,
+                                               "hspace": 0.35, "wspace": 0.25})
+        figures.spectrogram(axes["spectrogram"], rec, f_cold)
+        figures.microphonics_histogram(axes["histogram"], rec)
+        figures.microphonics_psd(axes["spectrum"], rec, f_cold)
+        figs[f"cavity:{rec['name']}"] = save(fig, d, f"cavity_{_safe(rec['name'])}", ("png",))
+    return figs
+
+
+def survey_sections(records, figs):
+    """Report sections: the survey table (worst first), the grid pages, a page per cavity."""
+    table = survey_table(records)
+    head = ("cavity", "rms (Hz)", "sigma (Hz)", "99 % (Hz)", "peak (Hz)", "dominant peaks", "regime",
+            "margin to slip onset", "Gaussian?")
+    rows = [head] + [(r.cavity, _fmt(r.rms_hz), _fmt(r.sigma_hz), _fmt(r.p99_hz), _fmt(r.peak_hz), r.dominant_peaks,
+                      r.regime or "n/a", _fmt(r.margin_to_slip_onset, 3),
+                      "NO: " + r.non_gaussian_reasons if r.non_gaussian else "yes")
+                     for r in table.itertuples()]
+    sections = [("Survey: every cavity, worst first", None, rows)]
+    pages = sorted(k for k in figs if k.startswith("grid:"))
+    for k in pages:
+        page = int(k.split(":")[1])
+        lo, hi = (page - 1) * PER_PAGE + 1, min(page * PER_PAGE, len(records))
+        sections.append((f"Survey grid, cavities {lo}-{hi} (histogram and spectrum)", k,
+                         [("cavities", ", ".join(table["cavity"][lo - 1:hi]))]))
+    by_name = {r["name"]: r for r in records}
+    for name in table["cavity"]:
+        r = by_name[name]
+        g = r.get("gaussianity") or {}
+        pl = r.get("placement") or {}
+        peaks = "; ".join(f"{p['freq_hz']:.2f} Hz {p.get('kind', '')} (width {p.get('width_hz', 0):.2g} Hz)"
+                          for p in r.get("peaks") or [])
+        rows = [("rms / Gaussian sigma (Hz)", f"{_fmt(r['rms_hz'])} / {_fmt(r['sigma_hz'])}"),
+                ("99 % / 99.9 % / peak (Hz)", f"{_fmt(r['p99_hz'])} / {_fmt(r['p999_hz'])} / {_fmt(r['peak_hz'])}"),
+                ("spectral peaks", peaks or "none"),
+                ("Gaussian?", ("no: " + "; ".join(g.get("reasons") or [])) if g.get("non_gaussian") else
+                 f"yes (skewness {_fmt(g.get('skewness'), 2)}, excess kurtosis {_fmt(g.get('excess_kurtosis'), 2)}, "
+                 f"{_fmt(g.get('n_effective'), 3)} effective samples)"),
+                ("regime on the installed damper's bench curve", pl.get("regime", "not placed (no bench run)")),
+                ("margin to slip onset", _fmt(pl.get("margin_to_slip_onset"), 3)),
+                ("record", f"{_fmt(r['duration_s'])} s at {_fmt(r['sample_rate_hz'])} samples/s"
+                           + (f", decimated by {r['decimation']}" if r.get("decimation", 1) > 1 else ""))]
+        sections.append((f"Cavity {name}", f"cavity:{name}", rows))
+    return sections
+
+
+def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics survey"):
+    """survey.csv, survey.json, the figures and a self-contained survey.html into the folder ``out``."""
+    from benchfit.report.build import _fig, _html, _markdown, _save
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    records = [r if isinstance(r, dict) else r.to_dict(with_arrays=True) for r in records]
+    table = survey_table(records)
+    table.to_csv(out / "survey.csv", index=False, float_format="%.6g")
+    lean = [{k: v for k, v in r.items() if k not in ("histogram", "psd", "spectrogram")} for r in records]
+    (out / "survey.json").write_text(json.dumps({"records": lean, "worst_first": table["cavity"].tolist(),
+                                                 "non_gaussian": table.loc[table.non_gaussian, "cavity"].tolist()},
+                                                indent=2, allow_nan=False, default=float))
+    figs = survey_figures(out, records, f_cold, _fig, _save)
+    doc = {"title": title, "sections": survey_sections(records, figs)}
+    (out / "survey.html").write_text(_html(doc, figs), encoding="utf-8")
+    (out / "survey.md").write_text(_markdown(doc, figs), encoding="utf-8")
+    return out
