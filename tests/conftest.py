@@ -17,14 +17,30 @@ def paper():
     return dict(PAPER)
 
 
-@pytest.fixture
-def campaign(tmp_path):
-    """A copy of the example campaign with a fast report, and a function to edit its YAML."""
-    shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp_path / "example_106mhz")
-    cfg = tmp_path / "camp.yaml"
+def _copy_example(folder):
+    shutil.copytree(ROOT / "bench_configs" / "example_106mhz", folder / "example_106mhz")
+    cfg = folder / "camp.yaml"
     text = EXAMPLE.read_text().replace("simulate_master_curve: true", "simulate_master_curve: false")
     text = text.replace("runs_dir: ../runs", "runs_dir: runs")
     cfg.write_text(text)
+    return cfg
+
+
+@pytest.fixture(scope="session")
+def finished_example_run(tmp_path_factory):
+    """One finished run of the fast example campaign (read-only: copy it before changing anything)."""
+    from benchfit.cli import main
+
+    folder = tmp_path_factory.mktemp("finished")
+    cfg = _copy_example(folder)
+    assert main(["run", str(cfg), "--quiet"]) == 0
+    return folder / "runs" / "camp" / "run-001"
+
+
+@pytest.fixture
+def campaign(tmp_path):
+    """A copy of the example campaign with a fast report, and a function to edit its YAML."""
+    cfg = _copy_example(tmp_path)
 
     def edit(old, new):
         t = cfg.read_text()

@@ -1,6 +1,7 @@
 """The campaign pipeline: config validation, run directories, reuse, report, predict."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,8 +27,9 @@ def test_run_produces_the_run_directory_and_contract(campaign, tmp_path):
     assert main(["run", str(cfg), "--quiet"]) == 0
     run = tmp_path / "runs" / "camp" / "run-001"
     for name in ("manifest.json", "fit.json", "projection.csv", "report.html", "report.md", "run.log",
-                 "calibration.json", "config.yaml", "figures/response_curves.png", "figures/response_curves.svg"):
+                 "calibration.json", "config.yaml", "figures/response_curves.png", "figures/cavity_cav1.png"):
         assert (run / name).exists(), name
+    assert not list((run / "figures").glob("*.svg"))  # SVG only when configured
     fit = json.loads((run / "fit.json").read_text())
     for key in ("xi1", "xi2", "eps", "p", "gain_hz_per_v", "omega1", "A1"):
         assert set(fit[key]) >= {"value", "stderr", "fixed"}, key
@@ -96,9 +98,10 @@ def test_rerun_unchanged_recomputes_nothing_and_changes_reuse_stages(campaign, t
         ("      sample_rate_hz: 1000\n", "", "microphonics.records[0]: give a time_s column or sample_rate_hz"),
     ],
 )
-def test_config_mistakes_one_line_exit_2_earlier_runs_untouched(campaign, tmp_path, old, new, needle):
+def test_config_mistakes_one_line_exit_2_earlier_runs_untouched(campaign, finished_example_run, tmp_path, old, new,
+                                                              needle):
     cfg, edit = campaign
-    assert main(["run", str(cfg), "--quiet"]) == 0
+    shutil.copytree(finished_example_run, tmp_path / "runs" / "camp" / "run-001")  # an earlier run of this campaign
     before = sorted(p.name for p in (tmp_path / "runs" / "camp").iterdir())
     edit(old, new)
     proc = _run_cli("run", str(cfg))
@@ -195,3 +198,11 @@ def test_interrupted_run_leaves_nothing_that_looks_complete(campaign, tmp_path, 
     base = tmp_path / "runs" / "camp"
     assert sorted(p.name for p in base.iterdir()) == ["run-001"]  # no run-002, no temporary directory
     assert (base / "run-001" / "report.html").is_file()
+
+
+def test_svg_figures_when_configured(campaign, tmp_path):
+    cfg, edit = campaign
+    edit("simulate_master_curve: false", "simulate_master_curve: false\n  formats: [png, svg]")
+    assert main(["run", str(cfg), "--quiet"]) == 0
+    figs = tmp_path / "runs" / "camp" / "run-001" / "figures"
+    assert (figs / "response_curves.svg").is_file() and (figs / "response_curves.png").is_file()

@@ -37,10 +37,8 @@ def _lognormal(sigma, seed):
     return lambda n, w: 3e-4 * np.exp(sigma * rng.standard_normal(n))
 
 
-def test_the_example_passes_every_check(campaign, tmp_path):
-    cfg, _ = campaign
-    assert main(["run", str(cfg), "--quiet"]) == 0
-    fit = json.loads((tmp_path / "runs" / "camp" / "run-001" / "fit.json").read_text())
+def test_the_example_passes_every_check(finished_example_run):
+    fit = json.loads((finished_example_run / "fit.json").read_text())
     gate = fit["determination"]
     assert fit["converged"] and gate["determined"] and gate["not_determined"] == []
     names = {c["check"] for c in gate["checks"]}

@@ -38,5 +38,11 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
     ref = tmp_path / "cmp" / "example_106mhz" / "run-001"
     assert json.loads((out / "fit.json").read_text()) == json.loads((ref / "fit.json").read_text())
     assert (out / "projection.csv").read_text() == (ref / "projection.csv").read_text()
+    # one rule per online record, gathered by the microphonics rule: the same numbers as one process
+    assert sorted(p.name for p in (out / "records").iterdir()) == ["cav1.json", "cav2.json", "cav3.json"]
+    gathered = json.loads((out / "microphonics.json").read_text())
+    single = json.loads((ref / "microphonics.json").read_text())
+    assert gathered["summary"] == single["summary"]
+    assert [r["rms_hz"] for r in gathered["records"]] == [r["rms_hz"] for r in single["records"]]
     again = _snakemake(tmp_path, "-n")
     assert "Nothing to be done" in again.stdout + again.stderr

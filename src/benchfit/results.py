@@ -107,6 +107,9 @@ class CampaignResult:
     microphonics: dict | None = None
     run_dir: Path | None = None
     stages: dict = field(default_factory=dict)
+    #: record name -> RecordAnalysis computed elsewhere (a batch workflow's per-record stage)
+    analysed_records: dict = field(default_factory=dict)
+    quiet: bool = True
 
     # -- views ----------------------------------------------------------------------------------------
     @property

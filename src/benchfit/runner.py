@@ -264,7 +264,7 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
         log.info(f"benchfit {__version__}: campaign {cfg.name!r} from {cfg.path}")
         shutil.copyfile(cfg.path, tmp / "config.yaml")
         write_settings(tmp, cfg)
-        res = CampaignResult(config=cfg, tables=tables, workers=workers)
+        res = CampaignResult(config=cfg, tables=tables, workers=workers, quiet=quiet)
 
         def reuse(st):
             return prev is not None and not force and prev_keys.get(st) == keys[st]
@@ -554,16 +554,20 @@ def _load_stage(prev: Path, stage, res):
 STAGES = ("analysis", "project", "microphonics", "report")
 
 
-def run_stage(stage, config_path, directory, workers=None, quiet=True):
+def run_stage(stage, config_path, directory, workers=None, quiet=True, record=None):
     """Run one stage into ``directory`` (a workflow engine owns it), reading earlier stages from it.
 
-    This is the entry point of the Snakemake workflow in ``pipeline/``: one rule per stage.
+    This is the entry point of the Snakemake workflow in ``pipeline/``: one rule per stage, and the
+    ``record`` stage once per online record (``records/<name>.json``, gathered by the microphonics
+    stage), so that a survey of many cavities spreads over a cluster.
     The microphonics stage writes ``{"configured": false}`` for a campaign without records.
     """
-    if stage not in STAGES:
-        from benchfit.errors import ConfigError
+    from benchfit.errors import ConfigError
 
-        raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES)}")
+    if stage not in STAGES + ("record",):
+        raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES + ('record',))}")
+    if stage == "record":
+        return _run_record_stage(config_path, Path(directory), record)
     cfg = load_config(config_path)
     d = Path(directory)
     if d.exists() and not d.is_dir():
@@ -578,10 +582,11 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True):
     # read only the tables the stage uses (the online records are large and only one stage needs them)
     wanted = {"analysis": lambda n: not n.startswith("record_"), "project": lambda n: False,
               "microphonics": lambda n: n.startswith("record_"), "report": lambda n: n == "calibration"}[stage]
-    tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n)}
+    analysed = _record_results(d, cfg) if stage == "microphonics" else {}
+    tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n) and n[len("record_"):] not in analysed}
     d.mkdir(parents=True, exist_ok=True)
     log = _logger(d / f"{stage}.log", quiet)
-    res = CampaignResult(config=cfg, tables=tables, workers=workers)
+    res = CampaignResult(config=cfg, tables=tables, workers=workers, analysed_records=analysed)
     try:
         for before in STAGES[: STAGES.index(stage)]:
             if before == "microphonics":
@@ -602,6 +607,38 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True):
              "report": _stage_report}[stage](d, res, log)
     finally:
         _close(log)
+
+
+def _run_record_stage(config_path, d: Path, name):
+    """One online record on its own into ``d/records/<name>.json`` (needs the analysis stage's results)."""
+    from benchfit.errors import ConfigError
+    from benchfit.stages import online
+
+    cfg = load_config(config_path)
+    recs = {r["name"]: r for r in (cfg.settings.get("microphonics") or {}).get("records", [])}
+    if name not in recs:
+        raise ConfigError(f"{cfg.path}: no online record named {name!r}; the records are "
+                          f"{', '.join(map(repr, recs)) or 'none'}")
+    _require(d, "analysis")
+    res = CampaignResult(config=cfg, tables={})
+    _load_stage(d, "analysis", res)
+    table = read_table(cfg.tables[f"record_{name}"])
+    f_cold = online.cold_common_mode_hz(cfg, res.fit, res.damper_off)[2]
+    ra = online.analyse_one(recs[name], table, online.online_detector(cfg), f_cold)
+    (d / "records").mkdir(parents=True, exist_ok=True)
+    _write_json(d / "records" / f"{name}.json", ra.to_dict(with_arrays=True))
+
+
+def _record_results(d: Path, cfg):
+    """The per-record results a batch workflow left in ``d/records/``, by name (those that exist)."""
+    from benchfit.microphonics import RecordAnalysis
+
+    out = {}
+    for rec in (cfg.settings.get("microphonics") or {}).get("records", []):
+        p = d / "records" / f"{rec['name']}.json"
+        if p.is_file():
+            out[rec["name"]] = RecordAnalysis.from_dict(_read_json(p))
+    return out
 
 
 def _require(d, stage):

@@ -22,9 +22,10 @@ def register(sub):
     p.set_defaults(handler=run)
 
     p = sub.add_parser("stage", help="run one stage into a directory a workflow engine owns (pipeline/)")
-    p.add_argument("stage", choices=("analysis", "project", "microphonics", "report"))
+    p.add_argument("stage", choices=("analysis", "project", "record", "microphonics", "report"))
     p.add_argument("config", metavar="CONFIG")
     p.add_argument("--dir", required=True, help="the campaign's working directory")
+    p.add_argument("--record", help="with stage record: the online record's name")
     p.add_argument("--workers", type=bounded_int(1, 256), default=None)
     p.set_defaults(handler=stage)
 
@@ -86,8 +87,10 @@ def run(args):
 def stage(args):
     from benchfit.runner import run_stage
 
-    run_stage(args.stage, args.config, args.dir, workers=args.workers)
-    print(f"{args.dir}: stage {args.stage} done")
+    if (args.stage == "record") != (args.record is not None):
+        raise ParameterError("--record NAME goes with stage record, and only with it")
+    run_stage(args.stage, args.config, args.dir, workers=args.workers, record=args.record)
+    print(f"{args.dir}: stage {args.stage}{' ' + args.record if args.record else ''} done")
     return 0
 
 

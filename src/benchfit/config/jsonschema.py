@@ -19,6 +19,8 @@ def _field_schema(f: Field):
         if f.default is not None:
             out["default"] = f.default
         return out
+    elif f.type == "list[choice]":
+        out = {"type": "array", "items": {"enum": list(f.choices)}, "minItems": 1, "uniqueItems": True}
     elif f.type == "column":
         out = {"type": ["string", "integer"]}
     else:
@@ -97,6 +99,8 @@ def markdown_reference():
                 walk(v, key + ("[]." if v.list_of else "."))
             else:
                 t = v.type if v.type != "choice" else "one of " + ", ".join(f"`{c}`" for c in v.choices)
+                if v.type == "list[choice]":
+                    t = "list of " + ", ".join(f"`{c}`" for c in v.choices)
                 default = "" if v.default is None else f"`{v.default}`"
                 lines.append(f"| `{key}` | {t} | {'yes' if v.required else 'no'} | {default} | {v.unit} | "
                              f"{v.doc}{_range(v)} |")

@@ -309,6 +309,10 @@ def _field(ctx, spec: Field, v, kp, base, obj, key):
         sub = Field("number", spec.doc, unit=spec.unit, minimum=spec.minimum if spec.minimum is not None else 0.0,
                     exclusive_minimum=spec.exclusive_minimum, maximum=spec.maximum)
         return [_number(ctx, sub, x, kp, obj, key) for x in v]
+    if t == "list[choice]":
+        if not isinstance(v, list) or not v or any(x not in spec.choices for x in v):
+            ctx.fail(kp, f"expected a non-empty list of {', '.join(spec.choices)}, got {_short(v)}", obj, key)
+        return list(dict.fromkeys(v))
     if t == "path":
         if not isinstance(v, str) or not v:
             ctx.fail(kp, f"expected a file path, got {_short(v)}", obj, key)

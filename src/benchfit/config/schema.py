@@ -14,7 +14,7 @@ SCHEMA_VERSION = 1
 
 @dataclass(frozen=True)
 class Field:
-    type: str  # "number", "integer", "string", "boolean", "path", "list[number]", "column", "choice"
+    type: str  # "number", "integer", "string", "boolean", "path", "list[number]", "list[choice]", "column", "choice"
     doc: str
     required: bool = False
     default: object = None
@@ -156,6 +156,8 @@ CAMPAIGN = Section("a bench campaign", {
     }, required=True),
     "report": Section("report settings", {
         "simulate_master_curve": Field("boolean", "add the exact simulated master curve to the report", default=True),
+        "formats": Field("list[choice]", "figure files to write: png always (the report embeds it), svg on request",
+                         default=["png"], choices=("png", "svg")),
     }),
     "microphonics": Section("online phase-error records from the LLRF tuner loop (optional)", {
         "loaded_q": Field("number", "loaded Q in operation for Eq. 24 (default: cavity.operating_loaded_q)",

@@ -26,7 +26,8 @@ def _fig(size=(7.0, 4.5), layout="constrained"):
     return fig
 
 
-def _save(fig, d: Path, name, formats=("png", "svg")):
+def _save_figure(fig, d: Path, name, formats=("png",)):
+    """The figure as figures/<name>.png (and .svg when asked), written atomically; returns the PNG path."""
     out = d / "figures"
     out.mkdir(exist_ok=True)
     png = out / f"{name}.png"
@@ -73,6 +74,10 @@ def build_report(d: Path, res, log):
     s = cfg.settings
     truth = json.loads(Path(s["truth"]).read_text()) if s.get("truth") else None
     figs = {}
+    formats = tuple((s.get("report") or {}).get("formats") or ("png",))
+
+    def _save(fig, d, name, fmts=None):  # the report's figures in the configured formats
+        return _save_figure(fig, d, name, fmts or formats)
 
     rec = None
     if "calibration" in (res.tables or {}):
@@ -142,7 +147,7 @@ def build_report(d: Path, res, log):
         figs["online"] = _save(fig, d, "microphonics")
         if any("gaussianity" in r for r in online["records"]):  # survey pages (runs made before them have none)
             figs.update(survey_figures(d, online["records"], online["cold_frequency"]["f_common_cold_hz"], _fig,
-                                       _save))
+                                       _save_figure))
         fig = _fig()
         figures.damper_choice(fig.add_subplot(), online["damper_choice"])
         figs["choice"] = _save(fig, d, "damper_choice")

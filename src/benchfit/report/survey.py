@@ -94,7 +94,7 @@ def survey_sections(records, figs):
 
 def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics survey"):
     """survey.csv, survey.json, the figures and a self-contained survey.html into the folder ``out``."""
-    from benchfit.report.build import _fig, _html, _markdown, _save
+    from benchfit.report.build import _fig, _html, _markdown, _save_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -105,7 +105,7 @@ def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics s
     (out / "survey.json").write_text(json.dumps({"records": lean, "worst_first": table["cavity"].tolist(),
                                                  "non_gaussian": table.loc[table.non_gaussian, "cavity"].tolist()},
                                                 indent=2, allow_nan=False, default=float))
-    figs = survey_figures(out, records, f_cold, _fig, _save)
+    figs = survey_figures(out, records, f_cold, _fig, _save_figure)
     doc = {"title": title, "sections": survey_sections(records, figs)}
     (out / "survey.html").write_text(_html(doc, figs), encoding="utf-8")
     (out / "survey.md").write_text(_markdown(doc, figs), encoding="utf-8")

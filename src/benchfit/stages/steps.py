@@ -74,7 +74,7 @@ def compute_microphonics(result, log=None):
         result.microphonics = None
         return result
     res = online.analyse_online(result.config, result.tables, result.fit, result.fit_json, result.constants,
-                                result.damper_off)
+                                result.damper_off, analysed=result.analysed_records, quiet=result.quiet)
     result.microphonics = online.to_json(res, with_arrays=True)
     s = res["summary"]
     log.info(f"microphonics: {s['n_records']} records, mean rms {s['mean_rms_hz']:.3g} Hz, "
