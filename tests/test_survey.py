@@ -178,7 +178,15 @@ def test_decimation_keeps_the_detuning_and_halves_the_rate(tmp_path, capsys):
     _, (half,) = _json(["microphonics", tmp_path / "r.npy", "--sample-rate", "2000", "--decimate", "2", *MIC,
                         "--json", "--quiet"], capsys)
     assert half["sample_rate_hz"] == 1000.0 and half["decimation"] == 2 and half["n_samples"] == full["n_samples"] // 2
-    assert half["rms_hz"] == pytest.approx(full["rms_hz"], rel=0.02)  # the mode at 81.5 Hz is far below 500 Hz
+    # decimation keeps what lies below the new Nyquist frequency: the mode, and half of the white part
+    from benchfit.calibration.detuning import detuning_from_phase_hz
+
+    det = detuning_from_phase_hz(volts, 5e6, 106e6)
+    spec = np.fft.rfft(det - det.mean())
+    spec[np.fft.rfftfreq(det.size, 1 / 2000.0) > 500.0] = 0
+    band_limited_rms = float(np.std(np.fft.irfft(spec, det.size)))
+    assert half["rms_hz"] == pytest.approx(band_limited_rms, rel=0.01)
+    assert half["rms_hz"] < full["rms_hz"]
     assert half["peaks"][0]["freq_hz"] == pytest.approx(full["peaks"][0]["freq_hz"], abs=0.2)
 
 
