@@ -53,7 +53,7 @@ def test_run_with_out_dir_is_benchfit_run_and_to_dir_writes_the_same_files(campa
         written.to_dir(folder)
 
 
-def test_results_are_data_with_views(campaign):
+def test_results_are_data_with_views(campaign, tmp_path):
     cfg, _ = campaign
     result = benchfit.load_campaign(cfg).run()
     assert isinstance(result.damper_off, benchfit.DamperOffResult)
@@ -66,6 +66,9 @@ def test_results_are_data_with_views(campaign):
     assert "determined by the data" in text and "45 g" in text
     assert page.startswith("<table>") and "mu N" in page
     assert "<pre>[[Model]]" in result.fit._repr_html_()
+    page = result.report(tmp_path / "rep")
+    assert (page / "report.html").is_file() and (page / "figures" / "response_curves.png").is_file()
+    assert "Determination" in (page / "report.md").read_text()
 
 
 def test_load_campaign_errors_are_the_projects(tmp_path):
