@@ -217,7 +217,8 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
               ("c = xi2 sqrt(eps p)", _pm(fitjson["xi2_sqrt_eps_p"])), ("A1", _pm(fitjson["A1"])),
               ("gain g (Hz per drive volt)", _pm(fitjson["gain_hz_per_v"])),
               ("eps", _pm(fitjson["eps"])), ("p", _pm(fitjson["p"])), ("xi2", _pm(fitjson["xi2"])),
-              ("reduced chi-square", _fmt(fitjson["statistics"]["redchi"])),
+              ("reduced chi-square (data scaled by their own noise; see Determination)",
+               _fmt(fitjson["statistics"]["redchi"])),
               ("points", str(fitjson["statistics"]["n_points"]))]
     sections.append(("Global fit: shared parameters", "response", p_rows))
     w_head = ("weight (g)", "mu N (N)", "mu", "plateau (Hz)", "slip onset (V)", "stability boundary (V)")
