@@ -66,18 +66,10 @@ def json_schema():
 
 
 def _range(f: Field):
-    lo = f.minimum if f.minimum is not None else f.exclusive_minimum
-    if lo is None and f.maximum is None:
+    if f.type == "integer" or (f.minimum is not None and f.minimum == f.maximum):
         return ""
-    if f.type == "integer" or f.minimum == f.maximum:
-        return ""
-    if lo is not None and f.maximum is not None:
-        return f" (from {lo:g}{' exclusive' if f.minimum is None else ''} to {f.maximum:g})"
-    if f.minimum is not None:
-        return f" (>= {f.minimum:g})"
-    if f.exclusive_minimum is not None:
-        return f" (> {f.exclusive_minimum:g})"
-    return f" (<= {f.maximum:g})"
+    text = f.range_text()
+    return f" ({text})" if text else ""
 
 
 def markdown_reference():

@@ -255,20 +255,8 @@ def _number(ctx, spec, v, kp, obj, key):
     low_x = spec.exclusive_minimum is not None and v <= spec.exclusive_minimum
     high = spec.maximum is not None and v > spec.maximum
     if low or low_x or high:
-        ctx.fail(kp, f"expected {_range_text(spec)}{_unit(spec)}, got {v:g}", obj, key)
+        ctx.fail(kp, f"expected a number {spec.range_text()}{_unit(spec)}, got {v:g}", obj, key)
     return v
-
-
-def _range_text(spec):
-    lo = spec.minimum if spec.minimum is not None else spec.exclusive_minimum
-    if lo is not None and spec.maximum is not None:
-        strict = " (exclusive)" if spec.minimum is None else ""
-        return f"a number from {lo:g}{strict} to {spec.maximum:g}"
-    if spec.minimum is not None:
-        return f"a number >= {spec.minimum:g}"
-    if spec.exclusive_minimum is not None:
-        return f"a number > {spec.exclusive_minimum:g}"
-    return f"a number <= {spec.maximum:g}"
 
 
 def _unit(spec):

@@ -24,6 +24,17 @@ class Field:
     maximum: float | None = None
     choices: tuple = ()
 
+    def range_text(self):
+        """The accepted range in words ("from 1 to 10000", "> 0", ...), or "" when unbounded."""
+        lo = self.minimum if self.minimum is not None else self.exclusive_minimum
+        if lo is not None and self.maximum is not None:
+            return f"from {lo:g}{' (exclusive)' if self.minimum is None else ''} to {self.maximum:g}"
+        if self.minimum is not None:
+            return f">= {self.minimum:g}"
+        if self.exclusive_minimum is not None:
+            return f"> {self.exclusive_minimum:g}"
+        return f"<= {self.maximum:g}" if self.maximum is not None else ""
+
 
 @dataclass(frozen=True)
 class Section:
