@@ -9,6 +9,8 @@ thing any microphonics tool does with them.
 """
 
 import argparse
+import contextlib
+import io
 import statistics
 import sys
 import tempfile
@@ -37,12 +39,13 @@ def main():
                   "--mode-hz", str(doc["mode_hz"]), "--quiet"]
         full, analysis, base = [], [], []
         for k in range(args.repeat):
-            t0 = time.perf_counter()
-            assert cli(["microphonics", *paths, *common, "--grid", "--out", str(tmp / f"out{k}")]) == 0
-            full.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            assert cli(["microphonics", *paths, *common, "--json"]) == 0
-            analysis.append(time.perf_counter() - t0)
+            with contextlib.redirect_stdout(io.StringIO()):  # the survey table and JSON are not the benchmark's
+                t0 = time.perf_counter()
+                assert cli(["microphonics", *paths, *common, "--grid", "--out", str(tmp / f"out{k}")]) == 0
+                full.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                assert cli(["microphonics", *paths, *common, "--json"]) == 0
+                analysis.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             for p in files.values():
                 x = np.load(p) if p.suffix == ".npy" else None
