@@ -48,6 +48,8 @@ def register(sub):
                        help=f"true {name} (default {default})")
     p.add_argument("--weights", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G), nargs="+",
                    default=[120.0, 85.0, 60.0], help="grams")
+    p.add_argument("--glitches", type=bounded_int(0, 100), default=0, metavar="N",
+                   help="N damper-on readings off by x3 or x0.3 (range changes, missed peaks), listed in truth.json")
     p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
                    help="instead of a bench campaign: a microphonics survey of N online records (some with a "
                         "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")
@@ -149,7 +151,7 @@ def synth(args):
     cfg = Path(args.config) if args.config else None
     if cfg is not None and (cfg.is_dir() or (cfg.parent.exists() and not cfg.parent.is_dir())):
         raise ParameterError(f"--config {cfg}: expected a YAML file path")
-    files = make_campaign(out, truth, seed=args.seed, workers=args.workers)
+    files = make_campaign(out, truth, seed=args.seed, workers=args.workers, glitches=args.glitches)
     print(f"wrote {len(files)} files to {out}")
     if cfg is not None:
         rel = out.resolve().relative_to(cfg.resolve().parent) if _inside(out, cfg) else out.resolve()

@@ -156,6 +156,9 @@ CAMPAIGN = Section("a bench campaign", {
     "fit": Section("fit settings", {
         "model": Field("choice", "response model of the global fit", default="analytic",
                        choices=("analytic", "exact")),
+        "loss": Field("choice", "loss on the data residuals: soft_l1 and huber limit what a glitch can pull (its "
+                      "scale is the data's own robust noise); points beyond 4 sigma are listed as outliers either way",
+                      default="soft_l1", choices=("linear", "soft_l1", "huber")),
     }),
     "projection": Section("candidate weights", {
         "candidates_g": Field("list[number]", "weights to project", required=True, unit="g",

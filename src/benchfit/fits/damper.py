@@ -47,6 +47,9 @@ class WeightCurve:
     detuning_hz: np.ndarray
     detuning_err_hz: np.ndarray | None = None
     freq_hz: np.ndarray | None = None
+    table: str = ""  # where the points come from, for the outlier list
+    lines: np.ndarray | None = None
+    reading_v: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,11 @@ class DamperData:
     chain_rel_noise: float | None = None
     #: the damper-off drive sweep's power-law check, {"exponent", "exponent_stderr"}
     off_linearity: dict | None = None
+    #: "linear", "soft_l1" or "huber" on the data residuals (the priors stay Gaussian)
+    loss: str = "soft_l1"
+    off_table: str = "damper_off_drive"
+    off_lines: np.ndarray | None = None
+    off_reading_v: np.ndarray | None = None
 
 
 def model_a1(omega1, c):
@@ -236,13 +244,47 @@ def _fit_once(data: DamperData, proportional, a1_free, start, omega1_vary):
     level in log detuning, or the Birge ratio when per-point errors are given), and the
     covariance is used unscaled.
     """
-    result, dv, n_prior = _fit_scaled(data, proportional, a1_free, start, omega1_vary, 1.0)
-    n_data = result.ndata - n_prior
-    noise = float(np.sqrt(np.sum(result.residual[:n_data] ** 2) / max(n_data - result.nvarys, 1)))
+    # first pass: residuals in log units (or in their given errors); a robust loss then needs a scale,
+    # the chain's noise from the damper-off drive sweep
+    weighted = data.off_detuning_err_hz is not None and all(w.detuning_err_hz is not None for w in data.weights)
+    f1 = 1.0 if weighted or not data.chain_rel_noise else max(data.chain_rel_noise, 1e-3)
+    result, dv, n_prior = _fit_scaled(data, proportional, a1_free, start, omega1_vary, 1.0, f_scale=f1)
+    prep = _Prepared.of(data)
+    raw = _standardised(prep, _analytic_log_residuals(data, result.params, dv, a1_free))
+    noise = _noise_scale(raw, result.nvarys, data.loss)
     start2 = tuple(result.params[k].value for k in ("g", "xi1", "c", "omega1", "a1")) + (dv,)
     result, dv, n_prior = _fit_scaled(data, proportional, a1_free, start2, omega1_vary, noise)
     result.benchfit_noise = noise
     return result, dv, n_prior
+
+
+def _standardised(prep, log_residuals):
+    """Log residuals divided by their relative errors (1 when none are given), all points in one array."""
+    parts = [np.asarray(log_residuals["off"]) / prep.off_s]
+    parts += [np.asarray(r) / c[2] for r, c in zip(log_residuals["weights"], prep.curves, strict=True)]
+    return np.concatenate(parts)
+
+
+def _noise_scale(raw, nvarys, loss):
+    """The data's own noise level: rms for least squares; for a robust loss the MAD (1.4826 median |r|),
+    which glitches do not inflate."""
+    if loss == "linear":
+        return float(np.sqrt(np.sum(raw**2) / max(raw.size - nvarys, 1)))
+    return float(max(1.4826 * np.median(np.abs(raw)), 1e-12))
+
+
+def robust(r, loss):
+    """Residuals whose sum of squares is the loss's cost: soft_l1 2(sqrt(1 + r^2) - 1), huber r^2 up to 1
+    and 2|r| - 1 beyond; linear leaves them. ``r`` is in units of the loss's scale."""
+    r = np.asarray(r, dtype=float)
+    if loss == "linear":
+        return r
+    if loss == "soft_l1":
+        return np.sign(r) * np.sqrt(2.0 * (np.sqrt(1.0 + r * r) - 1.0))
+    if loss == "huber":
+        a = np.abs(r)
+        return np.where(a <= 1.0, r, np.sign(r) * np.sqrt(np.maximum(2.0 * a - 1.0, 0.0)))
+    raise InputError(f"loss must be linear, soft_l1 or huber, got {loss!r}")
 
 
 @dataclass(frozen=True)
@@ -301,7 +343,7 @@ def _analytic_amplitude(xi1, c, omega1, a1=None):
     return lambda q: branch_response(q, xi1 + c, omega1, a1, xi1)
 
 
-def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noise):
+def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noise, f_scale=1.0):
     g0, xi10, c0, om0, a10, d0 = start
     prep = _Prepared.of(data)
     p = lmfit.Parameters()
@@ -317,16 +359,27 @@ def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noi
     def residual(pp):
         g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
         amp = _analytic_amplitude(xi1, c, om, pp["a1"].value if a1_free else None)
-        parts = prep.data_residual(g, xi1, prep.friction_scales(pp, proportional), amp, noise)
-        # priors as extra residuals (Gaussian penalties), not scaled by the data noise
+        parts = [f_scale * robust(r / f_scale, data.loss)
+                 for r in prep.data_residual(g, xi1, prep.friction_scales(pp, proportional), amp, noise)]
+        # priors as extra residuals (Gaussian penalties), not scaled by the data noise nor robustified
         parts.append(np.array([(xi1 - data.xi1.value) / data.xi1.stderr]))
         if omega1_vary:
             parts.append(np.array([(om - om_prior.value) / om_prior.stderr]))
         return np.concatenate(parts)
 
-    result = lmfit.minimize(residual, p, method="least_squares", scale_covar=False)
+    result = _minimize(residual, p, scale_covar=False)
     n_prior = 1 + (1 if omega1_vary else 0)
     return result, prep.friction_scales(result.params, proportional), n_prior
+
+
+def _minimize(residual, params, **kw):
+    """lmfit least squares; lmfit's warnings about a covariance with negative variances are not repeated
+    here: the determination gate reports such a covariance as not determined."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="invalid value encountered in sqrt", category=RuntimeWarning)
+        return lmfit.minimize(residual, params, method="least_squares", **kw)
 
 
 def _sig(err, y):
@@ -488,6 +541,34 @@ def _analytic_log_residuals(data, pp, d_fit, a1_free):
     return _Prepared.of(data).log_residuals(pp["g"].value, pp["xi1"].value, d_fit, amp)
 
 
+#: a point whose standardised residual exceeds this is listed as an outlier (never dropped)
+OUTLIER_SIGMA = 4.0
+
+
+def _flag_outliers(data, fit, res):
+    """List the points whose residual, in units of the data's own (robust) noise, exceeds OUTLIER_SIGMA."""
+    prep = _Prepared.of(data)
+    raw = _standardised(prep, fit.extra["log_residuals"])
+    noise = getattr(res, "benchfit_noise", None) or _noise_scale(raw, res.nvarys, data.loss)
+    z = raw / noise
+    sizes = [prep.off_v.size] + [c[0].size for c in prep.curves]
+    blocks = np.split(z, np.cumsum(sizes)[:-1])
+    out = []
+    sources = [(data.off_table, None, data.off_lines, prep.off_v, data.off_reading_v)]
+    sources += [(w.table or f"damper_{w.weight_g:g}g", w.weight_g, w.lines, np.asarray(w.drive_v, float), w.reading_v)
+                for w in data.weights]
+    for (table, weight, lines, x, reading), zb in zip(sources, blocks, strict=True):
+        for i in np.flatnonzero(np.abs(zb) > OUTLIER_SIGMA):
+            out.append({"table": table, "line": int(lines[i]) if lines is not None else None, "x": float(x[i]),
+                        "reading_v": float(reading[i]) if reading is not None else None,
+                        "residual_sigma": float(zb[i]), "weight_g": weight})
+    fit.extra["outliers"] = out
+    fit.extra["outlier_mask"] = {"off": (np.abs(blocks[0]) > OUTLIER_SIGMA).tolist(),
+                                 "weights": [(np.abs(b) > OUTLIER_SIGMA).tolist() for b in blocks[1:]]}
+    fit.extra["loss"] = data.loss
+    fit.extra["residual_noise_scale"] = noise
+
+
 def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, regimes, log_residuals=None,
                model_name="analytic"):
     notes = {}
@@ -511,6 +592,7 @@ def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, re
     fit.extra["at_bounds"] = _at_bounds(res)
     fit.extra["log_residuals"] = (log_residuals if log_residuals is not None
                                   else _analytic_log_residuals(data, pp, d_fit, a1_free))
+    _flag_outliers(data, fit, res)
     a1_cls = pp["a1"].value if a1_free else float(model_a1(pp["omega1"].value, pp["c"].value))
     fit.extra["regime_of_point"] = _regime_of_points(data, pp["g"].value, d_fit, pp["xi1"].value, pp["c"].value,
                                                      pp["omega1"].value, a1_cls)
@@ -604,6 +686,7 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         return np.exp(interp(np.log(q)))
 
     prep = _Prepared.of(data)
+    f_scale = base.extra.get("data_noise_scale") or 1.0  # the robust loss's scale: the analytic fit's noise
 
     def run(proportional):
         pp = lmfit.Parameters()
@@ -614,10 +697,10 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         prep.add_friction_scales(pp, d0, proportional, 10.0)
 
         def residual(par):
-            return np.concatenate(prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional),
-                                                     amp))
+            parts = prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional), amp)
+            return np.concatenate([f_scale * robust(r / f_scale, data.loss) for r in parts])
 
-        res = lmfit.minimize(residual, pp, method="least_squares")
+        res = _minimize(residual, pp)
         g_fit, d_fit = res.params["g"].value, prep.friction_scales(res.params, proportional)
         lr = prep.log_residuals(g_fit, xi1, d_fit, amp)
         out = _to_result(data, res, d_fit, proportional, False, False, 0, fit.identifiability["regimes"],

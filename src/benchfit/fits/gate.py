@@ -21,6 +21,8 @@ model claims about the data. Every check is recorded, passed or not, with the nu
   calls stick grow like the drive (log-log slope within 0.25 + 3 se of 1, Eq. 4), the points it
   calls plateau stay flat (slope below 0.5, Eq. 9).
 - ``finite``: every reported value and standard error is finite.
+- ``outliers``: points beyond 4 sigma of the data's own robust noise are listed (``fit.json``
+  ``outliers``) and left out of the checks above; more than 10 % of a sweep is not a glitch.
 
 A weight whose sweep never leaves the stick branch does not fail the gate: its friction scale is
 reported as a lower bound (a warning), which is what such a sweep determines.
@@ -38,6 +40,7 @@ OFF_EXPONENT_TOL = 0.1
 OFF_SCATTER_MAX = 0.2
 STICK_SLOPE_TOL = 0.25
 PLATEAU_SLOPE_MAX = 0.5
+MAX_OUTLIER_SHARE = 0.1
 
 
 def _check(name, passed, detail, weight_g=None):
@@ -101,13 +104,18 @@ def evaluate(data, fit, regimes, kind):
 
     # -- goodness of fit against the independent noise model
     lr = fit.extra.get("log_residuals")
+    mask = fit.extra.get("outlier_mask") or {}
+    keep_off = ~np.asarray(mask.get("off", np.zeros(len(lr["off"]) if lr else 0, bool)), bool) if lr else None
+    keep_w = ([~np.asarray(m, bool) for m in mask["weights"]] if mask.get("weights") else
+              [np.ones(len(r), bool) for r in lr["weights"]] if lr else [])
     if lr is not None:
         s_off, s_w = chain_noise(data)
-        z2_off = (np.asarray(lr["off"]) ** 2) / (s_off**2 + sm**2)
+        z2_off = ((np.asarray(lr["off"]) ** 2) / (s_off**2 + sm**2))[keep_off]
         total, n_tot = float(np.sum(z2_off)), z2_off.size
         per_weight = []
-        for w, r, s in zip(data.weights, lr["weights"], s_w, strict=True):
-            z2 = (np.asarray(r) ** 2) / (s**2 + sm**2)
+        for w, r, s, keep in zip(data.weights, lr["weights"], s_w, keep_w, strict=True):
+            z2 = ((np.asarray(r) ** 2) / (s**2 + sm**2))[keep]
+            r = np.asarray(r)[keep]
             total += float(np.sum(z2))
             n_tot += z2.size
             rc = float(np.mean(z2))
@@ -119,8 +127,22 @@ def evaluate(data, fit, regimes, kind):
                       f"({'per-point errors' if data.off_detuning_err_hz is not None else 'damper-off drive sweep'})"
                       f" and {100 * sm:g} % for the {kind} model's form")
         ok = math.isfinite(redchi) and redchi <= REDCHI_MAX
+        n_out = len(fit.extra.get("outliers") or [])
         checks.append(_check("goodness_of_fit", ok,
-                             f"reduced chi-square {redchi:.3g} against the {noise_text} (at most {REDCHI_MAX:g})"))
+                             f"reduced chi-square {redchi:.3g} against the {noise_text} (at most {REDCHI_MAX:g})"
+                             + (f"; {n_out} listed outliers left out" if n_out else "")))
+        shares = [(data.off_table, 1 - keep_off.mean(), None)]
+        shares += [(w.table or f"{w.weight_g:g} g", 1 - k.mean(), w.weight_g)
+                   for w, k in zip(data.weights, keep_w, strict=True)]
+        worst_table, worst, worst_weight = max(shares, key=lambda t: t[1])
+        ok = worst <= MAX_OUTLIER_SHARE
+        checks.append(_check("outliers", ok,
+                             f"{n_out} points beyond 4 sigma of the data's own noise: glitches, or where the model "
+                             f"misses the data (listed in fit.json, kept in the data)"
+                             + (f"; the most in {worst_table}: {100 * worst:.0f} %" if n_out else "")
+                             + ("" if ok else f" (more than {100 * MAX_OUTLIER_SHARE:.0f} %: not glitches, the sweep "
+                                              "does not follow the model)"),
+                             weight_g=None if ok else worst_weight))
         for wg, rc, rms in per_weight:
             okw = math.isfinite(rc) and rc <= REDCHI_MAX
             checks.append(_check("goodness_of_fit", okw,
@@ -158,10 +180,11 @@ def evaluate(data, fit, regimes, kind):
     # -- branches the model claims are in the data
     regime_of_point = fit.extra.get("regime_of_point")
     if regime_of_point is not None:
-        for w, reg in zip(data.weights, regime_of_point, strict=True):
-            v = np.asarray(w.drive_v, float)
-            y = np.asarray(w.detuning_hz, float)
-            reg = np.asarray(reg)
+        for w, reg, keep in zip(data.weights, regime_of_point, keep_w or [None] * len(data.weights), strict=True):
+            keep = np.ones(len(reg), bool) if keep is None else keep
+            v = np.asarray(w.drive_v, float)[keep]
+            y = np.asarray(w.detuning_hz, float)[keep]
+            reg = np.asarray(reg)[keep]
             stick = reg == "stick"
             if stick.sum() >= 3 and v[stick].max() >= 1.5 * v[stick].min():
                 b, se = _slope(np.log(v[stick]), np.log(y[stick]))

@@ -62,7 +62,9 @@ def sample_fit(fit: FitResult, n=N_SAMPLES, seed=0):
     out = {k: np.full(n, v) for k, v in best.items()}
     if names and cov is not None:
         mean = np.array([best[k] for k in names])
-        draws = rng.multivariate_normal(mean, np.asarray(cov), size=n, method="eigh")
+        # a covariance that is not positive semi-definite has already failed the determination gate; its
+        # samples are for diagnosis only, so numpy's warning about it adds nothing
+        draws = rng.multivariate_normal(mean, np.asarray(cov), size=n, method="eigh", check_valid="ignore")
         for i, k in enumerate(names):
             out[k] = draws[:, i]
     return out
@@ -269,6 +271,8 @@ def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
         "determination": dfit.gate,
         "warnings": list(fit.warnings) + (list(dfit.proportional.warnings) if dfit.proportional else []),
         "identifiability": dfit.identifiability,
+        "loss": fit.extra.get("loss", "linear"),
+        "outliers": list(fit.extra.get("outliers") or []),
         "proportional_fit": ({"d_per_kg_hz": dfit.proportional.params["d_per_kg"].to_dict(),
                               "redchi": dfit.proportional.redchi} if dfit.proportional else None),
         "comparison": {k: v for k, v in dfit.comparison.items() if k != "analytic_free"},

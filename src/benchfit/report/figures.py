@@ -68,6 +68,17 @@ def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
             x = row[key]["value"]
             y = dw * (a1 if a1 is not None else float(model_a1(om, c)))
             ax.plot([x], [y], mk, color=col, ms=7, mfc="none")
+    outliers = fitjson.get("outliers") or []
+    if outliers:
+        xs, ys = [], []
+        for o in outliers:
+            t = off if o.get("weight_g") is None else conv.get(f"damper_{o['weight_g']:g}g")
+            if t is None:
+                continue
+            k = int(np.argmin(np.abs(np.asarray(t["drive_v"], float) - o["x"])))
+            xs.append(float(t["drive_v"].iloc[k]))
+            ys.append(float(t["detuning_hz"].iloc[k]))
+        ax.loglog(xs, ys, "x", color="C3", ms=9, mew=1.5, label=f"outliers (> 4 sigma, kept): {len(xs)}")
     ax.plot([], [], "kv", mfc="none", label="slip onset")
     ax.plot([], [], "k^", mfc="none", label="stability boundary")
     ax.set_xlabel("drive amplitude (V)")

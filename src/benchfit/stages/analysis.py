@@ -144,19 +144,32 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
         t = conv[f"damper_{w:g}g"]
         weights.append(WeightCurve(w, t["drive_v"].to_numpy(), t["detuning_hz"].to_numpy(),
                                    t["detuning_err_hz"].to_numpy() if "detuning_err_hz" in t else None,
-                                   t["freq_hz"].to_numpy() if "freq_hz" in t else None))
+                                   t["freq_hz"].to_numpy() if "freq_hz" in t else None,
+                                   table=_file_name(cfg, f"damper_{w:g}g"), lines=_column(t, "line"),
+                                   reading_v=_column(t, "reading_v")))
     d = conv["drive_sweep"]
     lin = off.drive_linearity
     v_off, y_off = d["drive_v"].to_numpy(float), d["detuning_hz"].to_numpy(float)
     r_off = np.log(y_off) - np.log(lin.value("slope_hz_per_v") * v_off)
     chain_noise = float(np.sqrt(np.sum(r_off**2) / max(r_off.size - 1, 1)))
     return DamperData(
+        loss=s["fit"]["loss"], off_table=_file_name(cfg, "drive_sweep"), off_lines=_column(d, "line"),
+        off_reading_v=_column(d, "reading_v"),
         chain_rel_noise=chain_noise,
         off_linearity={"exponent": lin.value("exponent"), "exponent_stderr": lin.stderr("exponent")},
         off_drive_v=d["drive_v"].to_numpy(), off_detuning_hz=d["detuning_hz"].to_numpy(),
         off_detuning_err_hz=d["detuning_err_hz"].to_numpy() if "detuning_err_hz" in d else None,
         weights=weights, xi1=Prior(off.xi1["value"], off.xi1["stderr"], off.xi1["source"]),
         omega1=om_meas, omega1_config=om_cfg, eps=eps, scale_rel_err=scale_rel_err(cal))
+
+
+def _file_name(cfg, table):
+    spec = cfg.tables.get(table)
+    return spec.path.name if spec is not None else table
+
+
+def _column(df, name):
+    return df[name].to_numpy() if name in df else None
 
 
 def constants(cfg: CampaignConfig, cal):

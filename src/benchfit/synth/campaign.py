@@ -41,7 +41,7 @@ def default_drives(truth: TrueParameters, weight_g):
 
 
 def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | None = None, seed=1,
-                  workers=None, progress=None):
+                  workers=None, progress=None, glitches=0):
     """Write the data files and truth.json into ``out_dir``; return a dict of what was written."""
     truth = truth or TrueParameters()
     chain = chain or Chain()
@@ -96,6 +96,7 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
 
     # damper on: exact peak response over frequency at each drive, per weight
     exact = {}
+    sweeps = {}
     for w in truth.weights_g:
         v = default_drives(truth, w)
         res = master_curve(truth.eps, truth.p, truth.xi1, truth.xi2, truth.q_of_drive(v, w), workers=workers,
@@ -107,10 +108,28 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
         om = np.array([r.omega for r in res])
         df = truth.d_w_hz(w) * amp
         files[f"damper_{w:g}g"] = out / f"damper_on_{w:g}g.tsv"
-        _write(files[f"damper_{w:g}g"], export + [f"Damper on, {w:g} g assembly, drive sweep, peak tracked"],
-               ["source_V", "line_Vrms", "peak_freq_Hz"], zip(v, reading(df) / math.sqrt(2), om * f0, strict=True))
+        head = export + [f"Damper on, {w:g} g assembly, drive sweep, peak tracked"]
+        readings = reading(df) / math.sqrt(2)
+        sweeps[w] = (files[f"damper_{w:g}g"], head, v, readings, om * f0)
         exact[w] = {"drive_v": v.tolist(), "q": truth.q_of_drive(v, w).tolist(), "amplitude": amp.tolist(),
                     "omega": om.tolist()}
+
+    # glitches: single readings off by a factor (a DSA range change, a missed peak), recorded in the truth
+    glitch_truth = []
+    grng = np.random.default_rng(seed + 1000)
+    order = list(sweeps)
+    for k in range(int(glitches)):
+        w = order[k % len(order)]
+        path, head, v, readings, fr = sweeps[w]
+        i = int(grng.integers(5, v.size - 2))
+        while any(g["weight_g"] == w and g["index"] == i for g in glitch_truth):
+            i = int(grng.integers(5, v.size - 2))
+        factor = float(grng.choice([0.3, 3.0]))
+        readings[i] *= factor
+        glitch_truth.append({"table": path.name, "weight_g": w, "index": i, "line": len(head) + 2 + i,
+                             "drive_v": float(v[i]), "factor": factor})
+    for path, head, v, readings, fr in sweeps.values():
+        _write(path, head, ["source_V", "line_Vrms", "peak_freq_Hz"], zip(v, readings, fr, strict=True))
 
     rec_files, rec_truth = make_online_records(out, f0 * om1, ONLINE_RECORDS, f_r_hz=chain.f_r_hz, seed=seed + 100)
     for name, path in rec_files.items():
@@ -118,6 +137,7 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
 
     truth_doc = truth_summary(truth, chain, seed, exact)
     truth_doc["online_records"] = rec_truth
+    truth_doc["glitches"] = glitch_truth
     files["truth"] = out / "truth.json"
     files["truth"].write_text(json.dumps(truth_doc, indent=2))
     return files
