@@ -189,6 +189,13 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
         g_rows = [("check", "result", "detail")]
         g_rows += [(c["check"], "pass" if c["passed"] else "FAIL", c["detail"]) for c in gate["checks"]]
         sections.append(("Determination: does the fit mean something?", None, g_rows))
+    outliers = fitjson.get("outliers") or []
+    if outliers:
+        o_rows = [("table", "line", "drive (V)", "reading (V, peak)", "residual (sigma)")]
+        o_rows += [(o["table"], str(o["line"]) if o["line"] is not None else "n/a", _fmt(o["x"]),
+                    _fmt(o["reading_v"]), f"{o['residual_sigma']:+.1f}") for o in outliers]
+        sections.append((f"Outliers beyond 4 sigma (kept in the fit, {fitjson.get('loss', 'linear')} loss)", None,
+                         o_rows))
     cal_rows = [("detector slope K (V/rad)", _pm(cal.fit.params["k_v_per_rad"].to_dict())),
                 ("detector offset (V)", _pm(cal.fit.params["offset_v"].to_dict())),
                 ("bench Q_L", _pm(cal.fit.params["loaded_q"].to_dict(), 5)),
