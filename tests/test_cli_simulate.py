@@ -75,3 +75,19 @@ def test_bad_arguments(extra, needle):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
     assert needle in proc.stderr
+
+
+def test_first_run_says_the_simulator_is_compiled_once(monkeypatch, capsys):
+    from benchfit.cli import _compile_note, build_parser
+    from benchfit.simulate import fast, steady_state
+
+    steady_state(**{"eps": 0.073, "p": 0.34, "xi1": 0.0013, "xi2": 0.006}, q=0.15, omega=1.1175)
+    assert not fast.needs_compiling()  # compiled in this process (or loaded from the cache)
+    monkeypatch.setattr(fast, "needs_compiling", lambda: True)
+    monkeypatch.delenv("BENCHFIT_PURE_PYTHON", raising=False)
+    parser = build_parser()
+    _compile_note(parser.parse_args(["run", "x.yaml"]))
+    assert "compiling the simulator once" in capsys.readouterr().err
+    _compile_note(parser.parse_args(["run", "x.yaml", "--quiet"]))
+    _compile_note(parser.parse_args(["model", "--eps", "0.07", "--p", "0.3", "--xi1", "0.001", "--xi2", "0.006"]))
+    assert capsys.readouterr().err == ""

@@ -72,6 +72,7 @@ def _install_signal_handlers():
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    _compile_note(args)
     previous = {s: signal.getsignal(s) for s in (signal.SIGTERM,)}
     _install_signal_handlers()
     try:
@@ -95,6 +96,20 @@ def main(argv=None):
                 signal.signal(s, h)
             except (ValueError, OSError):
                 pass
+
+
+def _compile_note(args):
+    """One line the first time the simulator's kernel must be compiled, so a slow first run is explained."""
+    if args.command not in ("run", "synth", "stage") or getattr(args, "quiet", False):  # these always simulate
+        return
+    import os
+
+    if os.environ.get("BENCHFIT_PURE_PYTHON"):
+        return
+    from benchfit.simulate import fast
+
+    if fast.needs_compiling():
+        sys.stderr.write("benchfit: compiling the simulator once (about 5 s); later runs reuse it\n")
 
 
 def _one_line(exc):

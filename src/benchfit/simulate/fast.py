@@ -26,7 +26,21 @@ MAX_SEGMENTS = 4096
 
 
 def available():
+    """numba is installed: the compiled kernel can run."""
     return numba is not None
+
+
+def needs_compiling():
+    """True when the kernel is compiled neither in this process nor in numba's on-disk cache (the first use
+    after installation, a few seconds); False when unsure."""
+    if numba is None or _kernel.signatures:
+        return False
+    try:
+        import os
+
+        return not os.path.exists(_kernel._cache._cache_file._index_path)
+    except AttributeError:  # numba's internals moved: say nothing rather than guess
+        return False
 
 
 class KernelArrays(NamedTuple):
