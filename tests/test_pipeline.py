@@ -30,6 +30,8 @@ def test_run_produces_the_run_directory_and_contract(campaign, tmp_path):
                  "calibration.json", "config.yaml", "figures/response_curves.png", "figures/cavity_cav1.png"):
         assert (run / name).exists(), name
     assert not list((run / "figures").glob("*.svg"))  # SVG only when configured
+    mic = pd.read_csv(run / "microphonics.csv")  # one row per record, scalar columns only
+    assert len(mic) == 3 and "non_gaussian" in mic and not {"spectrogram", "gaussianity", "peaks"} & set(mic)
     fit = json.loads((run / "fit.json").read_text())
     for key in ("xi1", "xi2", "eps", "p", "gain_hz_per_v", "omega1", "A1"):
         assert set(fit[key]) >= {"value", "stderr", "fixed"}, key

@@ -31,6 +31,7 @@ import pandas as pd
 from benchfit import __version__
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import load_config
+from benchfit.errors import ConfigError
 from benchfit.fits.damper import DamperFit
 from benchfit.ingest import read_table
 from benchfit.results import CampaignResult, DamperOffResult
@@ -45,8 +46,8 @@ DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
 
 @dataclass
 class RunResult:
-    """What ``benchfit run`` did for one campaign; ``result`` holds the computed results (None when the
-    run was up to date and nothing was loaded)."""
+    """What ``benchfit run`` did for one campaign; ``result`` holds its results (computed, or read back
+    from the run it reused)."""
 
     config: Path
     run_dir: Path | None
@@ -226,7 +227,6 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
     """Run a loaded campaign (its ``config`` and checked ``tables``) into a run directory."""
     cfg, tables = campaign.config, campaign.tables
     base = _runs_base(cfg, out_dir)
-    _check_base(base)
     input_hashes = {name: sha256_file(spec.path) for name, spec in cfg.tables.items()}
     if cfg.settings.get("truth"):
         input_hashes["truth"] = sha256_file(cfg.settings["truth"])
@@ -319,8 +319,6 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
 
 def _check_base(base: Path):
     """A path in the way of the runs folder that is not a folder is a config error."""
-    from benchfit.errors import ConfigError
-
     for parent in (base, *base.parents):
         if parent.exists() and not parent.is_dir():
             raise ConfigError(f"{parent}: exists and is not a directory (the runs folder goes there; set "
@@ -331,8 +329,6 @@ def _check_base(base: Path):
 
 def _make_base(base: Path):
     """Create the campaign's runs folder."""
-    from benchfit.errors import ConfigError
-
     _check_base(base)
     try:
         base.mkdir(parents=True, exist_ok=True)
@@ -375,12 +371,8 @@ def _read_json(path: Path):
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
-        from benchfit.errors import ConfigError
-
         raise ConfigError(f"{path}: cannot read ({exc.strerror if isinstance(exc, OSError) else exc})") from None
     except json.JSONDecodeError as exc:
-        from benchfit.errors import ConfigError
-
         raise ConfigError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg}); the run directory is "
                           f"damaged, rerun the campaign") from None
 
@@ -388,8 +380,6 @@ def _read_json(path: Path):
 def load_finished_run(d) -> FinishedRun:
     """Read a finished run directory; a missing, truncated or foreign file is one :class:`ConfigError`."""
     from benchfit.config.load import CampaignConfig
-    from benchfit.errors import ConfigError
-
     d = Path(d)
     if not d.is_dir():
         raise ConfigError(f"{d}: not a directory (expected a finished benchfit run directory)")
@@ -442,8 +432,9 @@ def _write_microphonics(d: Path, res):
     """microphonics.json (with the arrays the report plots) and microphonics.csv (one row per record)."""
     doc = res.microphonics
     _write_json(d / "microphonics.json", doc)
-    table = pd.DataFrame([{k: v for k, v in r.items() if k not in ("peaks", "placement", "histogram", "psd")} |
-                          {"regime": r["placement"]["regime"],
+    table = pd.DataFrame([{k: v for k, v in r.items() if not isinstance(v, (dict, list))} |  # scalars only
+                          {"non_gaussian": bool((r.get("gaussianity") or {}).get("non_gaussian", False)),
+                           "regime": r["placement"]["regime"],
                            "margin_to_slip_onset": r["placement"]["margin_to_slip_onset"],
                            "main_peak_hz": r["peaks"][0]["freq_hz"] if r["peaks"] else None}
                           for r in doc["records"]])
@@ -474,8 +465,6 @@ def _stage_report(d: Path, res, log):
 def write_result(res, path: Path):
     """Every artifact of a run directory, from a computed :class:`CampaignResult`, into the new folder
     ``path`` (built beside it and renamed into place, as a run is)."""
-    from benchfit.errors import ConfigError
-
     path = Path(path)
     if path.exists():
         raise ConfigError(f"{path}: exists already; to_dir writes a new folder and overwrites nothing")
@@ -562,8 +551,6 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     stage), so that a survey of many cavities spreads over a cluster.
     The microphonics stage writes ``{"configured": false}`` for a campaign without records.
     """
-    from benchfit.errors import ConfigError
-
     if stage not in STAGES + ("record",):
         raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES + ('record',))}")
     if stage == "record":
@@ -571,12 +558,8 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     cfg = load_config(config_path)
     d = Path(directory)
     if d.exists() and not d.is_dir():
-        from benchfit.errors import ConfigError
-
         raise ConfigError(f"{d}: exists and is not a directory (--dir is the campaign's working folder)")
     if (d / "manifest.json").is_file():
-        from benchfit.errors import ConfigError
-
         raise ConfigError(f"{d}: a finished run directory (it has a manifest.json); stages write into a working "
                           f"folder of their own, never into a run")
     # read only the tables the stage uses (the online records are large and only one stage needs them)
@@ -611,7 +594,6 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
 
 def _run_record_stage(config_path, d: Path, name):
     """One online record on its own into ``d/records/<name>.json`` (needs the analysis stage's results)."""
-    from benchfit.errors import ConfigError
     from benchfit.stages import online
 
     cfg = load_config(config_path)
@@ -644,6 +626,4 @@ def _record_results(d: Path, cfg):
 def _require(d, stage):
     need = {"analysis": "damper_fit.json", "project": "projection.json"}[stage]
     if not (d / need).is_file():
-        from benchfit.errors import ConfigError
-
         raise ConfigError(f"{d}: stage {stage!r} has not run here (no {need})")

@@ -62,6 +62,14 @@ def _slope(lx, ly):
     return b, math.sqrt(s2 / sxx)
 
 
+def _kept_points(data, mask):
+    """Boolean arrays, off sweep and each weight: the points that are not listed outliers."""
+    if not mask:
+        return (np.ones(np.asarray(data.off_drive_v).size, bool),
+                [np.ones(np.asarray(w.drive_v).size, bool) for w in data.weights])
+    return ~np.asarray(mask["off"], bool), [~np.asarray(m, bool) for m in mask["weights"]]
+
+
 def chain_noise(data):
     """The per-point relative noise of the chain, for the off sweep and each weight.
 
@@ -104,10 +112,7 @@ def evaluate(data, fit, regimes, kind):
 
     # -- goodness of fit against the independent noise model
     lr = fit.extra.get("log_residuals")
-    mask = fit.extra.get("outlier_mask") or {}
-    keep_off = ~np.asarray(mask.get("off", np.zeros(len(lr["off"]) if lr else 0, bool)), bool) if lr else None
-    keep_w = ([~np.asarray(m, bool) for m in mask["weights"]] if mask.get("weights") else
-              [np.ones(len(r), bool) for r in lr["weights"]] if lr else [])
+    keep_off, keep_w = _kept_points(data, fit.extra.get("outlier_mask"))
     if lr is not None:
         s_off, s_w = chain_noise(data)
         z2_off = ((np.asarray(lr["off"]) ** 2) / (s_off**2 + sm**2))[keep_off]
@@ -180,8 +185,7 @@ def evaluate(data, fit, regimes, kind):
     # -- branches the model claims are in the data
     regime_of_point = fit.extra.get("regime_of_point")
     if regime_of_point is not None:
-        for w, reg, keep in zip(data.weights, regime_of_point, keep_w or [None] * len(data.weights), strict=True):
-            keep = np.ones(len(reg), bool) if keep is None else keep
+        for w, reg, keep in zip(data.weights, regime_of_point, keep_w, strict=True):
             v = np.asarray(w.drive_v, float)[keep]
             y = np.asarray(w.detuning_hz, float)[keep]
             reg = np.asarray(reg)[keep]

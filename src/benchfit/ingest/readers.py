@@ -276,7 +276,8 @@ def read_table(spec: TableSpec) -> Table:
     where = str(spec.path)
     if spec.kind == "phase_record" and Path(spec.path).suffix.lower() in BINARY_RECORDS:
         for role, unit in spec.units.items():
-            check_unit(roles[role].quantity, unit, f"{where}: column role {role!r}") if role in roles else None
+            if role in roles:
+                check_unit(roles[role].quantity, unit, f"{where}: column role {role!r}")
         return _binary_record(spec, roles, min_points, where)
     _check_roles(spec, roles, where)
     if spec.delimiter not in DELIMITERS:
