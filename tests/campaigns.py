@@ -55,3 +55,88 @@ def campaign(seed, rel=0.02, reach_large=True, top_v=None, common_mode=True):
         omega1_config=Prior(om1 * 1.01, 0.01 * om1, "configured eps, p"),
         eps=Prior(TRUTH.eps, 0.1 * TRUTH.eps),
     )
+
+
+# -- a campaign as labs record it: a repeat with a gain drift, glitches, a weight swept only at a fixed
+#    frequency, frequency sweeps at one drive (issue: bench realism). Exact responses cached per session.
+MESSY_GAIN = 1.03  # the 120 g repeat's chain gain relative to its first sweep
+MESSY_FIXED_WEIGHT = 85.0  # swept only at the stuck common-mode frequency
+MESSY_FREQ_WEIGHTS = (60.0, 120.0)
+
+
+def _messy_omegas(q):
+    from benchfit.simulate import peak_over_frequency
+
+    pk = peak_over_frequency(TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2, q)
+    return np.linspace(pk.omega * 0.965, pk.omega * 1.035, 25)
+
+
+@functools.lru_cache(maxsize=1)
+def messy_exact():
+    """Exact responses of every sweep of the messy campaign (noise-free), by name."""
+    from benchfit.simulate import drive_sweep_at_frequency, frequency_sweep
+
+    shape = (TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2)
+    amps = exact_amplitudes(True, None)
+    om1 = model.stuck_resonance(TRUTH.eps, TRUTH.p)
+    out = {}
+    v = DRIVES
+    res = drive_sweep_at_frequency(*shape, TRUTH.q_of_drive(v, MESSY_FIXED_WEIGHT), om1, direction="up")
+    assert all(r.converged for r in res)
+    out["fixed"] = (v, np.array([r.amplitude for r in res]), om1)
+    t = model.thresholds(*shape)
+    for w in MESSY_FREQ_WEIGHTS:
+        q = float(np.sqrt(t["q1"] * t["q3"]))  # the centre of the damping-effective range
+        oms = _messy_omegas(q)
+        rs = frequency_sweep(*shape, q, oms, direction="up")
+        assert all(r.converged for r in rs)
+        drive = q * TRUTH.d_w_hz(w) / TRUTH.gain_hz_per_v()
+        out[f"freq_{w:g}"] = (drive, oms, np.array([r.amplitude for r in rs]))
+    out["peak"] = amps
+    return out
+
+
+def messy_campaign(seed, rel=0.01, glitches=3, fixed_as_peak=False, loss="soft_l1"):
+    """DamperData with all four at once; returns (data, truth dict of the injected gains and glitches)."""
+    from benchfit.fits.damper import SweepInfo, join_sweeps
+
+    rng = np.random.default_rng(seed)
+    ex = messy_exact()
+    f0 = TRUTH.f0_hz()
+    curves = {w: [] for w in TRUTH.weights_g}
+    gain_idx = 0
+    glitch_rng = np.random.default_rng(seed + 500)
+    glitched = []
+    for w in TRUTH.weights_g:
+        if w == MESSY_FIXED_WEIGHT:
+            v, a, om = ex["fixed"]
+            df = TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
+            kind = "peak" if fixed_as_peak else "fixed"
+            curves[w].append(WeightCurve(w, v, df, rel * df, freq_hz=np.full(v.size, om * f0), table=f"fixed_{w:g}g",
+                                         sweeps=(SweepInfo(kind, f"fixed_{w:g}g"),), omega=np.full(v.size, om)))
+            continue
+        v, a, _ = ex["peak"][w]
+        for r, gain in enumerate((1.0, MESSY_GAIN) if w == max(TRUTH.weights_g) else (1.0,)):
+            df = gain * TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
+            table = f"peak_{w:g}g_{r + 1}"
+            if len(glitched) < glitches:
+                i = int(glitch_rng.integers(4, v.size - 2))
+                df[i] *= float(glitch_rng.choice([0.3, 3.0]))
+                glitched.append((table, i))
+            info = SweepInfo("peak", table, gain=None if r == 0 else gain_idx)
+            gain_idx += r > 0
+            curves[w].append(WeightCurve(w, v, df, rel * df, table=table, sweeps=(info,),
+                                         lines=np.arange(v.size) + 2.0))
+        if w in MESSY_FREQ_WEIGHTS:
+            drive, oms, fa = ex[f"freq_{w:g}"]
+            df = TRUTH.d_w_hz(w) * fa * (1 + rel * rng.standard_normal(fa.size))
+            table = f"fsweep_{w:g}g"
+            curves[w].append(WeightCurve(w, np.full(oms.size, drive), df, rel * df, freq_hz=oms * f0, table=table,
+                                         sweeps=(SweepInfo("frequency", table, drive_v=drive),), omega=oms))
+    base = campaign(seed, rel=rel)
+    weights = [join_sweeps(curves[w]) for w in TRUTH.weights_g]
+    data = DamperData(off_drive_v=base.off_drive_v, off_detuning_hz=base.off_detuning_hz,
+                      off_detuning_err_hz=base.off_detuning_err_hz, weights=weights, xi1=base.xi1,
+                      omega1=base.omega1, omega1_config=base.omega1_config, eps=base.eps, loss=loss,
+                      chain_rel_noise=rel)
+    return data, {"gains": [MESSY_GAIN], "glitches": glitched}

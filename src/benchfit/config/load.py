@@ -112,14 +112,32 @@ def _check_node_graph(path, root):
 
 
 @dataclass(frozen=True)
+class SweepSpec:
+    """One damper-on sweep of the campaign: which table, which weight, what kind of sweep."""
+
+    table: str  # its name in CampaignConfig.tables
+    weight_g: float
+    kind: str  # "peak" or "fixed" (drive sweeps), "frequency" (a frequency sweep at one drive)
+    direction: str = "up"
+    fixed_freq_hz: float | None = None
+    drive_v: float | None = None
+    repeat: int = 0  # 0: the weight's first drive sweep; 1, 2, ...: its repeats (each with a gain factor)
+    key: str = ""  # where it is in the config, e.g. "dampers.sweeps[2]"
+
+
+@dataclass(frozen=True)
 class CampaignConfig:
     """A validated campaign: the normalised settings and the typed pieces built from them."""
 
     path: Path
     settings: dict  # normalised, defaults filled, paths resolved (as strings)
     tables: dict  # name -> TableSpec ("calibration", "resonance", "ringdown", "drive_sweep", "common_mode",
-    #               "damper_<weight>g")
-    weights_g: tuple
+    #               "damper_<weight>g", a repeat "damper_<weight>g_r<n>", a frequency sweep "fsweep_<weight>g_<n>")
+    weights_g: tuple  # the damper weights, each once, in the order of the config's drive sweeps
+    sweeps: tuple = ()  # every damper-on sweep (SweepSpec), drive sweeps first
+
+    def sweeps_of(self, weight_g):
+        return [s for s in self.sweeps if s.weight_g == weight_g]
 
     @property
     def name(self):
@@ -178,9 +196,9 @@ def load_config(path) -> CampaignConfig:
         ctx.fail(["schema_version"], f"this benchfit reads schema_version {SCHEMA_VERSION}, got "
                  f"{_short(data['schema_version'])}", data, "schema_version")
     settings = _section(ctx, CAMPAIGN, data, [], path.parent)
-    tables, weights = _tables(ctx, settings)
+    tables, weights, sweeps = _tables(ctx, settings)
     _cross_checks(ctx, settings, data)
-    return CampaignConfig(path=path.resolve(), settings=settings, tables=tables, weights_g=weights)
+    return CampaignConfig(path=path.resolve(), settings=settings, tables=tables, weights_g=weights, sweeps=sweeps)
 
 
 def _suggest(key, valid):
@@ -364,13 +382,7 @@ def _tables(ctx, s):
     tables["drive_sweep"] = _table_spec(ctx, off["drive_sweep"], "drive_sweep", ["damper_off", "drive_sweep"])
     if s.get("common_mode"):
         tables["common_mode"] = _table_spec(ctx, s["common_mode"], "resonance", ["common_mode"])
-    weights = []
-    for i, sw in enumerate(s["dampers"]["sweeps"]):
-        w = sw["weight_g"]
-        if w in weights:
-            ctx.fail(["dampers", f"sweeps[{i}]", "weight_g"], f"weight {w:g} g appears twice")
-        weights.append(w)
-        tables[f"damper_{w:g}g"] = _table_spec(ctx, sw, "drive_sweep", ["dampers", f"sweeps[{i}]"])
+    weights, sweeps = _damper_sweeps(ctx, s, tables)
     mic = s.get("microphonics")
     if mic:
         names = []
@@ -383,7 +395,46 @@ def _tables(ctx, s):
             if "time_s" not in (rec["columns"] or {}) and rec["sample_rate_hz"] is None and not hdf5:
                 ctx.fail(kp, "give a time_s column or sample_rate_hz")
             tables[f"record_{rec['name']}"] = _table_spec(ctx, rec, "phase_record", kp)
-    return tables, tuple(weights)
+    return tables, tuple(weights), tuple(sweeps)
+
+
+def _damper_sweeps(ctx, s, tables):
+    """The damper-on drive sweeps (repeats allowed) and frequency sweeps, checked and named."""
+    weights, sweeps = [], []
+    exact_only = None
+    for i, sw in enumerate(s["dampers"]["sweeps"]):
+        kp = ["dampers", f"sweeps[{i}]"]
+        w = sw["weight_g"]
+        repeat = sum(1 for x in sweeps if x.weight_g == w)
+        if repeat == 0:
+            weights.append(w)
+        name = f"damper_{w:g}g" if repeat == 0 else f"damper_{w:g}g_r{repeat + 1}"
+        tables[name] = _table_spec(ctx, sw, "drive_sweep", kp)
+        if sw["tracking"] == "fixed":
+            if sw["fixed_freq_hz"] is None and "freq_hz" not in (sw.get("columns") or {}):
+                ctx.fail(kp + ["fixed_freq_hz"], "tracking: fixed needs the drive frequency: give fixed_freq_hz "
+                         "(Hz) or a freq_hz column")
+            exact_only = exact_only or ".".join(kp + ["tracking"])
+        elif sw["fixed_freq_hz"] is not None:
+            ctx.fail(kp + ["fixed_freq_hz"], "only for tracking: fixed (this sweep tracks the peak)")
+        sweeps.append(SweepSpec(name, w, "fixed" if sw["tracking"] == "fixed" else "peak", sw["direction"],
+                                sw["fixed_freq_hz"], None, repeat, ".".join(kp)))
+    for i, fs in enumerate(s["dampers"].get("frequency_sweeps") or []):
+        kp = ["dampers", f"frequency_sweeps[{i}]"]
+        w = fs["weight_g"]
+        if w not in weights:
+            ctx.fail(kp + ["weight_g"], f"{w:g} g has no drive sweep in dampers.sweeps: a frequency sweep at one "
+                     f"drive cannot fix a weight's friction scale alone (expected one of "
+                     f"{', '.join(f'{x:g}' for x in weights)} g)")
+        n = sum(1 for x in sweeps if x.weight_g == w and x.kind == "frequency") + 1
+        name = f"fsweep_{w:g}g_{n}"
+        tables[name] = _table_spec(ctx, fs, "frequency_sweep", kp)
+        sweeps.append(SweepSpec(name, w, "frequency", fs["direction"], None, fs["drive_v"], 0, ".".join(kp)))
+        exact_only = exact_only or ".".join(kp)
+    if exact_only and s["fit"]["model"] != "exact":
+        ctx.fail(["fit", "model"], f"{exact_only} needs the exact model (fixed-frequency and frequency sweeps "
+                 f"have no analytic form): set fit.model: exact")
+    return weights, sweeps
 
 
 def _cross_checks(ctx, s, data):

@@ -150,8 +150,27 @@ CAMPAIGN = Section("a bench campaign", {
     "dampers": Section("damper-on drive sweeps", {
         "normal_load_is_weight": Field("boolean", "the normal load is the assembly's weight (mu = mu N/(m g0))",
                                        default=True),
-        "sweeps": table("one drive sweep per damper weight, peak tracked in frequency", "drive_sweep",
-                        ("drive_v", "reading_v", "freq_hz", "reading_err_v"), with_weight=True),
+        "sweeps": table("drive sweeps, one or more per damper weight (a repeat of a weight gets its own gain "
+                        "factor); peak tracked in frequency or held at one frequency", "drive_sweep",
+                        ("drive_v", "reading_v", "freq_hz", "reading_err_v"), with_weight=True, extra_fields={
+                            "tracking": Field("choice", "peak: the drive frequency follows the resonance peak; "
+                                              "fixed: held at fixed_freq_hz (or the freq_hz column), modelled by "
+                                              "the exact fixed-frequency steady state (needs fit.model: exact)",
+                                              default="peak", choices=("peak", "fixed")),
+                            "fixed_freq_hz": Field("number", "the drive frequency of a fixed-frequency sweep",
+                                                   unit="Hz", exclusive_minimum=0.0, maximum=1.0e5),
+                            "direction": Field("choice", "order the drive was stepped in (the branch a "
+                                               "fixed-frequency sweep follows)", default="up",
+                                               choices=("up", "down"))}),
+        "frequency_sweeps": table("damper-on frequency sweeps at one drive (the nonlinear resonance curve), "
+                                  "fitted with the drive sweeps through exact steady states (needs fit.model: exact)",
+                                  "frequency_sweep", ("freq_hz", "reading_v", "reading_err_v"), required=False,
+                                  with_weight=True, extra_fields={
+                                      "drive_v": Field("number", "the drive amplitude of the sweep", required=True,
+                                                       unit="V", exclusive_minimum=0.0, maximum=1.0e3),
+                                      "direction": Field("choice", "the order the frequency was stepped in: the "
+                                                         "branch the response follows, and where a jump shows",
+                                                         default="up", choices=("up", "down"))}),
     }, required=True),
     "fit": Section("fit settings", {
         "model": Field("choice", "response model of the global fit", default="analytic",
@@ -159,6 +178,9 @@ CAMPAIGN = Section("a bench campaign", {
         "loss": Field("choice", "loss on the data residuals: soft_l1 and huber limit what a glitch can pull (its "
                       "scale is the data's own robust noise); points beyond 4 sigma are listed as outliers either way",
                       default="soft_l1", choices=("linear", "soft_l1", "huber")),
+        "repeat_gain_prior": Field("number", "relative standard deviation of the Gaussian prior on each repeated "
+                                   "drive sweep's gain factor about 1 (the chain's drift between repeats)",
+                                   default=0.05, exclusive_minimum=0.0, maximum=0.5),
     }),
     "projection": Section("candidate weights", {
         "candidates_g": Field("list[number]", "weights to project", required=True, unit="g",
@@ -204,6 +226,9 @@ CAMPAIGN = Section("a bench campaign", {
 CAMPAIGN.fields["dampers"].fields["sweeps"] = Section(
     CAMPAIGN.fields["dampers"].fields["sweeps"].doc, CAMPAIGN.fields["dampers"].fields["sweeps"].fields,
     required=True, list_of=True, extra={"kind": "drive_sweep"})
+_fsweeps = CAMPAIGN.fields["dampers"].fields["frequency_sweeps"]
+CAMPAIGN.fields["dampers"].fields["frequency_sweeps"] = Section(_fsweeps.doc, _fsweeps.fields, required=False,
+                                                                list_of=True, extra={"kind": "frequency_sweep"})
 _records = CAMPAIGN.fields["microphonics"].fields["records"]
 _record_fields = dict(_records.fields)
 # an .npy, .npz or HDF5 record is one array: its columns are needed only for text tables

@@ -26,21 +26,44 @@ Identifiability, decided from the data:
 - A weight that never leaves the stick branch bounds D_w only from below: it is flagged.
 """
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import lmfit
 import numpy as np
 
-from benchfit.errors import InputError
+from benchfit.errors import ComputationError, InputError
 from benchfit.fitresult import FitResult, Parameter, from_lmfit
 from benchfit.fits import gate
 from benchfit.model import FOUR_OVER_PI, branch_regime, branch_response, reduced_slip_onset_amplitude
 
+#: what a damper-on sweep is: a drive sweep tracking the peak in frequency, a drive sweep held at one
+#: frequency, or a frequency sweep at one drive
+SWEEP_KINDS = ("peak", "fixed", "frequency")
+
+
+@dataclass(frozen=True)
+class SweepInfo:
+    """One measured sweep of a weight: its kind, where it comes from, its direction and gain factor.
+
+    ``gain`` indexes the fit's relative gain factors (a repeat of a weight's drive sweep, whose
+    chain gain may have drifted); None is the reference gain 1 (the first sweep of a weight and
+    every frequency sweep).
+    """
+
+    kind: str = "peak"
+    table: str = ""
+    direction: str = "up"
+    gain: int | None = None
+    omega: float | None = None  # fixed-frequency drive sweep: the drive frequency / f0
+    drive_v: float | None = None  # frequency sweep: its drive
+
 
 @dataclass(frozen=True)
 class WeightCurve:
-    """A damper-on drive sweep at one damper weight (peak tracked in frequency)."""
+    """Every damper-on point of one damper weight: one drive sweep (peak tracked) by default, or several
+    sweeps (repeats, fixed-frequency drive sweeps, frequency sweeps) joined by :func:`join_sweeps`."""
 
     weight_g: float
     drive_v: np.ndarray
@@ -50,6 +73,57 @@ class WeightCurve:
     table: str = ""  # where the points come from, for the outlier list
     lines: np.ndarray | None = None
     reading_v: np.ndarray | None = None
+    #: per point, the index into ``sweeps`` (None: every point belongs to one peak-tracked sweep)
+    sweep: np.ndarray | None = None
+    sweeps: tuple = ()
+    #: per point, the drive frequency / f0 (fixed-frequency and frequency sweeps; NaN for peak-tracked points)
+    omega: np.ndarray | None = None
+
+    def sweep_list(self):
+        return self.sweeps or (SweepInfo("peak", self.table),)
+
+    def sweep_of_point(self):
+        n = np.asarray(self.drive_v).size
+        return np.zeros(n, int) if self.sweep is None else np.asarray(self.sweep, int)
+
+    def kinds(self):
+        """Each point's sweep kind."""
+        names = np.array([s.kind for s in self.sweep_list()])
+        return names[self.sweep_of_point()]
+
+    def gain_index(self):
+        """Each point's gain-factor index, -1 for the reference gain."""
+        idx = np.array([-1 if s.gain is None else s.gain for s in self.sweep_list()])
+        return idx[self.sweep_of_point()]
+
+    def tables(self):
+        """Each point's source table."""
+        names = np.array([s.table or self.table for s in self.sweep_list()], dtype=object)
+        return names[self.sweep_of_point()]
+
+
+def join_sweeps(curves):
+    """One :class:`WeightCurve` from several single-sweep curves of the same weight (``sweeps`` of length 1 each)."""
+    if len(curves) == 1:
+        return curves[0]
+    w = curves[0].weight_g
+    if any(c.weight_g != w for c in curves):
+        raise InputError("join_sweeps: the curves are of different weights")
+
+    def cat(attr, fill=np.nan):
+        parts = [getattr(c, attr) for c in curves]
+        if all(p is None for p in parts):
+            return None
+        return np.concatenate([np.asarray(p, float) if p is not None else np.full(np.asarray(c.drive_v).size, fill)
+                               for p, c in zip(parts, curves, strict=True)])
+
+    sweeps = tuple(c.sweep_list()[0] for c in curves)
+    sweep = np.concatenate([np.full(np.asarray(c.drive_v).size, k) for k, c in enumerate(curves)])
+    errs = [c.detuning_err_hz for c in curves]
+    return WeightCurve(w, cat("drive_v"), cat("detuning_hz"),
+                       detuning_err_hz=cat("detuning_err_hz") if all(e is not None for e in errs) else None,
+                       freq_hz=cat("freq_hz"), table=curves[0].table, lines=cat("lines", fill=-1),
+                       reading_v=cat("reading_v"), sweep=sweep, sweeps=sweeps, omega=cat("omega"))
 
 
 @dataclass(frozen=True)
@@ -83,6 +157,19 @@ class DamperData:
     off_table: str = "damper_off_drive"
     off_lines: np.ndarray | None = None
     off_reading_v: np.ndarray | None = None
+    #: relative standard deviation of the Gaussian prior on each repeat's gain factor about 1
+    gain_prior_rel: float = 0.05
+
+    @property
+    def n_gains(self):
+        """How many relative gain factors the fit has (one per repeated drive sweep)."""
+        idx = [s.gain for w in self.weights for s in w.sweep_list() if s.gain is not None]
+        return max(idx) + 1 if idx else 0
+
+    @property
+    def needs_exact(self):
+        """Whether a sweep can be modelled only by the exact simulator (fixed-frequency or frequency sweeps)."""
+        return any(s.kind != "peak" for w in self.weights for s in w.sweep_list())
 
 
 def model_a1(omega1, c):
@@ -183,6 +270,22 @@ def _validate(data: DamperData):
             if a.size < 3 or not np.all(np.isfinite(a)) or np.any(a <= 0):
                 raise InputError(f"damper-on sweep at {w.weight_g:g} g: {name} values must be >= 3 finite "
                                  f"numbers > 0")
+        kinds = w.kinds()
+        if not np.any(np.isin(kinds, ("peak", "fixed"))):
+            raise InputError(f"{w.weight_g:g} g: only frequency sweeps; a frequency sweep at one drive cannot fix "
+                             f"the friction scale alone (give a drive sweep of this weight)")
+        for s in w.sweep_list():
+            if s.kind not in SWEEP_KINDS:
+                raise InputError(f"{w.weight_g:g} g: unknown sweep kind {s.kind!r} (expected {', '.join(SWEEP_KINDS)})")
+            if s.direction not in ("up", "down"):
+                raise InputError(f"{w.weight_g:g} g: sweep direction must be up or down, got {s.direction!r}")
+        if np.any(kinds != "peak"):
+            om = np.asarray(w.omega, float)[kinds != "peak"] if w.omega is not None else np.array([np.nan])
+            if not np.all(np.isfinite(om)) or np.any(om <= 0):
+                raise InputError(f"{w.weight_g:g} g: a fixed-frequency or frequency sweep needs its drive "
+                                 f"frequency at every point")
+    if data.n_gains and not (data.gain_prior_rel > 0 and math.isfinite(data.gain_prior_rel)):
+        raise InputError(f"the repeats' gain prior must be > 0, got {data.gain_prior_rel}")
 
 
 def _start_values(data: DamperData):
@@ -204,6 +307,10 @@ def _start_values(data: DamperData):
     d0 = []
     for w in data.weights:
         v, y = np.asarray(w.drive_v, float), np.asarray(w.detuning_hz, float)
+        # one drive sweep of the weight (repeats would repeat its drives; frequency sweeps hold one)
+        first = next(k for k, s in enumerate(w.sweep_list()) if s.kind != "frequency")
+        sel = w.sweep_of_point() == first
+        v, y = v[sel], y[sel]
         order = np.argsort(v)
         v, y = v[order], y[order]
         slope = np.gradient(np.log(y), np.log(v))
@@ -252,7 +359,7 @@ def _fit_once(data: DamperData, proportional, a1_free, start, omega1_vary):
     prep = _Prepared.of(data)
     raw = _standardised(prep, _analytic_log_residuals(data, result.params, dv, a1_free))
     noise = _noise_scale(raw, result.nvarys, data.loss)
-    start2 = tuple(result.params[k].value for k in ("g", "xi1", "c", "omega1", "a1")) + (dv,)
+    start2 = tuple(result.params[k].value for k in ("g", "xi1", "c", "omega1", "a1")) + (dv, prep.gains(result.params))
     result, dv, n_prior = _fit_scaled(data, proportional, a1_free, start2, omega1_vary, noise)
     result.benchfit_noise = noise
     return result, dv, n_prior
@@ -296,6 +403,8 @@ class _Prepared:
     off_s: np.ndarray
     curves: list  # (drive V, log detuning, relative error) per weight
     masses: list  # kg
+    gain_index: list  # per weight, each point's gain-factor index (-1: the reference gain 1)
+    n_gains: int = 0
 
     @classmethod
     def of(cls, data: DamperData):
@@ -303,7 +412,20 @@ class _Prepared:
                    off_s=_sig(data.off_detuning_err_hz, data.off_detuning_hz),
                    curves=[(np.asarray(w.drive_v, float), np.log(np.asarray(w.detuning_hz, float)),
                             _sig(w.detuning_err_hz, w.detuning_hz)) for w in data.weights],
-                   masses=[w.weight_g * 1e-3 for w in data.weights])
+                   masses=[w.weight_g * 1e-3 for w in data.weights],
+                   gain_index=[w.gain_index() for w in data.weights], n_gains=data.n_gains)
+
+    def add_gains(self, params, start=None):
+        """One relative gain factor ``gain<j>`` per repeated drive sweep, within 0.5 .. 2."""
+        for j in range(self.n_gains):
+            params.add(f"gain{j}", value=1.0 if start is None else start[j], min=0.5, max=2.0)
+
+    def gains(self, params):
+        return np.array([params[f"gain{j}"].value for j in range(self.n_gains)])
+
+    def gain_priors(self, params, rel):
+        """The gain factors' Gaussian prior residuals, (gain - 1) / rel."""
+        return (self.gains(params) - 1.0) / rel
 
     def add_friction_scales(self, params, d0, proportional, span):
         """D_w per weight (``d_w<k>``), or one ``d_per_kg`` with D_w = d m_w, each within start / span .. x span."""
@@ -320,20 +442,26 @@ class _Prepared:
             return [params["d_per_kg"].value * m for m in self.masses]
         return [params[_dkey(k)].value for k in range(len(self.masses))]
 
-    def data_residual(self, g, xi1, d_w, on_amplitude, noise=1.0):
+    def data_residual(self, g, xi1, d_w, on_amplitude, noise=1.0, gains=None):
         """Log residuals, off sweep then each weight, divided by their relative errors (and ``noise``).
 
-        ``on_amplitude(q)`` is the damper-on model's nondimensional peak response at drive q
-        (analytic, Eq. 9, or the exact master curve): df = D_w A(g V / D_w).
+        ``on_amplitude(q)`` is the damper-on model's nondimensional response at drive q of every point
+        (analytic, Eq. 9, or the exact simulator), or a list of such functions, one per weight:
+        df = G_r D_w A(g V / D_w), with G_r the point's sweep gain factor (1 for a weight's first sweep).
         """
         parts = [(np.log(damper_off_detuning(self.off_v, g, xi1)) - self.off_y) / (self.off_s * noise)]
-        for (v, ly, sg), dw in zip(self.curves, d_w, strict=True):
-            parts.append((np.log(dw * on_amplitude(g * v / dw)) - ly) / (sg * noise))
+        amps = on_amplitude if isinstance(on_amplitude, (list, tuple)) else [on_amplitude] * len(self.curves)
+        lg = np.log(np.concatenate([[1.0], gains])) if gains is not None and len(gains) else None
+        for (v, ly, sg), dw, amp, gi in zip(self.curves, d_w, amps, self.gain_index, strict=True):
+            lm = np.log(dw * amp(g * v / dw))
+            if lg is not None:
+                lm = lm + lg[gi + 1]
+            parts.append((lm - ly) / (sg * noise))
         return parts
 
-    def log_residuals(self, g, xi1, d_w, on_amplitude):
+    def log_residuals(self, g, xi1, d_w, on_amplitude, gains=None):
         """Log model minus log data (unweighted), the determination gate's input."""
-        parts = self.data_residual(g, xi1, d_w, on_amplitude)
+        parts = self.data_residual(g, xi1, d_w, on_amplitude, gains=gains)
         return {"off": (parts[0] * self.off_s).tolist(),
                 "weights": [(r * c[2]).tolist() for r, c in zip(parts[1:], self.curves, strict=True)]}
 
@@ -344,7 +472,7 @@ def _analytic_amplitude(xi1, c, omega1, a1=None):
 
 
 def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noise, f_scale=1.0):
-    g0, xi10, c0, om0, a10, d0 = start
+    g0, xi10, c0, om0, a10, d0 = start[:6]
     prep = _Prepared.of(data)
     p = lmfit.Parameters()
     p.add("g", value=g0, min=g0 * 1e-3, max=g0 * 1e3)
@@ -355,20 +483,23 @@ def _fit_scaled(data: DamperData, proportional, a1_free, start, omega1_vary, noi
     p.add("omega1", value=om0, min=1.0 + 1e-6, max=10.0, vary=omega1_vary)
     p.add("a1", value=a10, min=1e-3, max=1e4, vary=a1_free)
     prep.add_friction_scales(p, d0, proportional, 1e3)
+    prep.add_gains(p, start[6] if len(start) > 6 else None)
 
     def residual(pp):
         g, xi1, c, om = pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value
         amp = _analytic_amplitude(xi1, c, om, pp["a1"].value if a1_free else None)
         parts = [f_scale * robust(r / f_scale, data.loss)
-                 for r in prep.data_residual(g, xi1, prep.friction_scales(pp, proportional), amp, noise)]
+                 for r in prep.data_residual(g, xi1, prep.friction_scales(pp, proportional), amp, noise,
+                                             gains=prep.gains(pp))]
         # priors as extra residuals (Gaussian penalties), not scaled by the data noise nor robustified
         parts.append(np.array([(xi1 - data.xi1.value) / data.xi1.stderr]))
         if omega1_vary:
             parts.append(np.array([(om - om_prior.value) / om_prior.stderr]))
+        parts.append(prep.gain_priors(pp, data.gain_prior_rel))
         return np.concatenate(parts)
 
     result = _minimize(residual, p, scale_covar=False)
-    n_prior = 1 + (1 if omega1_vary else 0)
+    n_prior = 1 + (1 if omega1_vary else 0) + prep.n_gains
     return result, prep.friction_scales(result.params, proportional), n_prior
 
 
@@ -398,7 +529,11 @@ def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", wor
     """
     if model not in ("analytic", "exact"):
         raise InputError(f"model must be 'analytic' or 'exact', got {model!r}")
-    fit = _fit_analytic(data, fit_proportional)
+    _validate(data)
+    if data.needs_exact and model != "exact":
+        raise InputError("fixed-frequency drive sweeps and frequency sweeps are modelled only by the exact "
+                         "simulator: fit them with model='exact' (fit.model: exact)")
+    fit = _fit_analytic(_analytic_view(data), fit_proportional)
     if model == "exact":
         fit = _refit_exact(data, fit, workers)
     fit.gate = gate.evaluate(data, fit.free, fit.identifiability["regimes"],
@@ -406,6 +541,28 @@ def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", wor
     for reason in fit.gate["not_determined"]:
         fit.free.warnings.append(f"not determined: {reason}")
     return fit
+
+
+def _analytic_view(data: DamperData):
+    """The data the analytic model can take: frequency sweeps left out, fixed-frequency drive sweeps read as
+    if peak-tracked (biased low in partial slip; only the exact fit's start then)."""
+    if not any(np.any(w.kinds() == "frequency") for w in data.weights):
+        return data
+    weights = []
+    for w in data.weights:
+        keep = w.kinds() != "frequency"
+        if keep.all():
+            weights.append(w)
+            continue
+
+        def sub(a, keep=keep):
+            return None if a is None else np.asarray(a)[keep]
+
+        weights.append(dataclasses.replace(
+            w, drive_v=sub(w.drive_v), detuning_hz=sub(w.detuning_hz), detuning_err_hz=sub(w.detuning_err_hz),
+            freq_hz=sub(w.freq_hz), lines=sub(w.lines), reading_v=sub(w.reading_v), sweep=sub(w.sweep_of_point()),
+            omega=sub(w.omega)))
+    return dataclasses.replace(data, weights=weights)
 
 
 def _fit_analytic(data: DamperData, fit_proportional):
@@ -419,18 +576,18 @@ def _fit_analytic(data: DamperData, fit_proportional):
     # with their uncertainty, so that an undetermined Omega1 still carries its uncertainty into every result
     omega1_vary = True
     # first pass with A1 tied to the model, to see which regimes the data reach
-    res0, d_fit, _ = _fit_once(data, False, False, start, omega1_vary)
+    res0, d_fit, n_prior0 = _fit_once(data, False, False, start, omega1_vary)
     pp = res0.params
     regimes = _classify(data, pp["g"].value, d_fit, pp["xi1"].value, pp["c"].value, pp["omega1"].value,
                         float(model_a1(pp["omega1"].value, pp["c"].value)))
     large = [r for r in regimes if r["large_motion"] >= 2]
     a1_free = bool(large)
     start2 = (pp["g"].value, pp["xi1"].value, pp["c"].value, pp["omega1"].value,
-              float(model_a1(pp["omega1"].value, pp["c"].value)), d_fit)
+              float(model_a1(pp["omega1"].value, pp["c"].value)), d_fit, _Prepared.of(data).gains(pp))
     if a1_free:
         res, d_fit, n_prior = _fit_once(data, False, True, start2, omega1_vary)
     else:
-        res, n_prior = res0, 1 + int(omega1_vary)
+        res, n_prior = res0, n_prior0
     free = _to_result(data, res, d_fit, False, a1_free, omega1_vary, n_prior, regimes)
     prior = data.omega1 or data.omega1_config
     post = free.stderr("omega1")
@@ -538,7 +695,8 @@ def _regime_of_points(data, g, d, xi1, c, omega1, a1):
 def _analytic_log_residuals(data, pp, d_fit, a1_free):
     amp = _analytic_amplitude(pp["xi1"].value, pp["c"].value, pp["omega1"].value,
                               pp["a1"].value if a1_free else None)
-    return _Prepared.of(data).log_residuals(pp["g"].value, pp["xi1"].value, d_fit, amp)
+    prep = _Prepared.of(data)
+    return prep.log_residuals(pp["g"].value, pp["xi1"].value, d_fit, amp, gains=prep.gains(pp))
 
 
 #: a point whose standardised residual exceeds this is listed as an outlier (never dropped)
@@ -554,12 +712,21 @@ def _flag_outliers(data, fit, res):
     sizes = [prep.off_v.size] + [c[0].size for c in prep.curves]
     blocks = np.split(z, np.cumsum(sizes)[:-1])
     out = []
-    sources = [(data.off_table, None, data.off_lines, prep.off_v, data.off_reading_v)]
-    sources += [(w.table or f"damper_{w.weight_g:g}g", w.weight_g, w.lines, np.asarray(w.drive_v, float), w.reading_v)
-                for w in data.weights]
-    for (table, weight, lines, x, reading), zb in zip(sources, blocks, strict=True):
+    n_off = prep.off_v.size
+    sources = [(np.full(n_off, data.off_table, dtype=object), None, data.off_lines, prep.off_v, data.off_reading_v,
+                np.zeros(n_off, bool))]
+    for w in data.weights:
+        freq_points = w.kinds() == "frequency"
+        x = np.asarray(w.drive_v, float).copy()
+        if freq_points.any() and w.freq_hz is not None:
+            x[freq_points] = np.asarray(w.freq_hz, float)[freq_points]
+        tables = w.tables() if (w.sweeps or w.table) else np.full(x.size, f"damper_{w.weight_g:g}g", dtype=object)
+        sources.append((tables, w.weight_g, w.lines, x, w.reading_v, freq_points))
+    for (tables, weight, lines, x, reading, is_freq), zb in zip(sources, blocks, strict=True):
         for i in np.flatnonzero(np.abs(zb) > OUTLIER_SIGMA):
-            out.append({"table": table, "line": int(lines[i]) if lines is not None else None, "x": float(x[i]),
+            line = lines[i] if lines is not None else None
+            out.append({"table": str(tables[i]), "line": int(line) if line is not None and line >= 0 else None,
+                        "x": float(x[i]), "x_is": "freq_hz" if is_freq[i] else "drive_v",
                         "reading_v": float(reading[i]) if reading is not None else None,
                         "residual_sigma": float(zb[i]), "weight_g": weight})
     fit.extra["outliers"] = out
@@ -609,9 +776,16 @@ def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, re
     fit.residuals = [float(r) for r in resid]
     fit.n_used = int(resid.size)
     # the runs test reads residuals in order of the drive within each sweep, whatever the file's row order
-    blocks = [np.asarray(data.off_drive_v, float)] + [np.asarray(w.drive_v, float) for w in data.weights]
-    starts = np.cumsum([0] + [b.size for b in blocks[:-1]])
-    order = np.concatenate([s0 + np.argsort(b, kind="stable") for s0, b in zip(starts, blocks, strict=True)])
+    # (frequency sweeps in frequency, every sweep of a weight on its own)
+    keys = [(np.asarray(data.off_drive_v, float), np.zeros(np.asarray(data.off_drive_v).size, int))]
+    for w in data.weights:
+        x = np.asarray(w.drive_v, float).copy()
+        fp = w.kinds() == "frequency"
+        if fp.any():
+            x[fp] = np.asarray(w.omega, float)[fp]
+        keys.append((x, w.sweep_of_point()))
+    starts = np.cumsum([0] + [k[0].size for k in keys[:-1]])
+    order = np.concatenate([s0 + np.lexsort((x, sw)) for s0, (x, sw) in zip(starts, keys, strict=True)])
     z = _runs_z(resid[order]) if order.size == resid.size else _runs_z(resid)
     fit.extra["runs_z"] = z
     if z < -3:
@@ -619,7 +793,22 @@ def _to_result(data, res, d_fit, proportional, a1_free, omega1_vary, n_prior, re
                             f"model misses a systematic shape")
     if not res.success:
         fit.warnings.append(f"the fit did not converge: {res.message}")
+    fit.extra["repeats"] = _repeats(data, fit)
     return fit
+
+
+def _repeats(data, fit):
+    """Each repeated drive sweep: its weight, table and fitted relative gain (the first sweep has gain 1)."""
+    out = []
+    for w in data.weights:
+        for s in w.sweep_list():
+            if s.gain is None:
+                continue
+            p = fit.params.get(f"gain{s.gain}")
+            out.append({"weight_g": w.weight_g, "table": s.table, "gain_index": s.gain,
+                        "gain": p.value if p is not None else None, "gain_stderr": p.stderr if p is not None else None,
+                        "prior_rel": data.gain_prior_rel})
+    return out
 
 
 def _a1_stderr(res):
@@ -665,17 +854,26 @@ def exact_shape_parameters(fit: FitResult, eps):
 def _refit_exact(data: DamperData, fit: DamperFit, workers):
     from scipy.interpolate import PchipInterpolator
 
+    from benchfit.fits import exact_sweeps
     from benchfit.simulate import master_curve
 
     base = fit.free
-    eps, p, xi1, xi2 = exact_shape_parameters(base, data.eps.value)
+    shape = exact_shape_parameters(base, data.eps.value)
+    eps, p, xi1, xi2 = shape
     g0 = base.value("g")
     d0 = base.extra["d_w_hz"]
-    qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(data.weights, d0, strict=True)])
+    gains0 = [base.value(f"gain{j}") for j in range(data.n_gains)]
+    qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float)[w.kinds() == "peak"] / dw
+                              for w, dw in zip(data.weights, d0, strict=True)])
+    if qs_data.size == 0:  # every drive sweep held at one frequency: the master curve only for the report
+        qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(data.weights, d0,
+                                                                                      strict=True)])
     q_grid = np.geomspace(qs_data.min() / 3, qs_data.max() * 3, 48)
     curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers)
     ok = np.array([r.converged and np.isfinite(r.amplitude) for r in curve])
     if ok.sum() < 10:
+        if data.needs_exact:
+            raise ComputationError("exact master curve: too few converged points for the exact fit")
         base.warnings.append("exact master curve: too few converged points; the analytic fit is kept")
         return fit
     lq = np.log(q_grid[ok])
@@ -685,6 +883,7 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
     def amp(q):
         return np.exp(interp(np.log(q)))
 
+    amps, tables = exact_sweeps.weight_models(data, shape, amp, g0, d0)
     prep = _Prepared.of(data)
     f_scale = base.extra.get("data_noise_scale") or 1.0  # the robust loss's scale: the analytic fit's noise
 
@@ -695,18 +894,24 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         pp.add("c", value=base.value("c"), vary=False)
         pp.add("omega1", value=base.value("omega1"), vary=False)
         prep.add_friction_scales(pp, d0, proportional, 10.0)
+        prep.add_gains(pp, gains0)
 
         def residual(par):
-            parts = prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional), amp)
-            return np.concatenate([f_scale * robust(r / f_scale, data.loss) for r in parts])
+            parts = prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional), amps,
+                                       gains=prep.gains(par))
+            parts = [f_scale * robust(r / f_scale, data.loss) for r in parts]
+            parts.append(prep.gain_priors(par, data.gain_prior_rel))
+            return np.concatenate(parts)
 
         res = _minimize(residual, pp)
         g_fit, d_fit = res.params["g"].value, prep.friction_scales(res.params, proportional)
-        lr = prep.log_residuals(g_fit, xi1, d_fit, amp)
-        out = _to_result(data, res, d_fit, proportional, False, False, 0, fit.identifiability["regimes"],
+        lr = prep.log_residuals(g_fit, xi1, d_fit, amps, gains=prep.gains(res.params))
+        out = _to_result(data, res, d_fit, proportional, False, False, prep.n_gains, fit.identifiability["regimes"],
                          log_residuals=lr, model_name="exact stick-slip")
         out.name += " (exact stick-slip master curve)"
-        out.model = "exact stick-slip peak response (event-driven simulator), interpolated in log-log; log residuals"
+        out.model = ("exact stick-slip steady states (event-driven simulator): peak over frequency for "
+                     "peak-tracked sweeps, the fixed-frequency branch for the others; interpolated in log-log; "
+                     "log residuals")
         a1m = float(model_a1(base.value("omega1"), base.value("c")))
         q_mid = math.sqrt(2 * (xi1 + base.value("c")) * base.value("omega1") * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
         out.params["a1"] = Parameter(float(amp(np.array([q_mid]))[0]), None, fixed=True,
@@ -718,15 +923,43 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         out.extra["exact_curve"] = {"q": q_grid[ok].tolist(), "amplitude": np.exp(la).tolist(),
                                     "omega": [r.omega for r, k in zip(curve, ok, strict=True) if k]}
         out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2}
+        out.extra["frequency_sweeps"] = _frequency_sweep_curves(data, g_fit, d_fit, amps, prep.gains(res.params))
+        for label in exact_sweeps.outside_grid(data, tables, g_fit, d_fit):
+            out.warnings.append(f"{label}: the fitted drive left the tabulated exact response (extrapolated); "
+                                f"the analytic start was far off")
         return out
 
     exact_free = run(False)
     exact_prop = run(True) if fit.proportional is not None else None
     comparison = _compare(exact_free, exact_prop, data) if exact_prop is not None else {}
     ident = dict(fit.identifiability)
-    ident["model"] = ("exact: friction scales refitted against the simulated master curve; the analytic fit is "
-                      "kept as 'analytic_free' for comparison")
+    ident["model"] = ("exact: friction scales refitted against the simulated steady states (shape fixed at the "
+                      "analytic fit); the analytic fit is kept as 'analytic_free' for comparison"
+                      + ("; it reads fixed-frequency drive sweeps as if peak-tracked and leaves out frequency "
+                         "sweeps, so it serves only as the start" if data.needs_exact else ""))
     out = DamperFit(free=exact_free, proportional=exact_prop, a1_free=fit.a1_free, identifiability=ident,
                     weights_g=fit.weights_g, comparison=comparison)
     out.comparison["analytic_free"] = fit.free.to_dict()
+    return out
+
+
+def _frequency_sweep_curves(data, g, d_w, amps, gains):
+    """Measured and fitted detuning of every frequency sweep (for the report), in Hz."""
+    out = []
+    lg = np.concatenate([[1.0], gains])
+    for w, dw, amp in zip(data.weights, d_w, amps, strict=True):
+        if not np.any(w.kinds() == "frequency"):
+            continue
+        a = amp(g * np.asarray(w.drive_v, float) / dw) * dw * lg[w.gain_index() + 1]
+        of_point = w.sweep_of_point()
+        for s_idx, s in enumerate(w.sweep_list()):
+            idx = np.flatnonzero(of_point == s_idx)
+            if s.kind != "frequency" or idx.size == 0:
+                continue
+            order = idx[np.argsort(np.asarray(w.omega, float)[idx])]
+            f = np.asarray(w.freq_hz, float)[order] if w.freq_hz is not None else np.asarray(w.omega)[order]
+            out.append({"weight_g": w.weight_g, "table": s.table, "drive_v": float(np.asarray(w.drive_v)[idx[0]]),
+                        "direction": s.direction, "freq_hz": f.tolist(),
+                        "measured_hz": np.asarray(w.detuning_hz, float)[order].tolist(),
+                        "fitted_hz": a[order].tolist()})
     return out

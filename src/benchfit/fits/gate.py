@@ -20,6 +20,8 @@ model claims about the data. Every check is recorded, passed or not, with the nu
 - ``branches_present``: each regime the fit assigns points to is in the data: the points it
   calls stick grow like the drive (log-log slope within 0.25 + 3 se of 1, Eq. 4), the points it
   calls plateau stay flat (slope below 0.5, Eq. 9).
+- ``repeats_agree``: each repeated drive sweep, with its fitted gain factor, follows the weight's
+  shared curve (reduced chi-square at most 4 on its own points).
 - ``finite``: every reported value and standard error is finite.
 - ``outliers``: points beyond 4 sigma of the data's own robust noise are listed (``fit.json``
   ``outliers``) and left out of the checks above; more than 10 % of a sweep is not a glitch.
@@ -68,6 +70,11 @@ def _kept_points(data, mask):
         return (np.ones(np.asarray(data.off_drive_v).size, bool),
                 [np.ones(np.asarray(w.drive_v).size, bool) for w in data.weights])
     return ~np.asarray(mask["off"], bool), [~np.asarray(m, bool) for m in mask["weights"]]
+
+
+def _peak_tracked(w):
+    """The points of a weight's peak-tracked drive sweeps."""
+    return np.asarray(w.kinds() == "peak", bool)
 
 
 def chain_noise(data):
@@ -154,6 +161,25 @@ def evaluate(data, fit, regimes, kind):
                                  f"{wg:g} g sweep: reduced chi-square {rc:.3g}, residual rms {100 * rms:.3g} %"
                                  + ("" if okw else " (the sweep does not follow the damper model)"), weight_g=wg))
 
+    # -- repeats: with its gain factor, each repeat follows the same curve as the weight's other sweeps
+    if lr is not None:
+        for w, r, s, keep in zip(data.weights, lr["weights"], s_w, keep_w, strict=True):
+            of_point = w.sweep_of_point()
+            for s_idx, info in enumerate(w.sweep_list()):
+                if info.gain is None:
+                    continue
+                sel = (of_point == s_idx) & keep
+                z2 = (np.asarray(r)[sel] ** 2) / (s[sel] ** 2 + sm**2)
+                rc = float(np.mean(z2)) if z2.size else math.nan
+                bias = float(np.mean(np.asarray(r)[sel])) if z2.size else math.nan
+                ok = math.isfinite(rc) and rc <= REDCHI_MAX
+                checks.append(_check("repeats_agree", ok,
+                                     f"{w.weight_g:g} g repeat {info.table}: with its gain factor, reduced "
+                                     f"chi-square {rc:.3g} about the weight's shared curve, mean residual "
+                                     f"{100 * bias:+.2g} %" + ("" if ok else " (the repeat does not follow the same "
+                                                               "curve: the damper changed between the sweeps?)"),
+                                     weight_g=w.weight_g))
+
     # -- covariance
     cov = fit.extra.get("covar")
     names = fit.extra.get("var_names") or []
@@ -186,6 +212,7 @@ def evaluate(data, fit, regimes, kind):
     regime_of_point = fit.extra.get("regime_of_point")
     if regime_of_point is not None:
         for w, reg, keep in zip(data.weights, regime_of_point, keep_w, strict=True):
+            keep = keep & _peak_tracked(w)  # the branches are those of the peak response (Eqs. 4, 9)
             v = np.asarray(w.drive_v, float)[keep]
             y = np.asarray(w.detuning_hz, float)[keep]
             reg = np.asarray(reg)[keep]

@@ -54,6 +54,11 @@ KINDS = {
         "freq_hz": Role("frequency", required=False, positive=True, default_unit="Hz"),
         "reading_err_v": Role("amplitude", required=False, positive=True, default_unit="V"),
     }, 3),
+    "frequency_sweep": ({  # damper on, one drive: rows in either frequency order (the sweep's direction)
+        "freq_hz": Role("frequency", positive=True, unique=True, default_unit="Hz"),
+        "reading_v": Role("amplitude", positive=True, default_unit="V"),
+        "reading_err_v": Role("amplitude", required=False, positive=True, default_unit="V"),
+    }, 7),
     "phase_record": ({
         "time_s": Role("time", required=False, increasing=True, default_unit="s"),
         "phase_v": Role("voltage", default_unit="V"),

@@ -11,7 +11,13 @@ Every result records the friction law that produced it.
 
 from benchfit.simulate.regularized import simulate_tanh
 from benchfit.simulate.steady import FRICTION_LAW, SteadyState, steady_state
-from benchfit.simulate.sweep import PeakResponse, frequency_sweep, master_curve, peak_over_frequency
+from benchfit.simulate.sweep import (
+    PeakResponse,
+    drive_sweep_at_frequency,
+    frequency_sweep,
+    master_curve,
+    peak_over_frequency,
+)
 from benchfit.simulate.transient import Transient1D, transient
 from benchfit.simulate.twod import (
     CircularSteadyState,
@@ -31,6 +37,7 @@ __all__ = [
     "circular_initial_state",
     "circular_peak",
     "circular_steady_state",
+    "drive_sweep_at_frequency",
     "frequency_sweep",
     "master_curve",
     "peak_over_frequency",

@@ -67,13 +67,42 @@ def stick_peak(eps, p, xi1, xi2, q):
     return om, res
 
 
-def frequency_sweep(eps, p, xi1, xi2, q, omegas, **kw):
-    """Steady states along increasing frequencies, each seeded with the previous orbit."""
-    out = []
+def frequency_sweep(eps, p, xi1, xi2, q, omegas, direction=None, **kw):
+    """Steady states at the frequencies ``omegas``, each seeded with the previous orbit.
+
+    ``direction`` "up" or "down" visits them in increasing or decreasing frequency, as a bench
+    sweep would (so a branch is followed until it ends, and the jump shows where the bench sees
+    it); None visits them in the given order. The results are in the order of ``omegas``.
+    """
+    omegas = np.asarray(omegas, dtype=float)
+    if direction is None:
+        order = np.arange(omegas.size)
+    elif direction in ("up", "down"):
+        order = np.argsort(omegas, kind="stable")
+        order = order if direction == "up" else order[::-1]
+    else:
+        raise ValueError(f"direction must be 'up' or 'down', got {direction!r}")
+    out = [None] * omegas.size
     prev = None
-    for om in omegas:
-        prev = _continue(prev, eps, p, xi1, xi2, q, float(om), **kw)
-        out.append(prev)
+    for i in order:
+        prev = _continue(prev, eps, p, xi1, xi2, q, float(omegas[i]), **kw)
+        out[i] = prev
+    return out
+
+
+def drive_sweep_at_frequency(eps, p, xi1, xi2, qs, omega, direction="up", **kw):
+    """Steady states at one frequency over the drives ``qs`` (a drive sweep held at ``omega``), visited
+    upwards or downwards in drive, each seeded with the previous orbit; in the order of ``qs``."""
+    qs = np.asarray(qs, dtype=float)
+    if direction not in ("up", "down"):
+        raise ValueError(f"direction must be 'up' or 'down', got {direction!r}")
+    order = np.argsort(qs, kind="stable")
+    order = order if direction == "up" else order[::-1]
+    out = [None] * qs.size
+    prev = None
+    for i in order:
+        prev = _continue(prev, eps, p, xi1, xi2, float(qs[i]), float(omega), **kw)
+        out[i] = prev
     return out
 
 

@@ -10,9 +10,18 @@ import numpy as np
 
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import CampaignConfig
+from benchfit.config.load import SweepSpec
 from benchfit.errors import InputError
 from benchfit.fits import common_mode, compare_damping, fit_drive_linearity, fit_resonance, fit_ringdown, weighted_xi
-from benchfit.fits.damper import DamperData, Prior, WeightCurve, exact_shape_parameters, fit_damper
+from benchfit.fits.damper import (
+    DamperData,
+    Prior,
+    SweepInfo,
+    WeightCurve,
+    exact_shape_parameters,
+    fit_damper,
+    join_sweeps,
+)
 from benchfit.ingest import read_table
 from benchfit.projection import Cavity, Constants, Measured, fit_json, project, rf, weight_results
 from benchfit.results import DamperOffResult
@@ -139,21 +148,15 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
     if off.common_mode is not None:
         cm = off.common_mode
         om_meas = Prior(cm["omega1"], max(cm["omega1_stderr"], 1e-9), "common-mode sweep")
-    weights = []
-    for w in cfg.weights_g:
-        t = conv[f"damper_{w:g}g"]
-        weights.append(WeightCurve(w, t["drive_v"].to_numpy(), t["detuning_hz"].to_numpy(),
-                                   t["detuning_err_hz"].to_numpy() if "detuning_err_hz" in t else None,
-                                   t["freq_hz"].to_numpy() if "freq_hz" in t else None,
-                                   table=_file_name(cfg, f"damper_{w:g}g"), lines=_column(t, "line"),
-                                   reading_v=_column(t, "reading_v")))
+    weights = _weight_curves(cfg, conv, off.resonance.value("f0_hz"))
     d = conv["drive_sweep"]
     lin = off.drive_linearity
     v_off, y_off = d["drive_v"].to_numpy(float), d["detuning_hz"].to_numpy(float)
     r_off = np.log(y_off) - np.log(lin.value("slope_hz_per_v") * v_off)
     chain_noise = float(np.sqrt(np.sum(r_off**2) / max(r_off.size - 1, 1)))
     return DamperData(
-        loss=s["fit"]["loss"], off_table=_file_name(cfg, "drive_sweep"), off_lines=_column(d, "line"),
+        loss=s["fit"]["loss"], gain_prior_rel=s["fit"]["repeat_gain_prior"],
+        off_table=_file_name(cfg, "drive_sweep"), off_lines=_column(d, "line"),
         off_reading_v=_column(d, "reading_v"),
         chain_rel_noise=chain_noise,
         off_linearity={"exponent": lin.value("exponent"), "exponent_stderr": lin.stderr("exponent")},
@@ -161,6 +164,36 @@ def damper_data(cfg: CampaignConfig, conv, off, cal):
         off_detuning_err_hz=d["detuning_err_hz"].to_numpy() if "detuning_err_hz" in d else None,
         weights=weights, xi1=Prior(off.xi1["value"], off.xi1["stderr"], off.xi1["source"]),
         omega1=om_meas, omega1_config=om_cfg, eps=eps, scale_rel_err=scale_rel_err(cal))
+
+
+def _weight_curves(cfg: CampaignConfig, conv, f0_hz):
+    """One :class:`WeightCurve` per weight, joining its drive sweeps (repeats, fixed-frequency) and its
+    frequency sweeps; Omega = f / f0 for every sweep not tracking the peak."""
+    sweeps = cfg.sweeps or tuple(SweepSpec(f"damper_{w:g}g", w, "peak") for w in cfg.weights_g)
+    gains = {}
+    out = []
+    for w in cfg.weights_g:
+        curves = []
+        for sp in (x for x in sweeps if x.weight_g == w):
+            t = conv[sp.table]
+            n = len(t)
+            freq = _column(t, "freq_hz")
+            if sp.kind == "fixed" and sp.fixed_freq_hz is not None:
+                freq = np.full(n, sp.fixed_freq_hz)
+            drive = t["drive_v"].to_numpy() if sp.kind != "frequency" else np.full(n, sp.drive_v)
+            gain = None
+            if sp.kind != "frequency" and sp.repeat > 0:
+                gain = gains.setdefault(sp.table, len(gains))
+            info = SweepInfo(sp.kind, _file_name(cfg, sp.table), sp.direction, gain,
+                             omega=float(np.median(freq)) / f0_hz if sp.kind == "fixed" else None,
+                             drive_v=sp.drive_v)
+            curves.append(WeightCurve(
+                w, drive, t["detuning_hz"].to_numpy(),
+                t["detuning_err_hz"].to_numpy() if "detuning_err_hz" in t else None, freq,
+                table=_file_name(cfg, sp.table), lines=_column(t, "line"), reading_v=_column(t, "reading_v"),
+                sweeps=(info,), omega=None if sp.kind == "peak" else np.asarray(freq, float) / f0_hz))
+        out.append(join_sweeps(curves))
+    return out
 
 
 def _file_name(cfg, table):
