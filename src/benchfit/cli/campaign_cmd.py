@@ -1,5 +1,6 @@
 """``benchfit run``, ``validate``, ``schema``, ``synth`` and ``predict``: the campaign commands."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -50,6 +51,14 @@ def register(sub):
                    default=[120.0, 85.0, 60.0], help="grams")
     p.add_argument("--glitches", type=bounded_int(0, 100), default=0, metavar="N",
                    help="N damper-on readings off by x3 or x0.3 (range changes, missed peaks), listed in truth.json")
+    p.add_argument("--repeats", type=bounded_int(0, 20), default=0, metavar="N",
+                   help="N repeated drive sweeps (heaviest weight first), each with a chain gain drift within "
+                        "+/- 4 %%, listed in truth.json")
+    p.add_argument("--fixed-frequency", type=bounded_float(MIN_WEIGHT_G, MAX_WEIGHT_G), nargs="+", default=[],
+                   metavar="GRAMS", help="weights whose drive sweep is held at the stuck common-mode frequency "
+                                         "instead of tracking the peak")
+    p.add_argument("--frequency-sweeps", type=bounded_int(0, 20), default=0, metavar="N",
+                   help="N damper-on frequency sweeps at one drive in the damping-effective range")
     p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
                    help="instead of a bench campaign: a microphonics survey of N online records (some with a "
                         "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")
@@ -151,12 +160,19 @@ def synth(args):
     cfg = Path(args.config) if args.config else None
     if cfg is not None and (cfg.is_dir() or (cfg.parent.exists() and not cfg.parent.is_dir())):
         raise ParameterError(f"--config {cfg}: expected a YAML file path")
-    files = make_campaign(out, truth, seed=args.seed, workers=args.workers, glitches=args.glitches)
+    missing = [w for w in args.fixed_frequency if w not in truth.weights_g]
+    if missing:
+        raise ParameterError(f"--fixed-frequency {' '.join(f'{w:g}' for w in missing)}: not among --weights "
+                             f"{' '.join(f'{w:g}' for w in truth.weights_g)}")
+    files = make_campaign(out, truth, seed=args.seed, workers=args.workers, glitches=args.glitches,
+                          repeats=args.repeats, fixed_frequency=tuple(args.fixed_frequency),
+                          frequency_sweeps=args.frequency_sweeps)
     print(f"wrote {len(files)} files to {out}")
     if cfg is not None:
         rel = out.resolve().relative_to(cfg.resolve().parent) if _inside(out, cfg) else out.resolve()
         cfg.parent.mkdir(parents=True, exist_ok=True)
-        cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed))
+        truth_doc = json.loads(files["truth"].read_text(encoding="utf-8"))
+        cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed, truth_doc=truth_doc))
         print(f"wrote {cfg} (runs go to {cfg.parent / 'runs'}; run it with: benchfit run {cfg})")
     else:
         print("no campaign config written (give --config FILE.yaml for one that benchfit run can use)")

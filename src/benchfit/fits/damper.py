@@ -887,23 +887,37 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
     prep = _Prepared.of(data)
     f_scale = base.extra.get("data_noise_scale") or 1.0  # the robust loss's scale: the analytic fit's noise
 
-    def run(proportional):
+    def once(proportional, noise, start):
+        """Data residuals divided by the noise level (as in the analytic fit), so that the gain priors weigh
+        in their own units; the covariance unscaled."""
         pp = lmfit.Parameters()
-        pp.add("g", value=g0, min=g0 / 10, max=g0 * 10)
+        pp.add("g", value=start[0], min=g0 / 10, max=g0 * 10)
         pp.add("xi1", value=xi1, vary=False)
         pp.add("c", value=base.value("c"), vary=False)
         pp.add("omega1", value=base.value("omega1"), vary=False)
-        prep.add_friction_scales(pp, d0, proportional, 10.0)
-        prep.add_gains(pp, gains0)
+        prep.add_friction_scales(pp, start[1], proportional, 10.0)
+        for k in range(len(start[1])):  # the bounds stay about the analytic start
+            if not proportional:
+                pp[_dkey(k)].set(min=d0[k] / 10, max=d0[k] * 10)
+        prep.add_gains(pp, start[2])
 
         def residual(par):
             parts = prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional), amps,
-                                       gains=prep.gains(par))
-            parts = [f_scale * robust(r / f_scale, data.loss) for r in parts]
+                                       noise=noise, gains=prep.gains(par))
+            parts = [robust(r, data.loss) for r in parts]
             parts.append(prep.gain_priors(par, data.gain_prior_rel))
             return np.concatenate(parts)
 
-        res = _minimize(residual, pp)
+        return _minimize(residual, pp, scale_covar=False)
+
+    def run(proportional):
+        # first pass at the analytic fit's noise level, second at the exact residuals' own
+        res = once(proportional, f_scale, (g0, d0, gains0))
+        g1, d1 = res.params["g"].value, prep.friction_scales(res.params, proportional)
+        raw = _standardised(prep, prep.log_residuals(g1, xi1, d1, amps, gains=prep.gains(res.params)))
+        noise = _noise_scale(raw, res.nvarys, data.loss)
+        res = once(proportional, noise, (g1, d1, prep.gains(res.params)))
+        res.benchfit_noise = noise
         g_fit, d_fit = res.params["g"].value, prep.friction_scales(res.params, proportional)
         lr = prep.log_residuals(g_fit, xi1, d_fit, amps, gains=prep.gains(res.params))
         out = _to_result(data, res, d_fit, proportional, False, False, prep.n_gains, fit.identifiability["regimes"],

@@ -13,7 +13,7 @@ import numpy as np
 
 from benchfit import model
 from benchfit.errors import ComputationError
-from benchfit.simulate import master_curve, peak_over_frequency
+from benchfit.simulate import drive_sweep_at_frequency, frequency_sweep, master_curve, peak_over_frequency
 from benchfit.synth.chain import Chain, TrueParameters
 from benchfit.synth.online import make_online_records
 
@@ -41,8 +41,17 @@ def default_drives(truth: TrueParameters, weight_g):
 
 
 def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | None = None, seed=1,
-                  workers=None, progress=None, glitches=0):
-    """Write the data files and truth.json into ``out_dir``; return a dict of what was written."""
+                  workers=None, progress=None, glitches=0, repeats=0, fixed_frequency=(), frequency_sweeps=0):
+    """Write the data files and truth.json into ``out_dir``; return a dict of what was written.
+
+    ``repeats``: that many extra drive sweeps (heaviest weight first), each with its chain gain
+    drawn within +/- 4 %; ``fixed_frequency``: weights whose drive sweep is held at the stuck
+    common-mode frequency instead of tracking the peak; ``frequency_sweeps``: that many damper-on
+    frequency sweeps at one drive in the damping-effective range. All recorded in truth.json.
+    """
+    unknown = [w for w in fixed_frequency if w not in truth.weights_g] if truth else []
+    if unknown:
+        raise ComputationError(f"fixed-frequency weights {unknown} are not among the weights {truth.weights_g}")
     truth = truth or TrueParameters()
     chain = chain or Chain()
     out = Path(out_dir)
@@ -97,22 +106,27 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
     # damper on: exact peak response over frequency at each drive, per weight
     exact = {}
     sweeps = {}
+    shape = (truth.eps, truth.p, truth.xi1, truth.xi2)
     for w in truth.weights_g:
         v = default_drives(truth, w)
-        res = master_curve(truth.eps, truth.p, truth.xi1, truth.xi2, truth.q_of_drive(v, w), workers=workers,
-                           progress=progress)
+        if w in fixed_frequency:
+            res = drive_sweep_at_frequency(*shape, truth.q_of_drive(v, w), om1, direction="up")
+            om = np.full(v.size, om1)
+        else:
+            res = master_curve(*shape, truth.q_of_drive(v, w), workers=workers, progress=progress)
+            om = np.array([r.omega for r in res])
         bad = [r.q for r in res if not r.converged]
         if bad:
             raise ComputationError(f"simulator did not converge at q = {bad} for {w:g} g")
         amp = np.array([r.amplitude for r in res])
-        om = np.array([r.omega for r in res])
         df = truth.d_w_hz(w) * amp
         files[f"damper_{w:g}g"] = out / f"damper_on_{w:g}g.tsv"
-        head = export + [f"Damper on, {w:g} g assembly, drive sweep, peak tracked"]
+        how = (f"held at {om1 * f0:.4f} Hz (the stuck common mode)" if w in fixed_frequency else "peak tracked")
+        head = export + [f"Damper on, {w:g} g assembly, drive sweep, {how}"]
         readings = reading(df) / math.sqrt(2)
         sweeps[w] = (files[f"damper_{w:g}g"], head, v, readings, om * f0)
         exact[w] = {"drive_v": v.tolist(), "q": truth.q_of_drive(v, w).tolist(), "amplitude": amp.tolist(),
-                    "omega": om.tolist()}
+                    "omega": om.tolist(), "tracking": "fixed" if w in fixed_frequency else "peak"}
 
     # glitches: single readings off by a factor (a DSA range change, a missed peak), recorded in the truth
     glitch_truth = []
@@ -131,6 +145,46 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
     for path, head, v, readings, fr in sweeps.values():
         _write(path, head, ["source_V", "line_Vrms", "peak_freq_Hz"], zip(v, readings, fr, strict=True))
 
+    # repeats: the same sweep again later, the chain's gain drifted by a few percent
+    repeat_truth = []
+    rrng = np.random.default_rng(seed + 2000)
+    by_weight = sorted(truth.weights_g, reverse=True)
+    for k in range(int(repeats)):
+        w = by_weight[k % len(by_weight)]
+        n = 1 + sum(1 for r in repeat_truth if r["weight_g"] == w)
+        path0, head0, v, _, fr = sweeps[w]
+        gain = float(1.0 + rrng.uniform(-0.04, 0.04))
+        path = out / f"damper_on_{w:g}g_repeat{n}.tsv"
+        df = truth.d_w_hz(w) * np.asarray(exact[w]["amplitude"]) * gain
+        _write(path, head0 + [f"Repeat {n} of the sweep (later the same day)"], ["source_V", "line_Vrms",
+               "peak_freq_Hz"], zip(v, reading(df) / math.sqrt(2), fr, strict=True))
+        files[f"damper_{w:g}g_repeat{n}"] = path
+        repeat_truth.append({"weight_g": w, "table": path.name, "gain": gain,
+                             "tracking": exact[w]["tracking"], "fixed_freq_hz": om1 * f0
+                             if exact[w]["tracking"] == "fixed" else None})
+
+    # frequency sweeps at one drive, across the resonance, in the damping-effective range
+    fsweep_truth = []
+    t = model.thresholds(*shape)
+    q_mid = math.sqrt(t["q1"] * t["q3"])
+    for k in range(int(frequency_sweeps)):
+        w = by_weight[k % len(by_weight)]
+        q = q_mid * (1.0, 0.35, 2.0)[(k // len(by_weight)) % 3]
+        drive = q * truth.d_w_hz(w) / truth.gain_hz_per_v()
+        pk = peak_over_frequency(*shape, q)
+        oms = np.linspace(pk.omega * 0.965, pk.omega * 1.035, 25)
+        res = frequency_sweep(*shape, q, oms, direction="up")
+        if not all(r.converged for r in res):
+            raise ComputationError(f"simulator did not converge along the frequency sweep at {w:g} g")
+        amp = np.array([r.amplitude for r in res])
+        n = 1 + sum(1 for r in fsweep_truth if r["weight_g"] == w)
+        path = out / f"damper_on_{w:g}g_fsweep{n}.tsv"
+        _write(path, export + [f"Damper on, {w:g} g assembly, frequency sweep up at source {drive:.6g} V"],
+               ["freq_Hz", "line_Vrms"], zip(oms * f0, reading(truth.d_w_hz(w) * amp) / math.sqrt(2), strict=True))
+        files[f"damper_{w:g}g_fsweep{n}"] = path
+        fsweep_truth.append({"weight_g": w, "table": path.name, "drive_v": drive, "q": q, "direction": "up",
+                             "omega": oms.tolist(), "amplitude": amp.tolist()})
+
     rec_files, rec_truth = make_online_records(out, f0 * om1, ONLINE_RECORDS, f_r_hz=chain.f_r_hz, seed=seed + 100)
     for name, path in rec_files.items():
         files[f"record_{name}"] = path
@@ -138,6 +192,9 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
     truth_doc = truth_summary(truth, chain, seed, exact)
     truth_doc["online_records"] = rec_truth
     truth_doc["glitches"] = glitch_truth
+    truth_doc["repeats"] = repeat_truth
+    truth_doc["frequency_sweeps"] = fsweep_truth
+    truth_doc["fixed_frequency"] = [{"weight_g": w, "freq_hz": om1 * f0} for w in fixed_frequency]
     files["truth"] = out / "truth.json"
     files["truth"].write_text(json.dumps(truth_doc, indent=2))
     return files

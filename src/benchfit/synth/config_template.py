@@ -63,8 +63,9 @@ dampers:
   normal_load_is_weight: true
   sweeps:
 {sweeps}
+{frequency_sweeps}
 fit:
-  model: analytic
+  model: {model}
 
 projection:
   candidates_g: [45, 60, 85, 120]
@@ -100,9 +101,42 @@ RECORD = """\
 """
 
 
-def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3"), runs_dir="runs"):
+FIXED = """\
+      tracking: fixed              # held at the stuck common mode (the freq_hz column), not peak tracked
+"""
+
+REPEAT = """\
+    - weight_g: {w:g}                # a repeat: its own gain factor, the same friction
+      file: {data}/{table}
+      columns: {{drive_v: source_V, reading_v: line_Vrms, freq_hz: peak_freq_Hz}}
+      units: {{reading_v: Vrms}}
+"""
+
+FSWEEP = """\
+    - weight_g: {w:g}
+      drive_v: {drive:.6g}
+      direction: {direction}
+      file: {data}/{table}
+      columns: {{freq_hz: freq_Hz, reading_v: line_Vrms}}
+      units: {{reading_v: Vrms}}
+"""
+
+
+def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3"), runs_dir="runs",
+                        truth_doc=None):
     """A campaign YAML for synthetic data in ``data_rel`` (relative to the config); runs go to ``runs_dir``
-    relative to the config, beside it by default (the repository's example uses ``../runs``)."""
-    sweeps = "".join(SWEEP.format(w=w, data=data_rel) for w in weights_g)
+    relative to the config, beside it by default (the repository's example uses ``../runs``). ``truth_doc``
+    (the campaign's truth.json) adds its repeats, fixed-frequency sweeps and frequency sweeps."""
+    doc = truth_doc or {}
+    fixed = {f["weight_g"] for f in doc.get("fixed_frequency", [])}
+    sweeps = "".join(SWEEP.format(w=w, data=data_rel) + (FIXED if w in fixed else "") for w in weights_g)
+    sweeps += "".join(REPEAT.format(w=r["weight_g"], data=data_rel, table=r["table"])
+                      + (FIXED if r["weight_g"] in fixed else "") for r in doc.get("repeats", []))
+    fs = doc.get("frequency_sweeps", [])
+    fsweeps = ("  frequency_sweeps:            # damper-on frequency sweeps at one drive\n"
+               + "".join(FSWEEP.format(w=f["weight_g"], data=data_rel, table=f["table"], drive=f["drive_v"],
+                                       direction=f["direction"]) for f in fs)) if fs else ""
+    model = "exact" if (fs or fixed) else "analytic"
     records = "".join(RECORD.format(name=n, data=data_rel) for n in record_names)
-    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records, runs_dir=runs_dir)
+    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records, runs_dir=runs_dir,
+                          frequency_sweeps=fsweeps, model=model)
