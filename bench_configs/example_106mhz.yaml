@@ -7,7 +7,7 @@ schema_version: 1
 campaign:
   name: "Example 106 MHz QWR bench campaign (synthetic)"
   cavity_id: "spare-106-01"
-  notes: "Made by benchfit synth, seed 1. Damper weights 120, 85 and 60 g."
+  notes: "Made by benchfit synth, seed 1. Damper weights 120, 85 and 60 g; the 120 g sweep repeated, and one frequency sweep."
 
 output:
   runs_dir: ../runs            # relative to this file
@@ -71,9 +71,21 @@ dampers:
       file: example_106mhz/damper_on_60g.tsv
       columns: {drive_v: source_V, reading_v: line_Vrms, freq_hz: peak_freq_Hz}
       units: {reading_v: Vrms}
+    - weight_g: 120                # a repeat: its own gain factor, the same friction
+      file: example_106mhz/damper_on_120g_repeat1.tsv
+      columns: {drive_v: source_V, reading_v: line_Vrms, freq_hz: peak_freq_Hz}
+      units: {reading_v: Vrms}
+
+  frequency_sweeps:            # damper-on frequency sweeps at one drive
+    - weight_g: 120
+      drive_v: 0.205434
+      direction: up
+      file: example_106mhz/damper_on_120g_fsweep1.tsv
+      columns: {freq_hz: freq_Hz, reading_v: line_Vrms}
+      units: {reading_v: Vrms}
 
 fit:
-  model: analytic
+  model: exact
 
 projection:
   candidates_g: [45, 60, 85, 120]

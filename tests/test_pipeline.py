@@ -138,7 +138,7 @@ def test_several_configs_each_reported(campaign, tmp_path):
 def test_validate_ok(campaign, capsys):
     cfg, _ = campaign
     assert main(["validate", str(cfg)]) == 0
-    assert "valid (11 files" in capsys.readouterr().out
+    assert "valid (13 files" in capsys.readouterr().out
 
 
 def test_notes_are_escaped_in_html(campaign, tmp_path):

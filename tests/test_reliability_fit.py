@@ -43,6 +43,7 @@ def test_the_example_passes_every_check(finished_example_run):
     assert fit["converged"] and gate["determined"] and gate["not_determined"] == []
     names = {c["check"] for c in gate["checks"]}
     assert names == {"damper_off_linear", "goodness_of_fit", "covariance", "within_bounds", "branches_present",
+                     "repeats_agree",
                      "finite", "outliers"}
 
 

@@ -252,6 +252,16 @@ def derived_ratios(fit: FitResult, eps_value, eps_stderr, n=N_SAMPLES, seed=0):
     }
 
 
+def _repeats_json(fit, gate):
+    """Each repeated drive sweep: its gain factor, and whether it follows the weight's shared curve (the gate)."""
+    checks = [c for c in (gate or {}).get("checks", []) if c["check"] == "repeats_agree"]
+    out = []
+    for r in fit.extra.get("repeats") or []:
+        c = next((c for c in checks if r["table"] in c["detail"] and c.get("weight_g") == r["weight_g"]), None)
+        out.append({**r, "agrees": bool(c["passed"]) if c else None, "agreement": c["detail"] if c else ""})
+    return out
+
+
 def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
     """The fit.json contract: parameter objects {value, stderr, fixed} and per-weight results."""
     fit = dfit.free
@@ -273,6 +283,8 @@ def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
         "identifiability": dfit.identifiability,
         "loss": fit.extra.get("loss", "linear"),
         "outliers": list(fit.extra.get("outliers") or []),
+        "repeats": _repeats_json(fit, dfit.gate),
+        "frequency_sweeps": list(fit.extra.get("frequency_sweeps") or []),
         "proportional_fit": ({"d_per_kg_hz": dfit.proportional.params["d_per_kg"].to_dict(),
                               "redchi": dfit.proportional.redchi} if dfit.proportional else None),
         "comparison": {k: v for k, v in dfit.comparison.items() if k != "analytic_free"},

@@ -103,8 +103,14 @@ def build_report(d: Path, res, log):
             return np.exp(f(np.log(q)))
 
     fig = _fig((7.5, 5.5))
-    figures.response_curves(fig.add_subplot(), conv, dfit, list(cfg.weights_g), fitjson, exact_amp)
+    table_files = {spec.path.name: name for name, spec in cfg.tables.items()}
+    figures.response_curves(fig.add_subplot(), conv, dfit, list(cfg.weights_g), fitjson, exact_amp,
+                            sweeps=cfg.sweeps, table_files=table_files)
     figs["response"] = _save(fig, d, "response_curves")
+    if fitjson.get("frequency_sweeps"):
+        fig = _fig((7.5, 4.5))
+        figures.frequency_sweeps(fig.add_subplot(), fitjson["frequency_sweeps"], fitjson.get("outliers") or [])
+        figs["frequency_sweeps"] = _save(fig, d, "frequency_sweeps")
 
     grid = np.linspace(20, 1.25 * max(max(cfg.weights_g), max(s["projection"]["candidates_g"])), 40)
     band = analysis.project_stage(cfg, dfit, res.constants, analysis.cavity(cfg), list(grid), [0.0], two_d=False)
@@ -191,8 +197,9 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
         sections.append(("Determination: does the fit mean something?", None, g_rows))
     outliers = fitjson.get("outliers") or []
     if outliers:
-        o_rows = [("table", "line", "drive (V)", "reading (V, peak)", "residual (sigma)")]
-        o_rows += [(o["table"], str(o["line"]) if o["line"] is not None else "n/a", _fmt(o["x"]),
+        o_rows = [("table", "line", "drive (V) or frequency (Hz)", "reading (V, peak)", "residual (sigma)")]
+        o_rows += [(o["table"], str(o["line"]) if o["line"] is not None else "n/a",
+                    _fmt(o["x"]) + (" Hz" if o.get("x_is") == "freq_hz" else " V"),
                     _fmt(o["reading_v"]), f"{o['residual_sigma']:+.1f}") for o in outliers]
         sections.append((f"Outliers beyond 4 sigma (kept in the fit, {fitjson.get('loss', 'linear')} loss)", None,
                          o_rows))
@@ -233,6 +240,23 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
                                                                       "slip_onset_drive_v", "instability_drive_v")])
               for w in fitjson["weights"]]
     sections.append(("Global fit: per weight", None, [w_head] + w_rows))
+    repeats = fitjson.get("repeats") or []
+    if repeats:
+        r_rows = [("weight (g)", "repeat", "gain factor (first sweep = 1)", "agrees with the first sweep")]
+        r_rows += [(f"{r['weight_g']:g}", r["table"], _pm({"value": r["gain"], "stderr": r["gain_stderr"]}),
+                    {True: "yes: ", False: "NO: "}.get(r["agrees"], "not checked") + r["agreement"])
+                   for r in repeats]
+        sections.append((f"Repeated sweeps (gain prior +/- {100 * repeats[0]['prior_rel']:g} %, one friction per "
+                         "weight)", None, r_rows))
+    fsw = fitjson.get("frequency_sweeps") or []
+    if fsw:
+        f_rows = [("weight (g)", "table", "drive (V)", "direction", "points", "residual rms (%)")]
+        for c in fsw:
+            r = np.log(np.asarray(c["fitted_hz"]) / np.asarray(c["measured_hz"]))
+            f_rows.append((f"{c['weight_g']:g}", c["table"], _fmt(c["drive_v"]), c["direction"], str(len(r)),
+                           f"{100 * float(np.sqrt(np.mean(r**2))):.2g}"))
+        sections.append(("Frequency sweeps at one drive (exact steady states along the sweep direction)",
+                         "frequency_sweeps", f_rows))
     ident = fitjson["identifiability"]
     i_rows = [(k, v if isinstance(v, str) else (v.get("summary") if isinstance(v, dict) and "summary" in v
                                                  else json.dumps(v)))
@@ -381,7 +405,7 @@ def _md(text):
 
 _FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",
              "weights": "max_detuning_vs_weight", "master": "master_curve", "online": "microphonics",
-             "choice": "damper_choice", "ellipse": "elliptical_path"}
+             "choice": "damper_choice", "ellipse": "elliptical_path", "frequency_sweeps": "frequency_sweeps"}
 
 
 def _figname(key):

@@ -45,8 +45,13 @@ def ringdown(ax, table, fit):
     return ax
 
 
-def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
-    """Measured vs fitted detuning against drive, damper off and every weight (Fig. 11 style)."""
+def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None, sweeps=(), table_files=None):
+    """Measured vs fitted detuning against drive, damper off and every weight (Fig. 11 style).
+
+    ``sweeps`` (the config's SweepSpec list) overlays a weight's repeats (open squares) and draws a
+    fixed-frequency drive sweep (triangles) with its own exact fitted curve; ``table_files`` maps a
+    table's file name to its key in ``conv`` (to place the outliers).
+    """
     f = dfit.free
     g, xi1, c, om = f.value("g"), f.value("xi1"), f.value("c"), f.value("omega1")
     a1 = f.value("a1") if dfit.a1_free else None
@@ -55,24 +60,46 @@ def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
     ax.loglog(off["drive_v"], off["detuning_hz"], "ks", ms=3, label="damper off")
     ax.loglog(v, damper_off_detuning(v, g, xi1), "k-", lw=0.8)
     colors = ["C0", "C1", "C2", "C3", "C4", "C5"]
+    drive_sweeps = [sp for sp in sweeps if sp.kind != "frequency"]
+    lr = (f.extra.get("log_residuals") or {}).get("weights")
     for k, (w, row) in enumerate(zip(weights_g, fitjson["weights"], strict=True)):
-        t = conv[f"damper_{w:g}g"]
         col = colors[k % len(colors)]
         dw = f.extra["d_w_hz"][k]
-        ax.loglog(t["drive_v"], t["detuning_hz"], "o", color=col, ms=3, label=f"{w:g} g")
-        if exact_amp is not None:
-            ax.loglog(v, dw * exact_amp(g * v / dw), "-", color=col, lw=1)
-        else:
-            ax.loglog(v, damper_on_detuning(v, g, dw, xi1, c, om, a1), "-", color=col, lw=1)
+        mine = [sp for sp in drive_sweeps if sp.weight_g == w] or [None]
+        peak_tracked = False
+        start = 0
+        for sp in mine:
+            t = conv[sp.table if sp is not None else f"damper_{w:g}g"]
+            kind = sp.kind if sp is not None else "peak"
+            repeat = sp.repeat if sp is not None else 0
+            label = f"{w:g} g" + (f" repeat {repeat + 1}" if repeat else "") + (" (fixed frequency)"
+                                                                             if kind == "fixed" else "")
+            mk = "^" if kind == "fixed" else ("o" if repeat == 0 else "s")
+            ax.loglog(t["drive_v"], t["detuning_hz"], mk, color=col, ms=3 if repeat == 0 else 4,
+                      mfc=col if repeat == 0 else "none", label=label)
+            if kind == "fixed" and lr is not None:
+                # the exact fixed-frequency fit at the measured drives: data x exp(log residual)
+                r = np.asarray(lr[k][start:start + len(t)])
+                order = np.argsort(t["drive_v"].to_numpy())
+                ax.loglog(t["drive_v"].to_numpy()[order], (t["detuning_hz"].to_numpy() * np.exp(r))[order], "--",
+                          color=col, lw=1)
+            peak_tracked |= kind == "peak"
+            start += len(t)
+        if peak_tracked:
+            if exact_amp is not None:
+                ax.loglog(v, dw * exact_amp(g * v / dw), "-", color=col, lw=1)
+            else:
+                ax.loglog(v, damper_on_detuning(v, g, dw, xi1, c, om, a1), "-", color=col, lw=1)
         for key, mk in (("slip_onset_drive_v", "v"), ("instability_drive_v", "^")):
             x = row[key]["value"]
             y = dw * (a1 if a1 is not None else float(model_a1(om, c)))
             ax.plot([x], [y], mk, color=col, ms=7, mfc="none")
-    outliers = fitjson.get("outliers") or []
+    outliers = [o for o in (fitjson.get("outliers") or []) if o.get("x_is", "drive_v") == "drive_v"]
     if outliers:
         xs, ys = [], []
         for o in outliers:
-            t = off if o.get("weight_g") is None else conv.get(f"damper_{o['weight_g']:g}g")
+            key = (table_files or {}).get(o["table"])
+            t = off if o.get("weight_g") is None else conv.get(key or f"damper_{o['weight_g']:g}g")
             if t is None:
                 continue
             k = int(np.argmin(np.abs(np.asarray(t["drive_v"], float) - o["x"])))
@@ -83,8 +110,35 @@ def response_curves(ax, conv, dfit, weights_g, fitjson, exact_amp=None):
     ax.plot([], [], "k^", mfc="none", label="stability boundary")
     ax.set_xlabel("drive amplitude (V)")
     ax.set_ylabel("detuning (Hz)")
-    ax.set_title("Response to the drive, peak tracked in frequency")
-    ax.legend(fontsize=8, ncol=2)
+    ax.set_title("Response to the drive" + (", peak tracked in frequency" if all(sp.kind == "peak" for sp in
+                                                                                 drive_sweeps) else ""))
+    ax.legend(fontsize=7, ncol=2)
+    return ax
+
+
+def frequency_sweeps(ax, curves, outliers=()):
+    """Damper-on frequency sweeps at one drive: measured and the exact fit, one colour per sweep."""
+    for i, c in enumerate(curves):
+        col = f"C{i % 10}"
+        arrow = "up" if c["direction"] == "up" else "down"
+        ax.plot(c["freq_hz"], c["measured_hz"], "o", color=col, ms=3,
+                label=f"{c['weight_g']:g} g at {c['drive_v']:.3g} V, swept {arrow}")
+        ax.plot(c["freq_hz"], c["fitted_hz"], "-", color=col, lw=1)
+    pts = [o for o in outliers if o.get("x_is") == "freq_hz"]
+    if pts:
+        ys = []
+        for o in pts:
+            c = next((c for c in curves if c["table"] == o["table"]), None)
+            if c is None:
+                ys.append(np.nan)
+                continue
+            k = int(np.argmin(np.abs(np.asarray(c["freq_hz"]) - o["x"])))
+            ys.append(c["measured_hz"][k])
+        ax.plot([o["x"] for o in pts], ys, "x", color="C3", ms=9, mew=1.5, label="outliers (> 4 sigma, kept)")
+    ax.set_xlabel("drive frequency (Hz)")
+    ax.set_ylabel("detuning (Hz)")
+    ax.set_title("Damper-on frequency sweeps at one drive: measured (points), exact fit (lines)")
+    ax.legend(fontsize=7)
     return ax
 
 
