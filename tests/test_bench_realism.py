@@ -144,3 +144,28 @@ def test_example_campaign_repeat_and_frequency_sweep(finished_example_run):
     report = (d / "report.md").read_text()
     assert "Repeated sweeps" in report and "Frequency sweeps at one drive" in report
     assert (d / "figures" / "frequency_sweeps.png").is_file()
+
+
+def test_synth_writes_repeats_fixed_frequency_and_frequency_sweeps(tmp_path, capsys):
+    """``benchfit synth`` makes each of these with the truth recorded and a config that describes them."""
+    import json
+
+    from benchfit.cli import main
+
+    out, cfg = tmp_path / "data", tmp_path / "camp.yaml"
+    assert main(["synth", "--out", str(out), "--config", str(cfg), "--weights", "120", "60", "--repeats", "1",
+                 "--fixed-frequency", "60", "--frequency-sweeps", "1", "--glitches", "1", "--workers", "1"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    [rep] = truth["repeats"]
+    assert rep["weight_g"] == 120.0 and abs(rep["gain"] - 1) <= 0.04
+    assert truth["fixed_frequency"] == [{"weight_g": 60.0, "freq_hz": truth["derived"]["f_common_hz"]}]
+    [fs] = truth["frequency_sweeps"]
+    assert fs["weight_g"] == 120.0 and (out / fs["table"]).is_file() and len(truth["glitches"]) == 1
+    held = np.genfromtxt(out / "damper_on_60g.tsv", comments="#", skip_header=4)
+    assert np.ptp(held[:, 2]) == 0  # one drive frequency throughout
+    text = cfg.read_text()
+    assert "tracking: fixed" in text and "frequency_sweeps:" in text and "model: exact" in text
+    capsys.readouterr()
+    assert main(["validate", str(cfg)]) == 0
+    assert main(["synth", "--out", str(tmp_path / "x"), "--weights", "120", "--fixed-frequency", "50"]) == 2
+    assert "--fixed-frequency 50" in capsys.readouterr().err

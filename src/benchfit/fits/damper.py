@@ -856,6 +856,7 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
 
     from benchfit.fits import exact_sweeps
     from benchfit.simulate import master_curve
+    from benchfit.simulate.cache import cached
 
     base = fit.free
     shape = exact_shape_parameters(base, data.eps.value)
@@ -869,15 +870,21 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(data.weights, d0,
                                                                                       strict=True)])
     q_grid = np.geomspace(qs_data.min() / 3, qs_data.max() * 3, 48)
-    curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers)
-    ok = np.array([r.converged and np.isfinite(r.amplitude) for r in curve])
+
+    def solve():
+        curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers)
+        return {"amplitude": [r.amplitude for r in curve], "omega": [r.omega for r in curve],
+                "converged": [bool(r.converged) for r in curve]}
+
+    curve = cached("master_curve", {"shape": shape, "q": q_grid}, solve)
+    ok = curve["converged"].astype(bool) & np.isfinite(curve["amplitude"])
     if ok.sum() < 10:
         if data.needs_exact:
             raise ComputationError("exact master curve: too few converged points for the exact fit")
         base.warnings.append("exact master curve: too few converged points; the analytic fit is kept")
         return fit
     lq = np.log(q_grid[ok])
-    la = np.log(np.array([r.amplitude for r in curve])[ok])
+    la = np.log(np.asarray(curve["amplitude"])[ok])
     interp = PchipInterpolator(lq, la, extrapolate=True)
 
     def amp(q):
@@ -935,7 +942,7 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
             out.params[k] = Parameter(base.value(k), base.stderr(k), fixed=True,
                                       note="shape fixed at the analytic fit")
         out.extra["exact_curve"] = {"q": q_grid[ok].tolist(), "amplitude": np.exp(la).tolist(),
-                                    "omega": [r.omega for r, k in zip(curve, ok, strict=True) if k]}
+                                    "omega": np.asarray(curve["omega"])[ok].tolist()}
         out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2}
         out.extra["frequency_sweeps"] = _frequency_sweep_curves(data, g_fit, d_fit, amps, prep.gains(res.params))
         for label in exact_sweeps.outside_grid(data, tables, g_fit, d_fit):

@@ -12,7 +12,8 @@ xi2), so that only q = g V / D_w moves with the fitted parameters:
 
 Each response is tabulated once on a grid in q and interpolated monotonically in log-log
 (PCHIP); the grid spans a factor of 3 either side of the start values, and a fitted q outside it
-is reported (:func:`outside_grid`).
+is reported (:func:`outside_grid`). The tables are cached on disk by their inputs
+(:mod:`benchfit.simulate.cache`).
 """
 
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from benchfit.errors import ComputationError
+from benchfit.simulate.cache import cached
 
 #: the tabulated grid spans this factor either side of the starting q
 GRID_SPAN = 3.0
@@ -75,9 +77,12 @@ def fixed_frequency_curve(shape, q_points, omega, direction, label, per_decade=1
     q_points = np.asarray(q_points, float)
     lo, hi = q_points.min() / GRID_SPAN, q_points.max() * GRID_SPAN
     grid = np.geomspace(lo, hi, max(int(per_decade * np.log10(hi / lo)) + 1, 8))
-    res = drive_sweep_at_frequency(*shape, grid, omega, direction=direction)
+    def solve():
+        return {"amplitude": [_amp(r) for r in drive_sweep_at_frequency(*shape, grid, omega, direction=direction)]}
+
+    amps = cached("fixed_frequency", {"shape": shape, "q": grid, "omega": omega, "direction": direction}, solve)
     lq = np.log(grid)
-    return Tabulated(lq, _fill(lq, [_amp(r) for r in res], label), "fixed", label)
+    return Tabulated(lq, _fill(lq, amps["amplitude"], label), "fixed", label)
 
 
 def frequency_sweep_table(shape, q0, omegas, direction, label, n=17):
@@ -85,9 +90,15 @@ def frequency_sweep_table(shape, q0, omegas, direction, label, n=17):
     from benchfit.simulate import frequency_sweep
 
     grid = q0 * np.geomspace(1.0 / GRID_SPAN, GRID_SPAN, n)
-    rows = [[_amp(r) for r in frequency_sweep(*shape, float(q), omegas, direction=direction)] for q in grid]
+
+    def solve():
+        return {"amplitude": [[_amp(r) for r in frequency_sweep(*shape, float(q), omegas, direction=direction)]
+                              for q in grid]}
+
+    amps = cached("frequency_sweep", {"shape": shape, "q": grid, "omega": np.asarray(omegas, float),
+                                      "direction": direction}, solve)
     lq = np.log(grid)
-    return Tabulated(lq, _fill(lq, rows, label), "frequency", label)
+    return Tabulated(lq, _fill(lq, amps["amplitude"], label), "frequency", label)
 
 
 def weight_models(data, shape, peak_amp, g0, d0):

@@ -1,0 +1,78 @@
+"""An on-disk cache of exact simulator results, keyed by their nondimensional inputs.
+
+The exact responses a fit needs (the master curve, a fixed-frequency drive sweep, a frequency
+sweep table) depend only on the nondimensional shape (eps, p, xi1, xi2), the drives q and the
+frequencies Omega, never on the bench's units. A rerun of a campaign, another campaign of the same
+cavity, and the test suite ask for the same ones again; they are kept as ``.npz`` files in the
+user's cache directory (``platformdirs.user_cache_dir("benchfit")/exact``, or
+``$BENCHFIT_CACHE_DIR``), keyed by a SHA-256 of the exact inputs (floats by their repr, so a key
+never matches a neighbouring input), the solver revision and the benchfit version.
+
+``BENCHFIT_NO_CACHE=1`` turns it off. A file that cannot be read is recomputed; a cache that
+cannot be written (a read-only home) is skipped silently: the cache only ever saves time.
+"""
+
+import hashlib
+import json
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+#: bump when the simulator's results change (a new event finder, a different steady-state criterion)
+SOLVER_REVISION = 1
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("BENCHFIT_CACHE_DIR")
+    if env:
+        return Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("benchfit")) / "exact"
+
+
+def enabled() -> bool:
+    return os.environ.get("BENCHFIT_NO_CACHE", "").strip().lower() not in ("1", "true", "yes")
+
+
+def key(kind, inputs) -> str:
+    """The cache key of a computation: its kind and exact inputs (numbers, lists, arrays, strings)."""
+    from benchfit import __version__
+
+    def plain(x):
+        if isinstance(x, np.ndarray):
+            return [plain(v) for v in x.tolist()]
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, (np.floating, float)):
+            return repr(float(x))
+        if isinstance(x, (np.integer, int)):
+            return int(x)
+        return x
+
+    doc = {"kind": kind, "inputs": {k: plain(v) for k, v in sorted(inputs.items())},
+           "solver": SOLVER_REVISION, "benchfit": __version__}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def cached(kind, inputs, compute):
+    """``compute()`` (a dict of arrays), or its result from an earlier call with the same inputs."""
+    if not enabled():
+        return {k: np.asarray(v) for k, v in compute().items()}
+    path = cache_dir() / f"{kind}-{key(kind, inputs)[:32]}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        pass
+    out = {k: np.asarray(v) for k, v in compute().items()}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.part.npz")
+        np.savez(tmp, **out)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    return out
