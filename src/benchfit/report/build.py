@@ -12,32 +12,11 @@ import re
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from benchfit import __version__
 from benchfit.fits.damper import exact_shape_parameters
 from benchfit.report import figures
-
-
-def _fig(size=(7.0, 4.5), layout="constrained"):
-    fig = Figure(figsize=size, layout=layout)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save_figure(fig, d: Path, name, formats=("png",)):
-    """The figure as figures/<name>.png (and .svg when asked), written atomically; returns the PNG path."""
-    out = d / "figures"
-    out.mkdir(exist_ok=True)
-    png = out / f"{name}.png"
-    fig.savefig(png.with_suffix(".png.part"), format="png", dpi=110)
-    png.with_suffix(".png.part").replace(png)
-    if "svg" in formats:
-        svg = out / f"{name}.svg"
-        fig.savefig(svg.with_suffix(".svg.part"), format="svg")
-        svg.with_suffix(".svg.part").replace(svg)
-    return png
+from benchfit.report.render import FigureJob, render
 
 
 def _fmt(x, digits=4):
@@ -73,24 +52,23 @@ def build_report(d: Path, res, log):
                                                 res.fit_json, res.projection_rows)
     s = cfg.settings
     truth = json.loads(Path(s["truth"]).read_text()) if s.get("truth") else None
-    figs = {}
     formats = tuple((s.get("report") or {}).get("formats") or ("png",))
+    jobs = []
 
-    def _save(fig, d, name, fmts=None):  # the report's figures in the configured formats
-        return _save_figure(fig, d, name, fmts or formats)
+    def job(key, name, draw, size=(7.0, 4.5), cost=1.0, layout="constrained"):
+        jobs.append(FigureJob(key, name, draw, size, layout, formats, {"cost": cost}))
 
     rec = None
     if "calibration" in (res.tables or {}):
         rec = res.tables["calibration"].data
-    fig = _fig()
-    figures.calibration(fig.add_subplot(), cal, rec)
-    figs["calibration"] = _save(fig, d, "calibration")
+    job("calibration", "calibration", lambda fig: figures.calibration(fig.add_subplot(), cal, rec))
 
-    fig = _fig((9.0, 3.8))
-    figures.resonance(fig.add_subplot(1, 2, 1), conv["resonance"], off.resonance)
-    if off.ringdown is not None:
-        figures.ringdown(fig.add_subplot(1, 2, 2), conv["ringdown"], off.ringdown)
-    figs["damper_off"] = _save(fig, d, "damper_off")
+    def damper_off(fig):
+        figures.resonance(fig.add_subplot(1, 2, 1), conv["resonance"], off.resonance)
+        if off.ringdown is not None:
+            figures.ringdown(fig.add_subplot(1, 2, 2), conv["ringdown"], off.ringdown)
+
+    job("damper_off", "damper_off", damper_off, (9.0, 3.8), cost=1.5)
 
     exact_amp = None
     exact_curve = dfit.free.extra.get("exact_curve")
@@ -102,21 +80,19 @@ def build_report(d: Path, res, log):
         def exact_amp(q):
             return np.exp(f(np.log(q)))
 
-    fig = _fig((7.5, 5.5))
     table_files = {spec.path.name: name for name, spec in cfg.tables.items()}
-    figures.response_curves(fig.add_subplot(), conv, dfit, list(cfg.weights_g), fitjson, exact_amp,
-                            sweeps=cfg.sweeps, table_files=table_files)
-    figs["response"] = _save(fig, d, "response_curves")
+    job("response", "response_curves",
+        lambda fig: figures.response_curves(fig.add_subplot(), conv, dfit, list(cfg.weights_g), fitjson, exact_amp,
+                                            sweeps=cfg.sweeps, table_files=table_files), (7.5, 5.5), cost=2.0)
     if fitjson.get("frequency_sweeps"):
-        fig = _fig((7.5, 4.5))
-        figures.frequency_sweeps(fig.add_subplot(), fitjson["frequency_sweeps"], fitjson.get("outliers") or [])
-        figs["frequency_sweeps"] = _save(fig, d, "frequency_sweeps")
+        job("frequency_sweeps", "frequency_sweeps",
+            lambda fig: figures.frequency_sweeps(fig.add_subplot(), fitjson["frequency_sweeps"],
+                                                 fitjson.get("outliers") or []), (7.5, 4.5))
 
     grid = np.linspace(20, 1.25 * max(max(cfg.weights_g), max(s["projection"]["candidates_g"])), 40)
     band = analysis.project_stage(cfg, dfit, res.constants, analysis.cavity(cfg), list(grid), [0.0], two_d=False)
-    fig = _fig()
-    figures.max_detuning_vs_weight(fig.add_subplot(), fitjson, band, truth)
-    figs["weights"] = _save(fig, d, "max_detuning_vs_weight")
+    job("weights", "max_detuning_vs_weight",
+        lambda fig: figures.max_detuning_vs_weight(fig.add_subplot(), fitjson, band, truth))
 
     shape_d = dict(zip(("eps", "p", "xi1", "xi2"), exact_shape_parameters(dfit.free, s["constants"]["eps"]["value"]),
                        strict=True))
@@ -127,37 +103,37 @@ def build_report(d: Path, res, log):
         sim1, sim2 = _simulated_master_curve(shape_d, res.workers)
         if sim1["not_converged"]:
             log.info(f"report: exact master curve did not converge at q = {sim1['not_converged']}")
-    fig = _fig()
-    figures.master_curve(fig.add_subplot(), shape_d, sim1, sim2)
-    figs["master"] = _save(fig, d, "master_curve")
+    job("master", "master_curve", lambda fig: figures.master_curve(fig.add_subplot(), shape_d, sim1, sim2))
     ellipse = None
     if s["report"]["simulate_master_curve"]:
         from benchfit.simulate.twod import elliptical_path
 
         q_mid = band_q_mid(dfit)
         ellipse = elliptical_path(shape_d["eps"], shape_d["p"], shape_d["xi1"], shape_d["xi2"], q_mid, 0.1 * q_mid)
-        fig = _fig((5.5, 5.0))
-        figures.elliptical_path(fig.add_subplot(), ellipse)
-        figs["ellipse"] = _save(fig, d, "elliptical_path")
+        job("ellipse", "elliptical_path", lambda fig: figures.elliptical_path(fig.add_subplot(), ellipse), (5.5, 5.0))
 
     online = res.microphonics
     if online:
-        from benchfit.report.survey import survey_figures
+        from benchfit.report.survey import survey_jobs
 
         recs = online["records"][:4]
-        fig = _fig((9.0, 3.2 * len(recs)))
-        for i, rec in enumerate(recs):
-            figures.microphonics_histogram(fig.add_subplot(len(recs), 2, 2 * i + 1), rec)
-            figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), rec,
-                                     online["cold_frequency"]["f_common_cold_hz"])
-        figs["online"] = _save(fig, d, "microphonics")
-        if any("gaussianity" in r for r in online["records"]):  # survey pages (runs made before them have none)
-            figs.update(survey_figures(d, online["records"], online["cold_frequency"]["f_common_cold_hz"], _fig,
-                                       _save_figure))
-        fig = _fig()
-        figures.damper_choice(fig.add_subplot(), online["damper_choice"])
-        figs["choice"] = _save(fig, d, "damper_choice")
+        f_cold = online["cold_frequency"]["f_common_cold_hz"]
 
+        def microphonics(fig):
+            # fixed margins: constrained layout doubles the cost of this many panels
+            n = len(recs)
+            fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16 / n ** 0.5, top=1 - 0.08 / n ** 0.5, wspace=0.25,
+                                hspace=0.55)
+            for i, r in enumerate(recs):
+                figures.microphonics_histogram(fig.add_subplot(len(recs), 2, 2 * i + 1), r)
+                figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), r, f_cold)
+
+        job("online", "microphonics", microphonics, (9.0, 3.2 * len(recs)), cost=0.5 + 0.4 * len(recs), layout=None)
+        if any("gaussianity" in r for r in online["records"]):  # survey pages (runs made before them have none)
+            jobs.extend(survey_jobs(online["records"], f_cold))
+        job("choice", "damper_choice", lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]))
+
+    figs = render(jobs, d)
     doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse)
     md = _markdown(doc, figs)
     (d / "report.md.part").write_text(md, encoding="utf-8")

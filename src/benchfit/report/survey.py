@@ -26,33 +26,48 @@ def _fmt(x, digits=4):
     return f"{x:.{digits}g}"
 
 
-def survey_figures(d: Path, records, f_cold, fig_factory, save):
-    """Grid pages and per-cavity figures into ``d/figures``; returns {key: png path}."""
-    figs = {}
+def survey_jobs(records, f_cold):
+    """The survey's figures as render jobs: grid pages of eight cavities, then a page per cavity, worst first."""
+    from benchfit.report.render import FigureJob
+
+    jobs = []
     table = survey_table(records)
     order = {n: k for k, n in enumerate(table["cavity"])} if not table.empty else {}
     recs = sorted(records, key=lambda r: order.get(r["name"], 0))  # worst first, like the table
     for page, start in enumerate(range(0, len(recs), PER_PAGE), start=1):
         chunk = recs[start:start + PER_PAGE]
         rows = (len(chunk) + 1) // 2
-        fig = fig_factory((11.0, 2.3 * rows), layout=None)  # a fixed layout: constrained layout doubles the cost
-        fig.subplots_adjust(left=0.05, right=0.99, bottom=0.12 / rows ** 0.5, top=1 - 0.08 / rows ** 0.5,
-                            wspace=0.3, hspace=0.6)
-        for i, rec in enumerate(chunk):
-            r, c = divmod(i, 2)
-            k = 4 * r + 2 * c
-            figures.survey_panel(fig.add_subplot(rows, 4, k + 1), fig.add_subplot(rows, 4, k + 2), rec, f_cold)
-        figs[f"grid:{page}"] = save(fig, d, f"survey_grid_{page:02d}", ("png",))
+
+        def grid(fig, chunk=chunk, rows=rows):
+            fig.subplots_adjust(left=0.05, right=0.99, bottom=0.12 / rows ** 0.5, top=1 - 0.08 / rows ** 0.5,
+                                wspace=0.3, hspace=0.6)
+            for i, rec in enumerate(chunk):
+                r, c = divmod(i, 2)
+                k = 4 * r + 2 * c
+                figures.survey_panel(fig.add_subplot(rows, 4, k + 1), fig.add_subplot(rows, 4, k + 2), rec, f_cold)
+
+        # a fixed layout: constrained layout doubles the cost
+        jobs.append(FigureJob(f"grid:{page}", f"survey_grid_{page:02d}", grid, (11.0, 2.3 * rows), None,
+                              extra={"cost": 0.5 * len(chunk)}))
     for rec in recs:
-        fig = fig_factory((9.0, 6.5), layout=None)
-        axes = fig.subplot_mosaic([["spectrogram", "spectrogram"], ["histogram", "spectrum"]],
-                                  gridspec_kw={"left": 0.08, "right": 0.97, "bottom": 0.08, "top": 0.95,
-                                               "hspace": 0.35, "wspace": 0.25})
-        figures.spectrogram(axes["spectrogram"], rec, f_cold)
-        figures.microphonics_histogram(axes["histogram"], rec)
-        figures.microphonics_psd(axes["spectrum"], rec, f_cold)
-        figs[f"cavity:{rec['name']}"] = save(fig, d, f"cavity_{_safe(rec['name'])}", ("png",))
-    return figs
+        def page(fig, rec=rec):
+            axes = fig.subplot_mosaic([["spectrogram", "spectrogram"], ["histogram", "spectrum"]],
+                                      gridspec_kw={"left": 0.08, "right": 0.97, "bottom": 0.08, "top": 0.95,
+                                                   "hspace": 0.35, "wspace": 0.25})
+            figures.spectrogram(axes["spectrogram"], rec, f_cold)
+            figures.microphonics_histogram(axes["histogram"], rec)
+            figures.microphonics_psd(axes["spectrum"], rec, f_cold)
+
+        jobs.append(FigureJob(f"cavity:{rec['name']}", f"cavity_{_safe(rec['name'])}", page, (9.0, 6.5), None,
+                              extra={"cost": 1.0}))
+    return jobs
+
+
+def survey_figures(d: Path, records, f_cold, workers=None):
+    """Grid pages and per-cavity figures into ``d/figures``, rendered concurrently; returns {key: png path}."""
+    from benchfit.report.render import render
+
+    return render(survey_jobs(records, f_cold), d, workers)
 
 
 def survey_sections(records, figs):
@@ -94,7 +109,7 @@ def survey_sections(records, figs):
 
 def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics survey"):
     """survey.csv, survey.json, the figures and a self-contained survey.html into the folder ``out``."""
-    from benchfit.report.build import _fig, _html, _markdown, _save_figure
+    from benchfit.report.build import _html, _markdown
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -105,7 +120,7 @@ def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics s
     (out / "survey.json").write_text(json.dumps({"records": lean, "worst_first": table["cavity"].tolist(),
                                                  "non_gaussian": table.loc[table.non_gaussian, "cavity"].tolist()},
                                                 indent=2, allow_nan=False, default=float))
-    figs = survey_figures(out, records, f_cold, _fig, _save_figure)
+    figs = survey_figures(out, records, f_cold)
     doc = {"title": title, "sections": survey_sections(records, figs)}
     (out / "survey.html").write_text(_html(doc, figs), encoding="utf-8")
     (out / "survey.md").write_text(_markdown(doc, figs), encoding="utf-8")

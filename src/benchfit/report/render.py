@@ -1,0 +1,89 @@
+"""Figures as jobs, rendered concurrently: drawing and PNG encoding are most of a report's time.
+
+A :class:`FigureJob` says what to draw (a function of a fresh matplotlib figure) and where to
+save it. :func:`render` runs the jobs in worker processes forked from this one (they inherit the
+data the drawing functions close over, so nothing is pickled but the job's index and the path
+back), or in this process when there is one job, one CPU, or no ``fork`` on the platform. Files
+are written atomically (``.part`` then rename), so a killed report leaves no half figure.
+"""
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+DPI = 110
+
+
+@dataclass
+class FigureJob:
+    key: str  # the report's name for it
+    name: str  # file stem under figures/
+    draw: object  # draw(fig) -> None
+    size: tuple = (7.0, 4.5)
+    layout: str | None = "constrained"
+    formats: tuple = ("png",)
+    extra: dict = field(default_factory=dict)
+
+
+def new_figure(size=(7.0, 4.5), layout="constrained"):
+    fig = Figure(figsize=size, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig, d: Path, name, formats=("png",)):
+    """The figure as figures/<name>.png (and .svg when asked), written atomically; returns the PNG path."""
+    out = Path(d) / "figures"
+    out.mkdir(exist_ok=True)
+    png = out / f"{name}.png"
+    fig.savefig(png.with_suffix(".png.part"), format="png", dpi=DPI)
+    png.with_suffix(".png.part").replace(png)
+    if "svg" in formats:
+        svg = out / f"{name}.svg"
+        fig.savefig(svg.with_suffix(".svg.part"), format="svg")
+        svg.with_suffix(".svg.part").replace(svg)
+    return png
+
+
+def _run(job: FigureJob, d):
+    fig = new_figure(job.size, job.layout)
+    job.draw(fig)
+    return save_figure(fig, d, job.name, job.formats)
+
+
+_JOBS: list = []  # set before forking: the workers read their job from here
+_DIR = None
+
+
+def _worker(i):
+    return str(_run(_JOBS[i], _DIR))
+
+
+def _workers():
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(n, 4))
+
+
+def render(jobs, d: Path, workers=None):
+    """Render every job into ``d/figures``; returns {key: png path}, in the jobs' order."""
+    global _JOBS, _DIR
+    import multiprocessing as mp
+
+    workers = _workers() if workers is None else workers
+    if workers <= 1 or len(jobs) <= 1 or "fork" not in mp.get_all_start_methods():
+        return {j.key: _run(j, d) for j in jobs}
+    from concurrent.futures import ProcessPoolExecutor
+
+    (Path(d) / "figures").mkdir(exist_ok=True)
+    _JOBS, _DIR = list(jobs), Path(d)
+    # the slowest first, so that the pool's last job is a short one
+    order = sorted(range(len(jobs)), key=lambda i: -jobs[i].extra.get("cost", 1.0))
+    try:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
+            paths = dict(zip(order, pool.map(_worker, order), strict=True))
+    finally:
+        _JOBS, _DIR = [], None
+    return {jobs[i].key: Path(paths[i]) for i in range(len(jobs))}
