@@ -1,14 +1,18 @@
 """Benchmark: the whole example campaign, cold start, in a fresh process per repeat.
 
-Run: python benchmarks/bench_campaign.py [--repeat N]
+Run: python benchmarks/bench_campaign.py [--repeat N] [--json]
 Each repeat runs `benchfit run --force` on a copy of the example in a fresh interpreter
 (imports included), one worker process, and reads the stage timings from the manifest.
-Prints medians; the baseline for the ratio is the bare interpreter start plus imports of
-numpy, scipy, pandas, lmfit and matplotlib in the same kind of fresh process.
+"Cold" runs bypass the exact-response cache (BENCHFIT_NO_CACHE=1); "warm" runs read it, as a
+rerun of a campaign does. "First run" also compiles the simulator kernel into an empty numba
+cache (NUMBA_CACHE_DIR), as the first run after installation does. Prints medians; the
+baseline for the ratio is the bare interpreter start plus imports of numpy, scipy, pandas,
+lmfit and matplotlib in the same kind of fresh process. ``--json`` adds one JSON object.
 """
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -20,24 +24,37 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _run(cfg, tmp, env_extra):
+    env = {**os.environ, **env_extra}
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--force", "--quiet", "--workers", "1"],
+                   check=True, capture_output=True, env=env)
+    wall = time.perf_counter() - t0
+    run = sorted((tmp / "runs" / "example").glob("run-*"))[-1]
+    return wall, {k: v["wall_s"] for k, v in json.loads((run / "manifest.json").read_text())["stages"].items()}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true", help="also print one JSON object with the figures, last")
     args = ap.parse_args()
-    walls, stages = [], {}
+    walls, stages, warm = [], {}, []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp / "example_106mhz")
         cfg = tmp / "example.yaml"
         cfg.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text().replace("../runs", "runs"))
+        cache = {"BENCHFIT_CACHE_DIR": str(tmp / "cache")}
+        first, _ = _run(cfg, tmp, {**cache, "NUMBA_CACHE_DIR": str(tmp / "numba"), "BENCHFIT_NO_CACHE": "1"})
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--force", "--quiet",
-                            "--workers", "1"], check=True, capture_output=True)
-            walls.append(time.perf_counter() - t0)
-            run = sorted((tmp / "runs" / "example").glob("run-*"))[-1]
-            for k, v in json.loads((run / "manifest.json").read_text())["stages"].items():
-                stages.setdefault(k, []).append(v["wall_s"])
+            wall, st = _run(cfg, tmp, {**cache, "BENCHFIT_NO_CACHE": "1"})
+            walls.append(wall)
+            for k, v in st.items():
+                stages.setdefault(k, []).append(v)
+        _run(cfg, tmp, cache)  # fills the cache
+        for _ in range(args.repeat):
+            warm.append(_run(cfg, tmp, cache)[0])
         base = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
@@ -48,8 +65,17 @@ def main():
     print(f"example campaign, cold start, one worker: {wall:.2f} s wall (median of {args.repeat})")
     for k, v in stages.items():
         print(f"  stage {k:<9s} {statistics.median(v):.2f} s")
+    print(f"  rerun with the exact-response cache: {statistics.median(warm):.2f} s wall")
+    print(f"  first run after installation (kernel compiled, no caches): {first:.2f} s wall")
     b = statistics.median(base)
     print(f"  baseline (interpreter + imports only): {b:.2f} s; campaign / baseline = {wall / b:.1f}x")
+    if args.json:
+        print(json.dumps({"campaign_cold_s": wall, "campaign_warm_s": statistics.median(warm),
+                          "report_s": statistics.median(stages.get("report", [float("nan")])),
+                          "analysis_s": statistics.median(stages.get("analysis", [float("nan")])),
+                          "first_run_s": first, "baseline_s": b,
+                          # the exact fit still holds the shape at the analytic fit's: no full-shape fit yet
+                          "full_fit_s": None, "repeats": args.repeat}))
 
 
 if __name__ == "__main__":

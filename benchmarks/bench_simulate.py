@@ -43,6 +43,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--quick", action="store_true", help="fewer repeats, for a smoke run")
+    ap.add_argument("--json", action="store_true", help="also print one JSON object with the figures, last")
     args = ap.parse_args()
     rep = 3 if args.quick else args.repeat
 
@@ -69,6 +70,13 @@ def main():
     per_point_base = t_base
     print(f"  baseline estimate (same {pts} steady states at {per_point_base * 1e3:.0f} ms each): "
           f"{pts * per_point_base:.0f} s; ratio {pts * per_point_base / t_curve:.0f}x")
+    if args.json:
+        import json
+
+        print(json.dumps({"steady_point_ms": t_exact * 1e3, "baseline_point_ms": t_base * 1e3,
+                          "ratio_baseline_over_exact": t_base / t_exact, "master_curve_s": t_curve,
+                          "solves_per_level": pts / len(qs), "master_curve_converged": ok, "levels": len(qs),
+                          "repeats": rep}))
 
 
 if __name__ == "__main__":
