@@ -201,3 +201,17 @@ def test_elliptical_drive_path_against_eqs_16_22_23():
     # the path stays close to a circle (Fig. 8); the analytic linear part misses the u extent by less than dA
     assert abs(path.u_extent - path.u_extent_analytic) < path.da
     assert path.u_extent < path.v_extent  # the weaker drive gives the shorter axis
+
+
+@pytest.mark.parametrize("level", [24, 34])
+def test_peak_search_does_not_miss_a_maximum_a_coarse_step_straddled(level):
+    """Two levels of the paper's master curve where the peak search once returned a local value 0.3 % low:
+    a narrow peak whose top did not converge on the coarse grid (q = 0.107), and a nearly flat branch that
+    peaks just before its fold (q = 0.755). The search must reach the maximum a dense sweep finds."""
+    from benchfit.simulate import frequency_sweep, peak_over_frequency
+
+    shape = (0.073, 0.34, 0.0013, 0.006)
+    q = float(np.geomspace(1e-3, 2.0, 40)[level])
+    dense = frequency_sweep(*shape, q, np.linspace(1.10, 1.20, 201), direction="up")
+    best = max(r.amplitude for r in dense if r.converged)
+    assert peak_over_frequency(*shape, q).amplitude >= best * (1 - 1e-5)

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 #: bump when the simulator's results change (a new event finder, a different steady-state criterion)
-SOLVER_REVISION = 1
+#: 2: the peak search also refines below every drop of the branch (maxima a coarse step straddled)
+SOLVER_REVISION = 2
 
 
 def cache_dir() -> Path:

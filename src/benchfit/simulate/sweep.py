@@ -140,7 +140,9 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
         cur = _continue(prev, eps, p, xi1, xi2, q, om, **kw)
         if prev is not None and h > 1e-4:
             change = abs(cur.amplitude - prev.amplitude) / max(prev.amplitude, 1e-12)
-            if change > 0.25:
+            # a large change, or a point that did not converge (often the top of a narrow peak a coarse
+            # step landed on): shorten the step, so that the maximum is bracketed by converged points
+            if change > 0.25 or not cur.converged:
                 h *= 0.5
                 om = prev.omega + h
                 continue
@@ -160,51 +162,70 @@ def _change_small(pts):
 
 
 def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
+    """The largest response near the sampled points: Brent's search about the sampled maximum, and at every
+    drop of the branch (a fold) the fold's edge and the largest response just below it, so that a maximum a
+    coarse step straddled, or one on a nearly flat branch ending in a fold, is not missed."""
     good = [i for i, r in enumerate(pts) if r.converged]
     if not good:
         return PeakResponse(q=q, omega=math.nan, amplitude=math.nan, peak=math.nan, regime="",
                             converged=False, omega_tol=omega_tol, n_points=len(pts),
                             message="no converged steady state on the sweep",
                             points=pts if keep_points else [])
-    i = max(good, key=lambda k: pts[k].amplitude)
-    best = pts[i]
-    n_eval = len(pts)
-    left = pts[i - 1] if i > 0 else None
-    right = pts[i + 1] if i + 1 < len(pts) else None
-    message = ""
-    if left is not None and right is not None and right.converged and left.converged and \
-            right.amplitude > 0.7 * best.amplitude:
-        # interior maximum on a smooth branch: Brent's bounded search, warm-started
+    n_eval = [len(pts)]
+
+    def brent(seed, lo, hi):
         cache = {}
 
         def neg_amp(om):
-            r = _continue(best, eps, p, xi1, xi2, q, float(om), **kw)
+            r = _continue(seed, eps, p, xi1, xi2, q, float(om), **kw)
             cache[float(om)] = r
             return -r.amplitude if r.converged else 0.0
 
-        opt = minimize_scalar(neg_amp, bounds=(left.omega, right.omega), method="bounded",
-                              options={"xatol": omega_tol})
-        n_eval += opt.nfev
-        for r in cache.values():
-            if r.converged and r.amplitude > best.amplitude:
-                best = r
-    elif right is not None:
-        # the branch ends (fold): bisect between the last upper-branch point and the drop
-        a, b = best, right
+        opt = minimize_scalar(neg_amp, bounds=(lo, hi), method="bounded", options={"xatol": omega_tol})
+        n_eval[0] += opt.nfev
+        found = [r for r in cache.values() if r.converged]
+        return max(found, key=lambda r: r.amplitude) if found else None
+
+    def fold_edge(a, b):
         while b.omega - a.omega > omega_tol:
             mid = _continue(a, eps, p, xi1, xi2, q, 0.5 * (a.omega + b.omega), **kw)
-            n_eval += 1
+            n_eval[0] += 1
             if mid.converged and mid.amplitude >= 0.98 * a.amplitude:
                 a = mid
             else:
                 b = mid
-        best = a
-        message = "maximum at the fold of the upper branch"
-    else:
+        return a
+
+    i = max(good, key=lambda k: pts[k].amplitude)
+    best = pts[i]
+    candidates = [(best, "")]
+    left = pts[i - 1] if i > 0 else None
+    right = pts[i + 1] if i + 1 < len(pts) else None
+    at_end = right is None
+    if left is not None and right is not None and right.converged and left.converged and \
+            right.amplitude > 0.7 * best.amplitude:
+        # interior maximum on a smooth branch: Brent's bounded search, warm-started
+        r = brent(best, left.omega, right.omega)
+        if r is not None:
+            candidates.append((r, ""))
+    # every drop of the branch: its edge, and the largest response between the point before it and the edge
+    drops = [j for j in range(len(pts) - 1)
+             if pts[j].converged and pts[j + 1].amplitude < 0.9 * pts[j].amplitude
+             and pts[j].amplitude > 0.9 * best.amplitude]
+    for j in drops:
+        edge = fold_edge(pts[j], pts[j + 1])
+        candidates.append((edge, "maximum at the fold of the upper branch"))
+        start = pts[j - 1] if j > 0 and pts[j - 1].converged else pts[j]
+        if edge.omega - start.omega > omega_tol:
+            r = brent(start, start.omega, edge.omega)
+            if r is not None:
+                candidates.append((r, "interior maximum below a drop of the branch"))
+    best, message = max(candidates, key=lambda c: c[0].amplitude)
+    if at_end and best is pts[i]:
         message = "maximum at the end of the sweep range: widen omega_hi"
     return PeakResponse(q=q, omega=best.omega, amplitude=best.amplitude, peak=best.peak,
                         regime=best.regime, converged=best.converged and "end of the sweep" not in message,
-                        omega_tol=omega_tol, n_points=n_eval, message=message or best.message,
+                        omega_tol=omega_tol, n_points=n_eval[0], message=message or best.message,
                         points=pts if keep_points else [])
 
 
