@@ -70,12 +70,22 @@ def main():
     per_point_base = t_base
     print(f"  baseline estimate (same {pts} steady states at {per_point_base * 1e3:.0f} ms each): "
           f"{pts * per_point_base:.0f} s; ratio {pts * per_point_base / t_curve:.0f}x")
+    t_track, tracked = median_time(lambda: master_curve(**PAPER, qs=qs, method="track"), 1 if args.quick else 3)
+    pts_t = sum(r.n_points for r in tracked)
+    dev = [t.amplitude / s_.amplitude - 1 for t, s_ in zip(tracked, curve, strict=True)]
+    n_tracked = sum(r.message.startswith("tracked") for r in tracked)
+    print(f"  peak tracking (method='track'): {t_track:.3f} s, {pts_t / len(qs):.1f} steady states per level "
+          f"({n_tracked}/40 levels tracked, the rest searched or closed form); against the search: "
+          f"{min(dev):+.1e} .. {max(dev):+.1e} (positive: the tracker found a higher maximum); "
+          f"speed-up {t_curve / t_track:.1f}x")
     if args.json:
         import json
 
         print(json.dumps({"steady_point_ms": t_exact * 1e3, "baseline_point_ms": t_base * 1e3,
                           "ratio_baseline_over_exact": t_base / t_exact, "master_curve_s": t_curve,
                           "solves_per_level": pts / len(qs), "master_curve_converged": ok, "levels": len(qs),
+                          "master_curve_tracked_s": t_track, "solves_per_level_tracked": pts_t / len(qs),
+                          "tracked_minus_search_rel": [min(dev), max(dev)],
                           "repeats": rep}))
 
 

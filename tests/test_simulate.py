@@ -215,3 +215,18 @@ def test_peak_search_does_not_miss_a_maximum_a_coarse_step_straddled(level):
     dense = frequency_sweep(*shape, q, np.linspace(1.10, 1.20, 201), direction="up")
     best = max(r.amplitude for r in dense if r.converged)
     assert peak_over_frequency(*shape, q).amplitude >= best * (1 - 1e-5)
+
+
+def test_peak_tracking_matches_the_search_with_fewer_solves():
+    """Tracking the peak from level to level (method='track') on the paper's 40-level curve: never below the
+    search by more than 1e-5 (where they differ the tracker found a higher maximum on the same curve, up to
+    3.4e-4 when written), with at most half the steady states."""
+    from benchfit.simulate import master_curve
+
+    qs = np.geomspace(1e-3, 2.0, 40)
+    search = master_curve(**PAPER, qs=qs, workers=1)
+    tracked = master_curve(**PAPER, qs=qs, method="track")
+    rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
+    assert rel.min() > -1e-5 and rel.max() < 1e-3, rel
+    assert sum(r.n_points for r in tracked) < 0.5 * sum(r.n_points for r in search)
+    assert sum(r.message.startswith("tracked") for r in tracked) >= 15

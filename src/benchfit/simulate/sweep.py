@@ -234,13 +234,22 @@ def _peak_task(args):
     return peak_over_frequency(eps, p, xi1, xi2, q, **kw)
 
 
-def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, **kw):
+def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="search", **kw):
     """Peak over frequency at each drive in ``qs``, using all CPU cores.
 
     ``workers``: process count (default: the CPUs available; 1 runs in this process).
     ``progress``: True for a progress bar on stderr, a callable(done, total), or None
     (a bar only when stderr is a terminal).
+    ``method``: "search" searches every level afresh (the reference); "track" follows the peak
+    from level to level in one process (:mod:`benchfit.simulate.tracking`, about 3 times fewer
+    steady states on the paper's curve), searching where it cannot track.
     """
+    if method == "track":
+        from benchfit.simulate.tracking import track_master_curve
+
+        return track_master_curve(eps, p, xi1, xi2, qs, **{k: v for k, v in kw.items() if k in ("omega_tol", "tol")})
+    if method != "search":
+        raise ValueError(f"method must be 'search' or 'track', got {method!r}")
     qs = [float(q) for q in qs]
     tasks = [(eps, p, xi1, xi2, q, kw) for q in qs]
     report = _progress_callback(progress, len(tasks))
