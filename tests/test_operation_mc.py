@@ -68,3 +68,58 @@ def test_bad_input(cold, kw, words):
     args.update(kw)
     with pytest.raises(InputError, match=words):
         predict_weight(cold, **args)
+
+
+def test_operate_on_a_finished_run(finished_example_run, tmp_path, capsys):
+    """``benchfit operate`` on the example: the excitation of a record, every weight at each scale, the closure."""
+    import json
+
+    import pandas as pd
+
+    from benchfit.cli import main
+
+    out = tmp_path / "operation.csv"
+    assert main(["operate", str(finished_example_run), "cav2", "--weights", "45", "--scales", "1", "10",
+                 "--realisations", "4", "--out", str(out), "--json", "--quiet"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    [exc] = doc["excitation"]
+    assert exc["record"] == "cav2" and exc["reliable"]
+    assert exc["mode"]["f_mode_hz"] == pytest.approx(81.5, abs=0.5)  # the cold common mode of the example
+    assert [(r["weight_g"], r["scale"]) for r in doc["rows"]] == [(45, 1), (45, 10), (120, 1), (120, 10)]
+    [c] = doc["closure"]
+    assert c["within"] and c["predicted_rms_hz"] == pytest.approx(c["measured_rms_hz"], rel=0.1)
+    rows = {(r["weight_g"], r["scale"]): r for r in doc["rows"]}
+    assert rows[(45, 10)]["slip_fraction"] > rows[(120, 10)]["slip_fraction"]  # the lighter slips more
+    table = pd.read_csv(out)
+    assert {"record", "weight_g", "dim", "scale", "rms_hz", "rms_lo_hz", "rms_hi_hz", "p99_hz", "peak_hz",
+            "slip_fraction", "uncontrolled_fraction", "over_bandwidth_fraction_m0.1"} <= set(table.columns)
+
+
+@pytest.mark.parametrize(("args", "words"), [(["--scales", "0"], "--scales"), (["--weights", "-5"], "--weights"),
+                                             (["--dim", "2"], "two-dimensional"), (["nope"], "not in the run's"),
+                                             (["--realisations", "1"], "--realisations")])
+def test_operate_bad_input_is_one_line_and_exit_2(finished_example_run, capsys, args, words):
+    from benchfit.cli import main
+
+    try:
+        code = main(["operate", str(finished_example_run), *args, "--quiet"])
+    except SystemExit as exc:  # argparse's own checks exit
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
+
+
+def test_operate_refuses_a_run_whose_fit_is_not_determined(finished_example_run, tmp_path, capsys):
+    import json
+    import shutil
+
+    from benchfit.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_example_run, run)
+    doc = json.loads((run / "fit.json").read_text())
+    doc["converged"] = False
+    (run / "fit.json").write_text(json.dumps(doc))
+    assert main(["operate", str(run), "--quiet"]) == 2
+    assert "not determined" in capsys.readouterr().err

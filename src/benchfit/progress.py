@@ -15,3 +15,22 @@ def progress(items, what, quiet=False):
 
     return tqdm(items, desc=what, unit=what.rstrip("s") if what.endswith("s") else what, file=sys.stderr,
                 leave=False)
+
+
+def progress_callback(what, quiet=False):
+    """A callable(done, total) that drives one tqdm bar on stderr, or None when quiet or not a terminal."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = {}
+
+    def update(done, total):
+        if "bar" not in bar:
+            bar["bar"] = tqdm(total=total, desc=what, file=sys.stderr, leave=False)
+        bar["bar"].n = done
+        bar["bar"].refresh()
+        if done >= total:
+            bar["bar"].close()
+
+    return update

@@ -72,9 +72,11 @@ def white_force(s0_n2_per_hz, fs, n, rng):
 
 
 def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, seconds, *, half_bandwidths_hz,
-                   scale=1.0, realisations=20, seed=1):
+                   scale=1.0, realisations=20, seed=1, background_hz2_per_hz=0.0):
     """The Monte Carlo for one weight (see the module docstring). ``half_bandwidths_hz``: margin -> the loaded
-    half-bandwidth f_r / (2 Q_L) the detuning must stay within."""
+    half-bandwidth f_r / (2 Q_L) the detuning must stay within. ``background_hz2_per_hz``: the record's
+    broadband detuning beside the mode (the mode fit's flat background), which no damper changes: added to
+    every realisation as white noise of that one-sided density, unscaled."""
     if not (weight_g > 0 and mu_n_n > 0):
         raise InputError(f"weight and mu N must be > 0, got {weight_g} g, {mu_n_n} N")
     if not (scale > 0 and math.isfinite(scale)):
@@ -94,6 +96,8 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
         force = scale * white_force(s0_n2_per_hz, fs, n, rng)
         r = simulate_forced(system.eps, system.p, system.xi1, system.xi2, force / pmu, dt)
         det = d_cold * (r.u - r.u.mean())
+        if background_hz2_per_hz > 0:
+            det = det + rng.standard_normal(n) * math.sqrt(background_hz2_per_hz * fs / 2.0)
         a = np.abs(det)
         rms.append(float(np.sqrt(np.mean(det**2))))
         p99.append(float(np.percentile(a, 99)))

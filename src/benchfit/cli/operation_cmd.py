@@ -1,0 +1,115 @@
+"""``benchfit operate``: each candidate damper under the excitation an online record shows (1D Monte Carlo)."""
+
+import sys
+from pathlib import Path
+
+from benchfit.cli.common import bounded_float, bounded_int, print_json
+from benchfit.errors import ConfigError, ParameterError
+from benchfit.ranges import WEIGHT_RANGE_G
+
+
+def register(sub):
+    p = sub.add_parser("operate", help="what each candidate damper does under the excitation measured online "
+                                       "(exact 1D stick-slip Monte Carlo, from a finished run)")
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("records", nargs="*", metavar="RECORD", help="record names of the run's config (default: all)")
+    p.add_argument("--weights", type=bounded_float(*WEIGHT_RANGE_G), nargs="+", default=None,
+                   help="candidate weights, grams (default: the run's candidates and the installed weight)")
+    p.add_argument("--scales", type=bounded_float(0.0, 1000.0, low_inclusive=False), nargs="+",
+                   default=[1.0, 3.0, 10.0, 30.0], help="excitation scales (default 1 3 10 30)")
+    p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1])
+    p.add_argument("--realisations", type=bounded_int(2, 10000), default=20)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", help="also write the rows as this CSV file (operation.csv)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=operate)
+
+
+def _records(run, names):
+    """(name, detuning Hz, sample rate, analysis) of the run's online records, read from their files."""
+    from benchfit.config import load_config
+    from benchfit.ingest import read_table
+    from benchfit.microphonics.analysis import decimate, record_detuning
+    from benchfit.stages.online import analyse_one, cold_common_mode_hz, online_detector, sample_rate
+
+    cfg = load_config(run.cfg.path)
+    mic = cfg.settings.get("microphonics")
+    if not mic:
+        raise ConfigError(f"{run.cfg.path}: no microphonics records in the run's config (operate reads them)")
+    known = [r["name"] for r in mic["records"]]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ParameterError(f"RECORD {', '.join(unknown)}: not in the run's config (expected one of "
+                             f"{', '.join(known)})")
+    detector = online_detector(cfg)
+    f_cold = cold_common_mode_hz(cfg, run.dfit, run.damper_off)[2]
+    out = []
+    for rec in mic["records"]:
+        if names and rec["name"] not in names:
+            continue
+        table = read_table(cfg.tables[f"record_{rec['name']}"])
+        fs = sample_rate(table, rec)
+        det = record_detuning(table.column("phase_v"), detector)
+        k = rec.get("decimate") or 1
+        if k > 1:
+            det, fs = decimate(det, k), fs / k
+        out.append((rec["name"], det, fs, analyse_one(rec, table, detector, f_cold)))
+    return out
+
+
+def operate(args):
+    from benchfit.operation.whatif import operate as compute
+    from benchfit.progress import progress_callback
+    from benchfit.runner import load_finished_run
+
+    if 2 in args.dim:
+        raise ParameterError("--dim 2: the two-dimensional random case is not computed yet (1D only)")
+    run = load_finished_run(args.run_dir)
+    if not run.determined:
+        raise ParameterError(f"{args.run_dir}: {run.caveat()}; no operation prediction from it")
+    recs = _records(run, args.records)
+    weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
+    doc = compute(run, recs, weights, args.scales, realisations=args.realisations, seed=args.seed,
+                  progress=progress_callback("operation", args.quiet))
+    if args.out:
+        import pandas as pd
+
+        out = Path(args.out)
+        pd.DataFrame(doc["rows"]).to_csv(out.with_suffix(".csv.part"), index=False, float_format="%.6g")
+        out.with_suffix(".csv.part").replace(out)
+    if args.json:
+        print_json(doc)
+    else:
+        _print(doc)
+    bad = [e for e in doc["excitation"] if not e["reliable"]]
+    for e in bad:
+        sys.stderr.write(f"benchfit operate: warning: {e['record']}: the excitation inference is unreliable: "
+                         f"{'; '.join(e['unreliable_because'])}\n")
+    return 1 if bad else 0
+
+
+def _print(doc):
+    for e in doc["excitation"]:
+        m, f = e["mode"], e["force"]
+        print(f"{e['record']}: mode {m['f_mode_hz']:.3f} +/- {m['f_mode_stderr_hz']:.2g} Hz, damping ratio "
+              f"{m['zeta']:.3g} +/- {m['zeta_stderr']:.2g}; tip force {f['s0_n2_per_hz']:.3g} +/- "
+              f"{f['s0_stderr']:.2g} N^2/Hz; measured rms {e['measured_rms_hz']:.3g} Hz")
+    margins = sorted({k for r in doc["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
+    head = f"{'record':<10} {'g':>5} {'scale':>5} {'rms Hz':>8} {'95% range':>15} {'99% Hz':>7} {'peak Hz':>8} " \
+           f"{'slip %':>6} {'uncontr %':>9} " + " ".join(f"{'>bw ' + m.split('_m')[1]:>8}" for m in margins)
+    print(head)
+    for r in doc["rows"]:
+        print(f"{r['record']:<10} {r['weight_g']:>5g} {r['scale']:>5g} {r['rms_hz']:>8.3f} "
+              f"{r['rms_lo_hz']:>7.3f}..{r['rms_hi_hz']:<7.3f} {r['p99_hz']:>7.3f} {r['peak_hz']:>8.3f} "
+              f"{100 * r['slip_fraction']:>6.2f} {100 * r['uncontrolled_fraction']:>9.2f} "
+              + " ".join(f"{100 * r[m]:>7.2f}%" for m in margins))
+    for c in doc["closure"]:
+        print(f"closure {c['record']}: installed {c['weight_g']:g} g predicts {c['predicted_rms_hz']:.3g} Hz rms "
+              f"({c['predicted_lo_hz']:.3g}..{c['predicted_hi_hz']:.3g}), measured {c['measured_rms_hz']:.3g} Hz: "
+              f"{'consistent' if c['within'] else 'OUTSIDE the range'}")
+    for name, per in doc["margins"].items():
+        for w, v in per.items():
+            print(f"margin {name} {w} g: slips from scale {v['slips_from_scale']}, loses control from scale "
+                  f"{v['uncontrolled_from_scale']}")
+    print(doc["assumptions"])

@@ -1,0 +1,135 @@
+"""The operation what-if of a finished run: each online record's excitation, and every candidate under it (1D).
+
+:func:`operate` reads the run's fit, constants and projection, infers each record's tip-force
+spectral density (:mod:`benchfit.operation.excitation`), and runs the Monte Carlo of
+:mod:`benchfit.operation.montecarlo` for every weight and excitation scale. The loaded
+half-bandwidth a weight must stay within at a margin is the one the projection chose for it
+(from the bench plateau, the conservative side of the cold one). The installed weight at scale 1
+is the closure check: its predicted rms against the record's.
+
+Only the 1D Monte Carlo exists so far: the two-dimensional random case (vector Coulomb friction
+under two independent force components) is not computed, and asking for it is refused.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from benchfit.errors import InputError
+from benchfit.fits.damper import exact_shape_parameters
+from benchfit.operation.excitation import cold_detuning_factor, cold_frequency_factor, fit_mode, force_psd
+from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
+
+#: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
+NEAR_SLIP = 0.5
+
+
+def cold_system(run, rise):
+    """The cavity at 4.2 K from a finished run's fit and constants."""
+    const, dfit = run_constants(run), run.dfit
+    if run.damper_off is None:
+        raise InputError(f"{run.path}: the run has no damper-off results (f0): rerun the campaign")
+    eps = run.cfg.settings["constants"]["eps"]["value"]
+    shape = exact_shape_parameters(dfit.free, eps)
+    f0 = run.damper_off.resonance.value("f0_hz")
+    return ColdSystem(*shape, f1_cold_hz=f0 * cold_frequency_factor(rise),
+                      k1_cold_n_per_m=const.k1_n_per_m.value / cold_detuning_factor(rise),
+                      s_hz_per_m=const.s_hz_per_m.value, phi_d=const.phi_d.value,
+                      plateau_amplitude=dfit.free.value("a1"))
+
+
+def run_constants(run):
+    from benchfit.stages import analysis
+
+    return analysis.constants(run.cfg, run.cal)
+
+
+def mu_n_per_kg(run):
+    """mu N per kilogram of damper (the plateau is proportional to the weight, Fig. 12)."""
+    const, dfit = run_constants(run), run.dfit
+    d_per_kg = (dfit.proportional.value("d_per_kg") if dfit.proportional is not None
+                else dfit.free.extra["d_w_hz"][0] / (dfit.weights_g[0] * 1e-3))
+    return d_per_kg * const.k1_n_per_m.value / (const.s_hz_per_m.value * const.phi_d.value)
+
+
+def operate(run, records, weights_g, scales, *, realisations=20, seed=1, progress=None):
+    """Predictions for every (record, weight, scale); ``records``: (name, detuning Hz, fs, analysis or None).
+
+    Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "assumptions": ...}``.
+    """
+    from benchfit.stages import analysis
+
+    s = run.cfg.settings
+    mic = s.get("microphonics") or {}
+    rise = mic.get("youngs_modulus_rise", 0.155)
+    cold = cold_system(run, rise)
+    const = run_constants(run)
+    installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(run.dfit.weights_g)
+    weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
+    margins = s["projection"]["margins"]
+    rows_p = analysis.project_stage(run.cfg, run.dfit, const, analysis.cavity(run.cfg), weights, margins,
+                                    two_d=False)
+    half = {(r["weight_g"], r["margin"]): r["loaded_bandwidth_hz"] / 2 for r in rows_p}
+    per_kg = mu_n_per_kg(run)
+    f_guess = cold.f1_cold_hz * math.sqrt((1 + cold.p) / (1 + cold.eps))
+    d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
+    plateau_cold_installed = d_cold_installed * cold.plateau_amplitude
+    excitation, rows, closure = [], [], []
+    tasks = [(rec, w, sc) for rec in records for w in weights for sc in scales]
+    done = 0
+    inferred = {}
+    for name, det, fs, ra in records:
+        mode = fit_mode(det, fs, f_guess)
+        fp = force_psd(mode, k1_n_per_m=const.k1_n_per_m.value, p=cold.p, s_hz_per_m=cold.s_hz_per_m, rise=rise)
+        peak = float(np.max(np.abs(det - np.mean(det))))
+        reasons = []
+        if ra is not None and ra.non_gaussian:
+            reasons.append("the histogram is not Gaussian (" + "; ".join(ra.gaussianity.get("reasons") or []) + ")")
+        if peak > NEAR_SLIP * plateau_cold_installed:
+            reasons.append(f"the peak detuning {peak:.3g} Hz reaches {100 * peak / plateau_cold_installed:.0f} % of "
+                           f"the installed damper's cold plateau ({plateau_cold_installed:.3g} Hz): it may slip")
+        excitation.append({"record": name, "mode": {k: getattr(mode, k) for k in (
+            "f_mode_hz", "f_mode_stderr_hz", "zeta", "zeta_stderr", "level_hz2_per_hz", "level_stderr",
+            "background_hz2_per_hz", "n_segments", "redchi", "success")}, "force": fp.to_dict(),
+            "measured_rms_hz": float(np.std(det)), "peak_hz": peak, "reliable": not reasons,
+            "unreliable_because": reasons})
+        # the record's own damping: both viscous terms scaled so that the stuck mode has the fitted damping ratio
+        # (the transfer the force was inferred through), the friction and the stiffnesses as on the bench
+        zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
+        k = mode.zeta / zeta_bench
+        excitation[-1]["damping_scale_from_bench"] = k
+        system = dataclasses.replace(cold, xi1=min(cold.xi1 * k, 0.5), xi2=min(cold.xi2 * k, 0.99))
+        inferred[name] = (fp.s0_n2_per_hz, det.size / fs, system, mode.background_hz2_per_hz)
+    for (name, det, fs, _), w, sc in tasks:
+        s0, seconds, system, bg = inferred[name]
+        pr = predict_weight(system, w, per_kg * w * 1e-3, s0, fs, seconds,
+                            half_bandwidths_hz={m: half[(w, m)] for m in margins}, scale=sc,
+                            realisations=realisations, seed=seed, background_hz2_per_hz=bg)
+        rows.append({"record": name, **pr.to_row()})
+        if w == float(installed) and sc == 1.0:
+            # the Monte Carlo range, widened by the force inference's own uncertainty (rms ~ sqrt(S0): a relative
+            # error e of S0 is e/2 on the rms, so +-e is about two standard errors)
+            rms = float(np.std(det))
+            e = next(x["force"]["s0_stderr"] / x["force"]["s0_n2_per_hz"] for x in excitation if x["record"] == name)
+            lo, hi = pr.rms_lo_hz * (1 - e), pr.rms_hi_hz * (1 + e)
+            closure.append({"record": name, "weight_g": w, "measured_rms_hz": rms, "predicted_rms_hz": pr.rms_hz,
+                            "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
+        done += 1
+        if progress:
+            progress(done, len(tasks))
+    margins_by_record = {}
+    for name, *_ in records:
+        from benchfit.operation.montecarlo import Prediction
+
+        preds = [Prediction(**{k: v for k, v in r.items() if k in Prediction.__dataclass_fields__},
+                            over_bandwidth_fraction={}) for r in rows if r["record"] == name]
+        margins_by_record[name] = {f"{w:g}": v for w, v in excitation_margins(preds).items()}
+    return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
+            "installed_weight_g": float(installed), "dim": 1,
+            "assumptions": ("1D exact stick-slip Monte Carlo (the 2D random case is not computed); white tip force "
+                            "of the inferred density; the cold cavity: detuning per force and plateau / (1 + rise), "
+                            "frequencies x sqrt(1 + rise); the viscous damping scaled so that the stuck mode has the "
+                            "record's damping ratio; the record's broadband background added unchanged; each weight's "
+                            "loaded bandwidth from the projection "
+                            "(bench plateau)")}
