@@ -136,15 +136,15 @@ def _g(h, g0, g1, a, lam, n, deriv):
 
 
 @_njit
-def _g_pre(h, g0, g1, a, lam, n, deriv, E):
-    """As :func:`_g`, with exp(lam_k h) given (``E``): the sub-points of a full sample interval."""
-    val = g1 if deriv else g0 + g1 * h
+def _g_pre_both(h, g0, g1, a, lam, n, E):
+    """Value and derivative of the event function at h, with exp(lam_k h) given, in one pass."""
+    val = g0 + g1 * h
+    der = g1
     for k in range(n):
         t = a[k] * E[k]
-        if deriv:
-            t = t * lam[k]
         val += t.real
-    return val
+        der += (t * lam[k]).real
+    return val, der
 
 
 @_njit
@@ -178,7 +178,9 @@ def _first_event(h, g0, g1, a, lam, n, mode, skip_start, E, full):
     """The first time in (0, h] where the event condition holds (-1.0 if none), with the threshold it met.
     ``full``: h is the whole sample interval, whose sub-point exponentials are ``E`` (SUB + 1, 4)."""
     prev_t = 0.0
-    prev_d = _g_pre(0.0, g0, g1, a, lam, n, 1, E[0])
+    prev_d = g1
+    for k in range(n):
+        prev_d += (a[k] * lam[k]).real
     if skip_start:
         # a slip that just began: the relative velocity starts at 0 (to rounding) and grows like t^2, so the
         # search starts a hair later (a slip shorter than 1e-5 of a sample interval is not resolved)
@@ -187,8 +189,7 @@ def _first_event(h, g0, g1, a, lam, n, mode, skip_start, E, full):
     for j in range(1, SUB + 1):
         t = h * j / SUB
         if full:
-            v = _g_pre(t, g0, g1, a, lam, n, 0, E[j])
-            dv = _g_pre(t, g0, g1, a, lam, n, 1, E[j])
+            v, dv = _g_pre_both(t, g0, g1, a, lam, n, E[j])
         else:
             v = _g(t, g0, g1, a, lam, n, 0)
             dv = _g(t, g0, g1, a, lam, n, 1)
