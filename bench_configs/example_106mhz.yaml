@@ -115,3 +115,8 @@ microphonics:                  # online records from the LLRF tuner loop (synthe
       sample_rate_hz: 1000
 
 truth: example_106mhz/truth.json
+
+operation:                     # each candidate under the excitation the online records show (1D Monte Carlo)
+  realisations: 4              # few, to keep the example quick; 20 is the default
+  scales: [1, 10]
+  seed: 1

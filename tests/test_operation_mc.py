@@ -123,3 +123,36 @@ def test_operate_refuses_a_run_whose_fit_is_not_determined(finished_example_run,
     (run / "fit.json").write_text(json.dumps(doc))
     assert main(["operate", str(run), "--quiet"]) == 2
     assert "not determined" in capsys.readouterr().err
+
+
+def test_the_example_run_writes_operation_csv_and_the_report_section(finished_example_run):
+    """The README's first command leaves operation.csv, operation.json and the report's operation sections."""
+    import json
+
+    import pandas as pd
+
+    d = finished_example_run
+    table = pd.read_csv(d / "operation.csv")
+    assert set(table["record"]) == {"cav1", "cav2", "cav3"} and set(table["scale"]) == {1, 10}
+    assert set(table["weight_g"]) == {45, 60, 85, 120}
+    doc = json.loads((d / "operation.json").read_text())
+    assert all(c["within"] for c in doc["closure"])
+    at10 = table[table.scale == 10].groupby("weight_g")["slip_fraction"].median()
+    assert at10[45] > at10[120]  # ten times the measured excitation: the lighter dampers slip more
+    report = (d / "report.md").read_text()
+    assert "Operation: closure on the installed damper" in report and "the margin each damper has" in report
+    manifest = json.loads((d / "manifest.json").read_text())
+    assert manifest["stages"]["operation"]["status"] == "computed"
+
+
+def test_operation_without_records_is_a_config_error(campaign, capsys):
+    from benchfit.cli import main
+
+    cfg, _ = campaign
+    text = cfg.read_text()
+    head, _, tail = text.partition("microphonics:")
+    body, _, rest = tail.partition("\ntruth:")
+    cfg.write_text(head + "truth:" + rest + "\noperation:\n  realisations: 4\n")
+    assert main(["validate", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "operation" in err[0] and "microphonics.records" in err[0], err

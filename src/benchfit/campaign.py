@@ -53,7 +53,8 @@ class Campaign:
         -------
         CampaignResult
             ``.calibration``, ``.damper_off``, ``.fit``, ``.projection`` (a DataFrame), ``.microphonics``,
-            ``.fit_json``; ``.run_dir`` when written. ``.determined`` says whether the data determine the fit.
+            ``.operation``, ``.fit_json``; ``.run_dir`` when written. ``.determined`` says whether the data
+            determine the fit.
 
         Raises
         ------
@@ -68,6 +69,7 @@ class Campaign:
         steps.compute_analysis(res)
         steps.compute_projection(res)
         steps.compute_microphonics(res)
+        steps.compute_operation(res)
         return res
 
 

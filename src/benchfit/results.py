@@ -105,6 +105,7 @@ class CampaignResult:
     fit_json: dict | None = None
     projection_rows: list | None = None
     microphonics: dict | None = None
+    operation: dict | None = None  # the operation what-if (operation.json), when configured
     run_dir: Path | None = None
     stages: dict = field(default_factory=dict)
     #: record name -> RecordAnalysis computed elsewhere (a batch workflow's per-record stage)

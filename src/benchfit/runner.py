@@ -40,6 +40,7 @@ from benchfit.stages import analysis, steps
 ANALYSIS_FILES = ("ingest.json", "calibration.json", "damper_off.json", "damper_fit.json", "fit.json")
 PROJECT_FILES = ("projection.csv", "projection.json")
 MICROPHONICS_FILES = ("microphonics.json", "microphonics.csv")
+OPERATION_FILES = ("operation.json", "operation.csv")
 REPORT_FILES = ("report.html", "report.md")
 DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
 
@@ -126,8 +127,10 @@ def stage_keys(cfg, input_hashes):
     keys = {"analysis": k_analysis, "project": k_project}
     if s.get("microphonics"):
         keys["microphonics"] = _key("microphonics", k_project, s["microphonics"], records)
-    keys["report"] = _key("report", keys.get("microphonics", k_project), s["report"], s["campaign"],
-                          input_hashes.get("truth"))
+        if s.get("operation"):
+            keys["operation"] = _key("operation", keys["microphonics"], s["operation"])
+    last = keys.get("operation", keys.get("microphonics", k_project))
+    keys["report"] = _key("report", last, s["report"], s["campaign"], input_hashes.get("truth"))
     return keys
 
 
@@ -243,7 +246,7 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
         res = CampaignResult(config=cfg, tables=tables, workers=workers, run_dir=prev,
                              stages={k: "reused" for k in keys})
         try:
-            for stage in ("analysis", "project", "microphonics"):
+            for stage in ("analysis", "project", "microphonics", "operation"):
                 if stage in keys:
                     _load_stage(prev, stage, res)
         except (OSError, ValueError, KeyError, TypeError):
@@ -272,6 +275,8 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
         plan = [("analysis", _stage_analysis), ("project", _stage_project)]
         if "microphonics" in keys:
             plan.append(("microphonics", _stage_microphonics))
+        if "operation" in keys:
+            plan.append(("operation", _stage_operation))
         plan.append(("report", _stage_report))
         for stage, fn in plan:
             t0 = time.perf_counter()
@@ -456,6 +461,19 @@ def _stage_microphonics(d: Path, res, log):
     _write_microphonics(d, res)
 
 
+def _write_operation(d: Path, res):
+    """operation.json (excitation per record, every prediction, the closure, the margins) and operation.csv
+    (one row per record, weight, dim and scale)."""
+    doc = res.operation
+    _write_json(d / "operation.json", doc)
+    _write_csv(d / "operation.csv", pd.DataFrame(doc["rows"]))
+
+
+def _stage_operation(d: Path, res, log):
+    steps.compute_operation(res, log)
+    _write_operation(d, res)
+
+
 def _stage_report(d: Path, res, log):
     from benchfit.report import build_report
 
@@ -481,6 +499,8 @@ def write_result(res, path: Path):
         _write_project(tmp, res)
         if res.microphonics:
             _write_microphonics(tmp, res)
+        if res.operation:
+            _write_operation(tmp, res)
         _stage_report(tmp, res, log)
         _write_json(tmp / "manifest.json", {
             "benchfit": __version__, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "run": path.name,
@@ -515,7 +535,7 @@ def _close(log):
 
 def _copy_stage(prev: Path, new: Path, stage):
     names = {"analysis": ANALYSIS_FILES + ("data",), "project": PROJECT_FILES, "microphonics": MICROPHONICS_FILES,
-             "report": REPORT_FILES + ("figures",)}[stage]
+             "operation": OPERATION_FILES, "report": REPORT_FILES + ("figures",)}[stage]
     for n in names:
         src = prev / n
         if src.is_dir():
@@ -538,9 +558,11 @@ def _load_stage(prev: Path, stage, res):
         res.projection_rows = json.loads((prev / "projection.json").read_text())["rows"]
     elif stage == "microphonics":
         res.microphonics = json.loads((prev / "microphonics.json").read_text())
+    elif stage == "operation":
+        res.operation = json.loads((prev / "operation.json").read_text())
 
 
-STAGES = ("analysis", "project", "microphonics", "report")
+STAGES = ("analysis", "project", "microphonics", "operation", "report")
 
 
 def run_stage(stage, config_path, directory, workers=None, quiet=True, record=None):
@@ -549,7 +571,7 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     This is the entry point of the Snakemake workflow in ``pipeline/``: one rule per stage, and the
     ``record`` stage once per online record (``records/<name>.json``, gathered by the microphonics
     stage), so that a survey of many cavities spreads over a cluster.
-    The microphonics stage writes ``{"configured": false}`` for a campaign without records.
+    The microphonics and operation stages write ``{"configured": false}`` for a campaign without them.
     """
     if stage not in STAGES + ("record",):
         raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES + ('record',))}")
@@ -564,7 +586,8 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
                           f"folder of their own, never into a run")
     # read only the tables the stage uses (the online records are large and only one stage needs them)
     wanted = {"analysis": lambda n: not n.startswith("record_"), "project": lambda n: False,
-              "microphonics": lambda n: n.startswith("record_"), "report": lambda n: n == "calibration"}[stage]
+              "microphonics": lambda n: n.startswith("record_"), "operation": lambda n: n.startswith("record_"),
+              "report": lambda n: n == "calibration"}[stage]
     analysed = _record_results(d, cfg) if stage == "microphonics" else {}
     tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n) and n[len("record_"):] not in analysed}
     d.mkdir(parents=True, exist_ok=True)
@@ -572,22 +595,23 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     res = CampaignResult(config=cfg, tables=tables, workers=workers, analysed_records=analysed)
     try:
         for before in STAGES[: STAGES.index(stage)]:
-            if before == "microphonics":
-                doc = json.loads((d / "microphonics.json").read_text()) if (d / "microphonics.json").is_file() else {}
-                if doc.get("records"):
-                    res.microphonics = doc
+            if before in ("microphonics", "operation"):
+                path = d / f"{before}.json"
+                doc = json.loads(path.read_text()) if path.is_file() else {}
+                if doc.get("configured", True) and doc:
+                    setattr(res, before, doc)
                 continue
             _require(d, before)
             _load_stage(d, before, res)
-        if stage == "microphonics" and not cfg.settings.get("microphonics"):
-            _write_json(d / "microphonics.json", {"configured": False})
+        if stage in ("microphonics", "operation") and not cfg.settings.get(stage):
+            _write_json(d / f"{stage}.json", {"configured": False})
         else:
             if stage == "analysis":
                 if (d / "data").exists():
                     shutil.rmtree(d / "data")
                 write_settings(d, cfg)
             {"analysis": _stage_analysis, "project": _stage_project, "microphonics": _stage_microphonics,
-             "report": _stage_report}[stage](d, res, log)
+             "operation": _stage_operation, "report": _stage_report}[stage](d, res, log)
     finally:
         _close(log)
 

@@ -23,7 +23,7 @@ def register(sub):
     p.set_defaults(handler=run)
 
     p = sub.add_parser("stage", help="run one stage into a directory a workflow engine owns (pipeline/)")
-    p.add_argument("stage", choices=("analysis", "project", "record", "microphonics", "report"))
+    p.add_argument("stage", choices=("analysis", "project", "record", "microphonics", "operation", "report"))
     p.add_argument("config", metavar="CONFIG")
     p.add_argument("--dir", required=True, help="the campaign's working directory")
     p.add_argument("--record", help="with stage record: the online record's name")

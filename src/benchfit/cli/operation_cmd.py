@@ -27,11 +27,10 @@ def register(sub):
 
 
 def _records(run, names):
-    """(name, detuning Hz, sample rate, analysis) of the run's online records, read from their files."""
+    """The run's online records, read again from their files (the run's config names them)."""
     from benchfit.config import load_config
     from benchfit.ingest import read_table
-    from benchfit.microphonics.analysis import decimate, record_detuning
-    from benchfit.stages.online import analyse_one, cold_common_mode_hz, online_detector, sample_rate
+    from benchfit.stages.online import record_series
 
     cfg = load_config(run.cfg.path)
     mic = cfg.settings.get("microphonics")
@@ -42,20 +41,9 @@ def _records(run, names):
     if unknown:
         raise ParameterError(f"RECORD {', '.join(unknown)}: not in the run's config (expected one of "
                              f"{', '.join(known)})")
-    detector = online_detector(cfg)
-    f_cold = cold_common_mode_hz(cfg, run.dfit, run.damper_off)[2]
-    out = []
-    for rec in mic["records"]:
-        if names and rec["name"] not in names:
-            continue
-        table = read_table(cfg.tables[f"record_{rec['name']}"])
-        fs = sample_rate(table, rec)
-        det = record_detuning(table.column("phase_v"), detector)
-        k = rec.get("decimate") or 1
-        if k > 1:
-            det, fs = decimate(det, k), fs / k
-        out.append((rec["name"], det, fs, analyse_one(rec, table, detector, f_cold)))
-    return out
+    tables = {f"record_{r['name']}": read_table(cfg.tables[f"record_{r['name']}"]) for r in mic["records"]
+              if not names or r["name"] in names}
+    return record_series(cfg, tables, run.dfit, run.damper_off, names)
 
 
 def operate(args):
@@ -70,7 +58,10 @@ def operate(args):
         raise ParameterError(f"{args.run_dir}: {run.caveat()}; no operation prediction from it")
     recs = _records(run, args.records)
     weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
-    doc = compute(run, recs, weights, args.scales, realisations=args.realisations, seed=args.seed,
+    from benchfit.stages import analysis
+
+    doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
+                  args.scales, realisations=args.realisations, seed=args.seed,
                   progress=progress_callback("operation", args.quiet))
     if args.out:
         import pandas as pd

@@ -231,6 +231,8 @@ def _section(ctx, sec: Section, data, keypath, base):
                 if spec.required:
                     ctx.fail(kp, "missing required section")
                 out[k] = None if not spec.list_of else []
+                if spec.extra.get("only_when_given"):
+                    continue  # a section whose presence switches something on (operation): absent means off
                 if not spec.list_of and spec.fields and not spec.required and spec.free_keys is None:
                     # optional section with defaults: fill them if no field is required
                     if not any(getattr(f, "required", False) for f in spec.fields.values()):
@@ -454,6 +456,8 @@ def _cross_checks(ctx, s, data):
         ctx.fail(["constants", "p"], "needed when no common_mode sweep is given (Omega1 then comes from eps and p)")
     if s["constants"].get("p") is not None and s["constants"]["p"]["value"] <= s["constants"]["eps"]["value"]:
         ctx.fail(["constants", "p", "value"], "expected p > eps (no physical slip-onset amplitude otherwise)")
+    if s.get("operation") and not s.get("microphonics"):
+        ctx.fail(["operation"], "needs microphonics.records: the what-if infers the excitation from the online records")
     cav = s["cavity"]
     mic = s.get("microphonics")
     if mic and mic["loaded_q"] is None and cav["operating_loaded_q"] is None:

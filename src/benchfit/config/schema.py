@@ -220,6 +220,18 @@ CAMPAIGN = Section("a bench campaign", {
                              "decimate": Field("integer", "decimate the record by this factor (anti-aliased) before "
                                                "the analysis", default=1, minimum=1, maximum=1000)}),
     }),
+    "operation": Section("the operation what-if: each candidate damper under the excitation the online records show "
+                         "(exact 1D stick-slip Monte Carlo; needs microphonics.records)", {
+        "realisations": Field("integer", "Monte Carlo realisations per weight and scale", default=20, minimum=2,
+                              maximum=10000),
+        "seed": Field("integer", "seed of the force realisations (the results are reproducible from it)", default=1,
+                      minimum=0),
+        "scales": Field("list[number]", "excitation scales (the inferred force times these)", default=[1.0, 3.0, 10.0,
+                                                                                                        30.0],
+                        exclusive_minimum=0.0, maximum=1000.0),
+        "weights_g": Field("list[number]", "weights to predict (default: projection.candidates_g); the installed "
+                           "weight is always added", unit="g", minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),
+    }, extra={"only_when_given": True}),
     "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
 })
 # the sweep list is a list of tables

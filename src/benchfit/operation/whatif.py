@@ -25,53 +25,43 @@ from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predic
 NEAR_SLIP = 0.5
 
 
-def cold_system(run, rise):
-    """The cavity at 4.2 K from a finished run's fit and constants."""
-    const, dfit = run_constants(run), run.dfit
-    if run.damper_off is None:
-        raise InputError(f"{run.path}: the run has no damper-off results (f0): rerun the campaign")
-    eps = run.cfg.settings["constants"]["eps"]["value"]
+def cold_system(cfg, dfit, const, damper_off, rise):
+    """The cavity at 4.2 K from a campaign's fit and constants."""
+    if damper_off is None:
+        raise InputError("the run has no damper-off results (f0): rerun the campaign")
+    eps = cfg.settings["constants"]["eps"]["value"]
     shape = exact_shape_parameters(dfit.free, eps)
-    f0 = run.damper_off.resonance.value("f0_hz")
+    f0 = damper_off.resonance.value("f0_hz")
     return ColdSystem(*shape, f1_cold_hz=f0 * cold_frequency_factor(rise),
                       k1_cold_n_per_m=const.k1_n_per_m.value / cold_detuning_factor(rise),
                       s_hz_per_m=const.s_hz_per_m.value, phi_d=const.phi_d.value,
                       plateau_amplitude=dfit.free.value("a1"))
 
 
-def run_constants(run):
-    from benchfit.stages import analysis
-
-    return analysis.constants(run.cfg, run.cal)
-
-
-def mu_n_per_kg(run):
+def mu_n_per_kg(dfit, const):
     """mu N per kilogram of damper (the plateau is proportional to the weight, Fig. 12)."""
-    const, dfit = run_constants(run), run.dfit
     d_per_kg = (dfit.proportional.value("d_per_kg") if dfit.proportional is not None
                 else dfit.free.extra["d_w_hz"][0] / (dfit.weights_g[0] * 1e-3))
     return d_per_kg * const.k1_n_per_m.value / (const.s_hz_per_m.value * const.phi_d.value)
 
 
-def operate(run, records, weights_g, scales, *, realisations=20, seed=1, progress=None):
+def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, progress=None):
     """Predictions for every (record, weight, scale); ``records``: (name, detuning Hz, fs, analysis or None).
 
     Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "assumptions": ...}``.
     """
     from benchfit.stages import analysis
 
-    s = run.cfg.settings
+    s = cfg.settings
     mic = s.get("microphonics") or {}
     rise = mic.get("youngs_modulus_rise", 0.155)
-    cold = cold_system(run, rise)
-    const = run_constants(run)
-    installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(run.dfit.weights_g)
+    cold = cold_system(cfg, dfit, const, damper_off, rise)
+    installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(dfit.weights_g)
     weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
     margins = s["projection"]["margins"]
-    rows_p = analysis.project_stage(run.cfg, run.dfit, const, analysis.cavity(run.cfg), weights, margins,
-                                    two_d=False)
+    rows_p = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), weights, margins, two_d=False)
     half = {(r["weight_g"], r["margin"]): r["loaded_bandwidth_hz"] / 2 for r in rows_p}
-    per_kg = mu_n_per_kg(run)
+    per_kg = mu_n_per_kg(dfit, const)
     f_guess = cold.f1_cold_hz * math.sqrt((1 + cold.p) / (1 + cold.eps))
     d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
     plateau_cold_installed = d_cold_installed * cold.plateau_amplitude

@@ -134,7 +134,8 @@ def build_report(d: Path, res, log):
         job("choice", "damper_choice", lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]))
 
     figs = render(jobs, d)
-    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse)
+    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse,
+                    getattr(res, "operation", None))
     md = _markdown(doc, figs)
     (d / "report.md.part").write_text(md, encoding="utf-8")
     (d / "report.md.part").replace(d / "report.md")
@@ -155,7 +156,7 @@ def band_q_mid(dfit):
                      * (FOUR_OVER_PI + 2 * f.value("xi1") * a1))
 
 
-def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None, ellipse=None):
+def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None, ellipse=None, operation=None):
     """The report's content as plain data (sections of rows), rendered to Markdown and HTML."""
     s = cfg.settings
     sections = []
@@ -282,11 +283,49 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
         ]))
     if online:
         sections += _online_sections(online, figs)
+    if operation:
+        sections += _operation_sections(operation)
     if truth is not None:
         sections.append(("Fitted values next to the truth (synthetic campaign)", None, _truth_rows(fitjson, truth)))
     sections.append(("Analytic model against the exact simulation", "master", [
         ("exact points", str(len(sim1["q"])) if sim1 else "not simulated (report.simulate_master_curve: false)")]))
     return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
+
+
+def _operation_sections(op):
+    """The operation what-if: the excitation per record, the closure, every weight at each scale, the limits."""
+    out = []
+    e_rows = [("record", "mode (Hz)", "damping ratio", "tip force (N^2/Hz)", "measured rms (Hz)", "inference")]
+    for e in op["excitation"]:
+        m, f = e["mode"], e["force"]
+        e_rows.append((e["record"], _pm({"value": m["f_mode_hz"], "stderr": m["f_mode_stderr_hz"]}, 5),
+                       _pm({"value": m["zeta"], "stderr": m["zeta_stderr"]}, 3),
+                       _pm({"value": f["s0_n2_per_hz"], "stderr": f["s0_stderr"]}, 3), _fmt(e["measured_rms_hz"]),
+                       "reliable" if e["reliable"] else "UNRELIABLE: " + "; ".join(e["unreliable_because"])))
+    out.append(("Operation: the excitation each online record shows (damper stuck, Eq. 3 at 4.2 K)", None, e_rows))
+    c_rows = [("record", "installed (g)", "measured rms (Hz)", "predicted rms (Hz)", "range", "closure")]
+    c_rows += [(c["record"], f"{c['weight_g']:g}", _fmt(c["measured_rms_hz"]), _fmt(c["predicted_rms_hz"]),
+                f"{_fmt(c['predicted_lo_hz'], 3)} .. {_fmt(c['predicted_hi_hz'], 3)}",
+                "holds" if c["within"] else "FAILS") for c in op["closure"]]
+    out.append(("Operation: closure on the installed damper", None, c_rows))
+    margins = sorted({k for r in op["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
+    p_rows = [("record", "weight (g)", "scale", "rms (Hz)", "99 % (Hz)", "peak (Hz)", "slipping", "uncontrolled")
+              + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)]
+    for r in op["rows"]:
+        p_rows.append((r["record"], f"{r['weight_g']:g}", f"{r['scale']:g}",
+                       f"{_fmt(r['rms_hz'], 3)} ({_fmt(r['rms_lo_hz'], 3)}..{_fmt(r['rms_hi_hz'], 3)})",
+                       _fmt(r["p99_hz"], 3), _fmt(r["peak_hz"], 3), f"{100 * r['slip_fraction']:.2g} %",
+                       f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins))
+    out.append((f"Operation: every weight under the excitation, scaled ({op['rows'][0]['n_realisations']} "
+                "realisations each)" if op["rows"] else "Operation: predictions", None, p_rows))
+    m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")]
+    for name, per in op["margins"].items():
+        m_rows += [(name, w, _fmt(v["slips_from_scale"]) if v["slips_from_scale"] else "beyond the scan",
+                    _fmt(v["uncontrolled_from_scale"]) if v["uncontrolled_from_scale"] else "beyond the scan")
+                   for w, v in per.items()]
+    m_rows.append(("assumptions", op["assumptions"], "", ""))
+    out.append(("Operation: the margin each damper has", None, m_rows))
+    return out
 
 
 def _online_sections(online, figs=None):

@@ -139,3 +139,27 @@ def to_json(result, with_arrays=False):
     return {"records": [r.to_dict(with_arrays=with_arrays) for r in result["records"]],
             "summary": result["summary"], "cold_frequency": result["cold_frequency"],
             "damper_choice": result["damper_choice"], "detector": result["detector"]}
+
+
+def record_series(cfg, tables, dfit, off, names=None):
+    """(name, detuning Hz, sample rate, RecordAnalysis) of the campaign's online records (all, or ``names``),
+    from the checked tables: the operation what-if's input."""
+    from benchfit.microphonics.analysis import decimate, record_detuning
+
+    mic = cfg.settings.get("microphonics")
+    if not mic:
+        raise InputError(f"{cfg.path}: no microphonics records in the config (the operation what-if reads them)")
+    detector = online_detector(cfg)
+    f_cold = cold_common_mode_hz(cfg, dfit, off)[2]
+    out = []
+    for rec in mic["records"]:
+        if names and rec["name"] not in names:
+            continue
+        table = tables[f"record_{rec['name']}"]
+        fs = sample_rate(table, rec)
+        det = record_detuning(table.column("phase_v"), detector)
+        k = rec.get("decimate") or 1
+        if k > 1:
+            det, fs = decimate(det, k), fs / k
+        out.append((rec["name"], det, fs, analyse_one(rec, table, detector, f_cold)))
+    return out

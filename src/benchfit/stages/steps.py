@@ -80,3 +80,29 @@ def compute_microphonics(result, log=None):
     log.info(f"microphonics: {s['n_records']} records, mean rms {s['mean_rms_hz']:.3g} Hz, "
              f"{'all stick' if s['all_stick'] else 'the damper slips in some records'}")
     return result
+
+
+def compute_operation(result, log=None):
+    """Each candidate under the excitation of every online record (``operation``); needs the microphonics."""
+    from benchfit.operation.whatif import operate
+    from benchfit.progress import progress_callback
+    from benchfit.stages.online import record_series
+
+    log = log or _QUIET
+    cfg = result.config
+    op = cfg.settings.get("operation")
+    if not op:
+        result.operation = None
+        return result
+    recs = record_series(cfg, result.tables, result.fit, result.damper_off)
+    weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
+    doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
+                  realisations=op["realisations"], seed=op["seed"],
+                  progress=progress_callback("operation", result.quiet))
+    result.operation = doc
+    bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
+    ok = [c["record"] for c in doc["closure"] if c["within"]]
+    log.info(f"operation: {len(doc['rows'])} predictions ({len(recs)} records); closure on the installed damper "
+             f"holds for {len(ok)} of {len(doc['closure'])}"
+             + (f"; excitation inference unreliable for {', '.join(bad)}" if bad else ""))
+    return result
