@@ -100,16 +100,20 @@ def main(argv=None):
 
 def _compile_note(args):
     """One line the first time the simulator's kernel must be compiled, so a slow first run is explained."""
-    if args.command not in ("run", "synth", "stage") or getattr(args, "quiet", False):  # these always simulate
+    if args.command not in ("run", "synth", "stage", "operate") or getattr(args, "quiet", False):  # these simulate
         return
     import os
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
         return
-    from benchfit.simulate import fast
+    from benchfit.simulate import fast, forced
 
-    if fast.needs_compiling():
-        sys.stderr.write("benchfit: compiling the simulator once (about 5 s); later runs reuse it\n")
+    kernels = [name for name, mod in (("steady-state", fast), ("forced-response", forced))
+               if mod.needs_compiling() and (name == "steady-state" or args.command in ("run", "stage", "operate"))]
+    if kernels:
+        what = " and ".join(kernels) + (" kernels" if len(kernels) > 1 else " kernel")
+        sys.stderr.write(f"benchfit: compiling the simulator once ({what}, about {5 * len(kernels)} s); later runs "
+                         f"reuse it\n")
 
 
 def _one_line(exc):

@@ -316,6 +316,16 @@ def _kernel(F, dt, x0, mode0, lam, V, Vi, Ai, bF, b0, fu, f_d, f_F, u_out, du_ou
     return n_events
 
 
+def needs_compiling():
+    """True when the forced kernel is compiled neither in this process nor in numba's on-disk cache."""
+    if numba is None or _kernel.signatures:
+        return False
+    try:
+        return not os.path.exists(_kernel._cache._cache_file._index_path)
+    except AttributeError:  # numba's internals moved: say nothing rather than guess
+        return False
+
+
 def simulate_forced(eps, p, xi1, xi2, force, dt, *, x0=None, compiled=None):
     """Exact response of Eq. (2) to the sampled force ``force`` (units of phi_d mu N, every ``dt`` in 1/omega_1),
     linear between samples, from ``x0`` = (u, u', y, y') (default at rest, stuck)."""
