@@ -33,12 +33,17 @@ def available():
 def needs_compiling():
     """True when the kernel is compiled neither in this process nor in numba's on-disk cache (the first use
     after installation, a few seconds); False when unsure."""
-    if numba is None or _kernel.signatures:
+    return kernel_needs_compiling(_kernel)
+
+
+def kernel_needs_compiling(kernel):
+    """The same question for any ``numba.njit(cache=True)`` function."""
+    if numba is None or kernel.signatures:
         return False
     try:
         import os
 
-        return not os.path.exists(_kernel._cache._cache_file._index_path)
+        return not os.path.exists(kernel._cache._cache_file._index_path)
     except AttributeError:  # numba's internals moved: say nothing rather than guess
         return False
 

@@ -318,12 +318,9 @@ def _kernel(F, dt, x0, mode0, lam, V, Vi, Ai, bF, b0, fu, f_d, f_F, u_out, du_ou
 
 def needs_compiling():
     """True when the forced kernel is compiled neither in this process nor in numba's on-disk cache."""
-    if numba is None or _kernel.signatures:
-        return False
-    try:
-        return not os.path.exists(_kernel._cache._cache_file._index_path)
-    except AttributeError:  # numba's internals moved: say nothing rather than guess
-        return False
+    from benchfit.simulate.fast import kernel_needs_compiling
+
+    return numba is not None and kernel_needs_compiling(_kernel)
 
 
 def simulate_forced(eps, p, xi1, xi2, force, dt, *, x0=None, compiled=None):
