@@ -85,7 +85,9 @@ def test_operate_on_a_finished_run(finished_example_run, tmp_path, capsys):
     [exc] = doc["excitation"]
     assert exc["record"] == "cav2" and exc["reliable"]
     assert exc["mode"]["f_mode_hz"] == pytest.approx(81.5, abs=0.5)  # the cold common mode of the example
-    assert [(r["weight_g"], r["scale"]) for r in doc["rows"]] == [(45, 1), (45, 10), (120, 1), (120, 10)]
+    # the safety factor's scale (2) is simulated too: the recommendation is taken there
+    assert [(r["weight_g"], r["scale"]) for r in doc["rows"]] == [(45, 1), (45, 2), (45, 10), (120, 1), (120, 2),
+                                                                  (120, 10)]
     [c] = doc["closure"]
     assert c["within"] and c["predicted_rms_hz"] == pytest.approx(c["measured_rms_hz"], rel=0.1)
     rows = {(r["weight_g"], r["scale"]): r for r in doc["rows"]}
@@ -133,7 +135,7 @@ def test_the_example_run_writes_operation_csv_and_the_report_section(finished_ex
 
     d = finished_example_run
     table = pd.read_csv(d / "operation.csv")
-    assert set(table["record"]) == {"cav1", "cav2", "cav3"} and set(table["scale"]) == {1, 10}
+    assert set(table["record"]) == {"cav1", "cav2", "cav3"} and set(table["scale"]) == {1, 2, 10}
     assert set(table["weight_g"]) == {45, 60, 85, 120}
     doc = json.loads((d / "operation.json").read_text())
     assert all(c["within"] for c in doc["closure"])
@@ -156,3 +158,35 @@ def test_operation_without_records_is_a_config_error(campaign, capsys):
     assert main(["validate", str(cfg)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "operation" in err[0] and "microphonics.records" in err[0], err
+
+
+def test_recommend_the_least_power_weight_that_keeps_the_loop_locked():
+    from benchfit.operation.whatif import LOCK_LOSS_MAX, recommend
+
+    def row(w, over, unc=0.0, record="cav1"):
+        return {"record": record, "weight_g": w, "scale": 2.0, "over_bandwidth_fraction_m0.1": over,
+                "uncontrolled_fraction": unc, "p99_hz": 3.0}
+
+    rows = [row(45, 0.02), row(60, 0.0), row(85, 0.0), row(120, 0.0), row(60, 0.5 * LOCK_LOSS_MAX, record="cav2"),
+            row(45, 0.0, record="cav2"), row(85, 0.0, record="cav2"), row(120, 0.0, record="cav2"),
+            row(30, 0.0, unc=0.1), row(30, 0.0, unc=0.1, record="cav2")]
+    power = [{"weight_g": w, "margin": 0.1, "forward_power_w": 2.0 * w, "loaded_bandwidth_hz": w / 5}
+             for w in (30, 45, 60, 85, 120)]
+    rec = recommend(rows, power, 120.0, 2.0)["0.1"]
+    assert rec["recommended_g"] == 60  # 45 g loses lock in cav1 (the worst record decides), 30 g is not controlled
+    why = {v["weight_g"]: v["why"] for v in rec["candidates"]}
+    assert "loses lock" in why[45] and "cav1" in why[45] and "not controlled" in why[30]
+    assert "needs 170 W against 120 W" in why[85]
+    assert rec["summary"].startswith("machine the 60 g damper") and "240 W with today's 120 g" in rec["summary"]
+    assert recommend([row(45, 0.5)], power, 120.0, 2.0)["0.1"]["recommended_g"] is None
+
+
+def test_the_example_report_opens_with_the_decision(finished_example_run):
+    import json
+
+    doc = json.loads((finished_example_run / "operation.json").read_text())
+    rec = doc["recommendation"]["0.1"]
+    assert rec["safety_factor"] == 2.0 and rec["recommended_g"] is not None
+    assert {r["scale"] for r in doc["rows"]} == {1.0, 2.0, 10.0}  # the safety factor's scale is simulated too
+    first = next(ln for ln in (finished_example_run / "report.md").read_text().splitlines() if ln.startswith("## "))
+    assert first.startswith("## Decision: the damper to machine")

@@ -16,7 +16,8 @@ def register(sub):
     p.add_argument("--weights", type=bounded_float(*WEIGHT_RANGE_G), nargs="+", default=None,
                    help="candidate weights, grams (default: the run's candidates and the installed weight)")
     p.add_argument("--scales", type=bounded_float(0.0, 1000.0, low_inclusive=False), nargs="+",
-                   default=[1.0, 3.0, 10.0, 30.0], help="excitation scales (default 1 3 10 30)")
+                   default=[1.0, 3.0, 10.0, 30.0], help="excitation scales (default 1 3 10 30); the "
+                   "configured safety factor is always added: the recommendation is taken there")
     p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1])
     p.add_argument("--realisations", type=bounded_int(2, 10000), default=20)
     p.add_argument("--seed", type=int, default=1)
@@ -103,4 +104,6 @@ def _print(doc):
         for w, v in per.items():
             print(f"margin {name} {w} g: slips from scale {v['slips_from_scale']}, loses control from scale "
                   f"{v['uncontrolled_from_scale']}")
+    for key, rec in doc["recommendation"].items():
+        print(f"decision, margin {key}: {rec['summary']}")
     print(doc["assumptions"])

@@ -57,6 +57,8 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     rise = mic.get("youngs_modulus_rise", 0.155)
     cold = cold_system(cfg, dfit, const, damper_off, rise)
     installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(dfit.weights_g)
+    safety = float(mic.get("safety_factor") or 2.0)
+    scales = sorted({float(x) for x in scales} | {safety})  # the decision is taken at the safety factor
     weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
     margins = s["projection"]["margins"]
     rows_p = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), weights, margins, two_d=False)
@@ -115,11 +117,72 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
         preds = [Prediction(**{k: v for k, v in r.items() if k in Prediction.__dataclass_fields__},
                             over_bandwidth_fraction={}) for r in rows if r["record"] == name]
         margins_by_record[name] = {f"{w:g}": v for w, v in excitation_margins(preds).items()}
+    decision = recommend(rows, rows_p, float(installed), safety)
     return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
-            "installed_weight_g": float(installed), "dim": 1,
+            "installed_weight_g": float(installed), "dim": 1, "recommendation": decision,
             "assumptions": ("1D exact stick-slip Monte Carlo (the 2D random case is not computed); white tip force "
                             "of the inferred density; the cold cavity: detuning per force and plateau / (1 + rise), "
                             "frequencies x sqrt(1 + rise); the viscous damping scaled so that the stuck mode has the "
                             "record's damping ratio; the record's broadband background added unchanged; each weight's "
                             "loaded bandwidth from the projection "
                             "(bench plateau)")}
+
+
+#: a weight keeps the loop locked when its detuning is beyond the loaded half-bandwidth less than this share of time
+LOCK_LOSS_MAX = 1e-3
+
+
+def recommend(rows, projection_rows, installed_g, safety):
+    """Per margin, the weight to machine: of those whose predicted detuning, under the excitation times the safety
+    factor, stays within its loaded half-bandwidth (beyond it at most LOCK_LOSS_MAX of the time, in the worst
+    record) and whose motion stays controlled, the one needing the least forward power; and why each other lost."""
+    by_margin = {}
+    power = {(r["weight_g"], r["margin"]): r for r in projection_rows}
+    margins = sorted({r["margin"] for r in projection_rows})
+    for m in margins:
+        key = f"over_bandwidth_fraction_m{m:g}"
+        at = [r for r in rows if r["scale"] == safety]
+        weights = sorted({r["weight_g"] for r in at})
+        verdicts = []
+        for w in weights:
+            mine = [r for r in at if r["weight_g"] == w]
+            over = max(r[key] for r in mine)
+            unc = max(r["uncontrolled_fraction"] for r in mine)
+            worst = max(mine, key=lambda r: r[key])
+            ok = over <= LOCK_LOSS_MAX and unc <= LOCK_LOSS_MAX
+            verdicts.append({"weight_g": w, "passes": ok, "over_bandwidth_fraction": over,
+                             "uncontrolled_fraction": unc, "worst_record": worst["record"],
+                             "p99_hz": max(r["p99_hz"] for r in mine),
+                             "forward_power_w": power[(w, m)]["forward_power_w"],
+                             "loaded_bandwidth_hz": power[(w, m)]["loaded_bandwidth_hz"]})
+        passing = [v for v in verdicts if v["passes"]]
+        best = min(passing, key=lambda v: (v["forward_power_w"], v["weight_g"])) if passing else None
+        for v in verdicts:
+            if v is best:
+                v["why"] = "recommended: the least forward power of the weights that keep the loop locked"
+            elif not v["passes"]:
+                v["why"] = (f"loses lock: beyond its half-bandwidth {100 * v['over_bandwidth_fraction']:.2g} % of the "
+                            f"time (at most {100 * LOCK_LOSS_MAX:g} %)" if v["over_bandwidth_fraction"] > LOCK_LOSS_MAX
+                            else f"not controlled {100 * v['uncontrolled_fraction']:.2g} % of the time")
+                v["why"] += f" in {v['worst_record']} at {safety:g} times the measured excitation"
+            else:
+                v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
+                            f"{best['forward_power_w']:.4g} W")
+        today = next((v for v in verdicts if v["weight_g"] == installed_g), None)
+        by_margin[f"{m:g}"] = {"margin": m, "safety_factor": safety,
+                               "recommended_g": best["weight_g"] if best else None, "candidates": verdicts,
+                               "installed": today, "summary": _summary(best, today, m, safety)}
+    return by_margin
+
+
+def _summary(best, today, margin, safety):
+    if best is None:
+        return (f"no candidate keeps the loop locked at {safety:g} times the measured excitation with margin "
+                f"{margin:g}: widen the bandwidth, or look for heavier dampers")
+    text = (f"machine the {best['weight_g']:g} g damper: at {safety:g} times the excitation measured online its "
+            f"detuning stays within the {best['loaded_bandwidth_hz']:.3g} Hz loaded bandwidth (margin {margin:g}; 99 % "
+            f"of the time within {best['p99_hz']:.3g} Hz), for {best['forward_power_w']:.4g} W forward")
+    if today is not None and today is not best:
+        text += (f", against {today['forward_power_w']:.4g} W with today's {today['weight_g']:g} g "
+                 f"({today['loaded_bandwidth_hz']:.3g} Hz bandwidth)")
+    return text

@@ -160,6 +160,8 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     """The report's content as plain data (sections of rows), rendered to Markdown and HTML."""
     s = cfg.settings
     sections = []
+    if operation and operation.get("recommendation"):
+        sections.append(_decision_section(operation, fitjson))
     head = [("campaign", s["campaign"]["name"]), ("cavity", s["campaign"]["cavity_id"]),
             ("notes", s["campaign"]["notes"]), ("config", str(cfg.path)), ("benchfit", __version__),
             ("fit model", fitjson["model"]),
@@ -292,6 +294,23 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
 
 
+def _decision_section(op, fitjson):
+    """What a lab manager reads first: the weight to machine, what it gives against today's damper, how sure."""
+    rows = []
+    for key, rec in op["recommendation"].items():
+        rows.append((f"margin {key}", rec["summary"]))
+    closure = op["closure"]
+    sure = [f"{op['rows'][0]['n_realisations'] if op['rows'] else 0} Monte Carlo realisations per weight and scale",
+            f"closure on the installed damper holds for {sum(c['within'] for c in closure)} of {len(closure)} records",
+            "the bench fit is " + ("determined by its data" if fitjson["converged"] else "NOT determined by its data")]
+    bad = [e["record"] for e in op["excitation"] if not e["reliable"]]
+    if bad:
+        sure.append("the excitation inference is unreliable for " + ", ".join(bad))
+    rows.append(("how sure", "; ".join(sure)))
+    rows.append(("model", op["assumptions"]))
+    return ("Decision: the damper to machine (1D operation what-if)", None, rows)
+
+
 def _operation_sections(op):
     """The operation what-if: the excitation per record, the closure, every weight at each scale, the limits."""
     out = []
@@ -325,6 +344,13 @@ def _operation_sections(op):
                    for w, v in per.items()]
     m_rows.append(("assumptions", op["assumptions"], "", ""))
     out.append(("Operation: the margin each damper has", None, m_rows))
+    for key, rec in (op.get("recommendation") or {}).items():
+        r_rows = [("weight (g)", "beyond bandwidth", "uncontrolled", "forward power (W)", "verdict")]
+        r_rows += [(f"{v['weight_g']:g}", f"{100 * v['over_bandwidth_fraction']:.2g} %",
+                    f"{100 * v['uncontrolled_fraction']:.2g} %", _fmt(v["forward_power_w"]), v["why"])
+                   for v in rec["candidates"]]
+        out.append((f"Operation: why each candidate won or lost (margin {key}, {rec['safety_factor']:g} times the "
+                    "measured excitation)", None, r_rows))
     return out
 
 
