@@ -113,6 +113,10 @@ microphonics:                  # online records from the LLRF tuner loop (synthe
       file: example_106mhz/online_cav3.tsv
       columns: {phase_v: 0}
       sample_rate_hz: 1000
+    - name: cav4                 # strongly excited, made by the exact simulator: the 120 g damper slips
+      file: example_106mhz/online_cav4.tsv
+      columns: {phase_v: 0}
+      sample_rate_hz: 1000
 
 truth: example_106mhz/truth.json
 

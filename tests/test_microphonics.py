@@ -78,6 +78,9 @@ def test_cli_on_the_example_records(capsys):
     truth = json.loads((data / "truth.json").read_text())["online_records"]
     for rec in out:
         t = truth[rec["name"].removeprefix("online_")]
-        assert rec["sigma_hz"] == pytest.approx(t["sigma_hz"], rel=0.03)
+        if "stuck_rms_hz" in t:  # made by the exact simulator: its rms is an outcome, recorded in the truth
+            assert rec["rms_hz"] == pytest.approx(t["rms_hz"], rel=0.03)
+        else:
+            assert rec["sigma_hz"] == pytest.approx(t["sigma_hz"], rel=0.03)
         assert abs(rec["peaks"][0]["freq_hz"] - t["mode_hz"]) < 0.2
     assert main(["microphonics", files[0], "--k-v-per-rad", "1", "--loaded-q", "5e6", "--f-r", "106e6"]) == 2

@@ -135,7 +135,7 @@ def test_the_example_run_writes_operation_csv_and_the_report_section(finished_ex
 
     d = finished_example_run
     table = pd.read_csv(d / "operation.csv")
-    assert set(table["record"]) == {"cav1", "cav2", "cav3"} and set(table["scale"]) == {1, 2, 10}
+    assert set(table["record"]) == {"cav1", "cav2", "cav3", "cav4"} and set(table["scale"]) == {1, 2, 10}
     assert set(table["weight_g"]) == {45, 60, 85, 120}
     doc = json.loads((d / "operation.json").read_text())
     assert all(c["within"] for c in doc["closure"])
@@ -186,7 +186,27 @@ def test_the_example_report_opens_with_the_decision(finished_example_run):
 
     doc = json.loads((finished_example_run / "operation.json").read_text())
     rec = doc["recommendation"]["0.1"]
-    assert rec["safety_factor"] == 2.0 and rec["recommended_g"] is not None
+    # cav4's excitation, doubled, takes every candidate beyond its bandwidth: the decision says so
+    assert rec["safety_factor"] == 2.0 and rec["recommended_g"] is None
+    assert rec["summary"].startswith("no candidate keeps the loop locked")
+    assert all(v["worst_record"] == "cav4" for v in rec["candidates"] if not v["passes"])
     assert {r["scale"] for r in doc["rows"]} == {1.0, 2.0, 10.0}  # the safety factor's scale is simulated too
     first = next(ln for ln in (finished_example_run / "report.md").read_text().splitlines() if ln.startswith("## "))
     assert first.startswith("## Decision: the damper to machine")
+
+
+def test_the_strongly_excited_example_cavity_makes_the_lighter_dampers_slip(finished_example_run):
+    """cav4 is made by the exact simulator with the 120 g damper under ~6 Hz rms of excitation: its inference is
+    flagged (the damper may slip), and under the same excitation the lighter candidates lose lock more often."""
+    import json
+
+    import pandas as pd
+
+    d = finished_example_run
+    exc = {e["record"]: e for e in json.loads((d / "operation.json").read_text())["excitation"]}
+    assert not exc["cav4"]["reliable"] and "slip" in exc["cav4"]["unreliable_because"][0]
+    assert all(exc[n]["reliable"] for n in ("cav1", "cav2", "cav3"))
+    t = pd.read_csv(d / "operation.csv")
+    at1 = t[(t.record == "cav4") & (t.scale == 1)].set_index("weight_g")
+    assert at1.loc[45, "slip_fraction"] > at1.loc[85, "slip_fraction"] > at1.loc[120, "slip_fraction"]
+    assert at1.loc[45, "over_bandwidth_fraction_m0.1"] > 10 * max(at1.loc[120, "over_bandwidth_fraction_m0.1"], 1e-4)

@@ -31,7 +31,7 @@ def test_run_produces_the_run_directory_and_contract(campaign, tmp_path):
         assert (run / name).exists(), name
     assert not list((run / "figures").glob("*.svg"))  # SVG only when configured
     mic = pd.read_csv(run / "microphonics.csv")  # one row per record, scalar columns only
-    assert len(mic) == 3 and "non_gaussian" in mic and not {"spectrogram", "gaussianity", "peaks"} & set(mic)
+    assert len(mic) == 4 and "non_gaussian" in mic and not {"spectrogram", "gaussianity", "peaks"} & set(mic)
     fit = json.loads((run / "fit.json").read_text())
     for key in ("xi1", "xi2", "eps", "p", "gain_hz_per_v", "omega1", "A1"):
         assert set(fit[key]) >= {"value", "stderr", "fixed"}, key
@@ -138,7 +138,7 @@ def test_several_configs_each_reported(campaign, tmp_path):
 def test_validate_ok(campaign, capsys):
     cfg, _ = campaign
     assert main(["validate", str(cfg)]) == 0
-    assert "valid (13 files" in capsys.readouterr().out
+    assert "valid (14 files" in capsys.readouterr().out
 
 
 def test_notes_are_escaped_in_html(campaign, tmp_path):

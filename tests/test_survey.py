@@ -165,7 +165,7 @@ def test_campaign_records_from_hdf5_with_its_own_sample_rate(campaign, tmp_path)
 
     result = load_campaign(cfg).run()
     names = [r["name"] for r in result.microphonics["records"]]
-    assert names == ["cav1", "cav2", "cav3"]
+    assert names == ["cav1", "cav2", "cav3", "cav4"]
     assert result.microphonics["records"][0]["sample_rate_hz"] == 1000.0
 
 

@@ -39,7 +39,7 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
     assert json.loads((out / "fit.json").read_text()) == json.loads((ref / "fit.json").read_text())
     assert (out / "projection.csv").read_text() == (ref / "projection.csv").read_text()
     # one rule per online record, gathered by the microphonics rule: the same numbers as one process
-    assert sorted(p.name for p in (out / "records").iterdir()) == ["cav1.json", "cav2.json", "cav3.json"]
+    assert sorted(p.name for p in (out / "records").iterdir()) == ["cav1.json", "cav2.json", "cav3.json", "cav4.json"]
     gathered = json.loads((out / "microphonics.json").read_text())
     single = json.loads((ref / "microphonics.json").read_text())
     assert gathered["summary"] == single["summary"]

@@ -15,11 +15,13 @@ from benchfit import model
 from benchfit.errors import ComputationError
 from benchfit.simulate import drive_sweep_at_frequency, frequency_sweep, master_curve, peak_over_frequency
 from benchfit.synth.chain import Chain, TrueParameters
-from benchfit.synth.online import make_online_records
+from benchfit.synth.online import forced_online_record, make_online_records, write_record
 
 DAMPER_OFF_DRIVE_V = 0.05
 #: online records (name, sigma in Hz): about 1 Hz rms on average, as over the paper's seven cavities
 ONLINE_RECORDS = (("cav1", 0.8), ("cav2", 1.0), ("cav3", 1.2))
+#: a strongly excited cavity (stuck rms in Hz) made by the exact simulator with the installed damper: it slips
+STRONG_RECORD = ("cav4", 6.0)
 COMMON_MODE_DRIVE_V = 0.002
 
 
@@ -186,6 +188,11 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
                              "omega": oms.tolist(), "amplitude": amp.tolist()})
 
     rec_files, rec_truth = make_online_records(out, f0 * om1, ONLINE_RECORDS, f_r_hz=chain.f_r_hz, seed=seed + 100)
+    name, stuck_rms = STRONG_RECORD
+    det, rec_truth[name] = forced_online_record(truth, max(truth.weights_g), stuck_rms, seed=seed + 200)
+    rec_files[name] = out / f"online_{name}.tsv"
+    write_record(rec_files[name], name, det, rec_truth[name]["sample_rate_hz"], f_r_hz=chain.f_r_hz)
+    (out / "online_truth.json").write_text(json.dumps(rec_truth, indent=2))
     for name, path in rec_files.items():
         files[f"record_{name}"] = path
 

@@ -122,7 +122,7 @@ FSWEEP = """\
 """
 
 
-def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3"), runs_dir="runs",
+def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3", "cav4"), runs_dir="runs",
                         truth_doc=None):
     """A campaign YAML for synthetic data in ``data_rel`` (relative to the config); runs go to ``runs_dir``
     relative to the config, beside it by default (the repository's example uses ``../runs``). ``truth_doc``

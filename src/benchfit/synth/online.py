@@ -1,5 +1,7 @@
-"""Synthetic online phase-error records: a narrow-band mechanical mode near the cold common
-mode plus broadband noise, scaled to a known sigma, through the LLRF detector (Eq. 24)."""
+"""Synthetic online phase-error records through the LLRF detector (Eq. 24): a narrow-band mechanical
+mode near the cold common mode plus broadband noise, scaled to a known sigma; or the exact stick-slip
+response of the cold cavity with its installed damper to a white tip force of known density
+(:func:`forced_online_record`), where a strong excitation makes the damper slip."""
 
 import json
 import math
@@ -104,3 +106,42 @@ def make_survey(out_dir, n_records=40, *, seed=11, fs_hz=1000.0, duration_s=40.0
            "f_r_hz": f_r_hz, "k_v_per_rad": k_v_per_rad, "seed": seed, "records": truth}
     (out / "survey_truth.json").write_text(json.dumps(doc, indent=2))
     return files, doc
+
+
+def forced_online_record(truth, installed_g, stuck_rms_hz, *, fs_hz=1000.0, duration_s=60.0, seed=17,
+                         youngs_modulus_rise=0.155, mode_q=40.0, broadband_hz=0.1):
+    """Detuning (Hz) of the cold cavity with the installed damper under a white tip force whose stuck response
+    would have rms ``stuck_rms_hz`` (the exact simulator, :mod:`benchfit.simulate.forced`), plus white
+    broadband detuning of rms ``broadband_hz``; and its truth (force density, slip fraction).
+
+    The cold cavity: k1, k2 times (1 + rise), frequencies times sqrt(1 + rise); the viscous damping scaled so the
+    stuck mode has quality factor ``mode_q`` (as the other synthetic records)."""
+    from benchfit.simulate.forced import simulate_forced
+
+    eps, p, xi1, xi2 = truth.eps, truth.p, truth.xi1, truth.xi2
+    k1c = truth.k1_n_per_m * (1 + youngs_modulus_rise)
+    f1c = truth.f0_hz() * math.sqrt(1 + youngs_modulus_rise)
+    f_m = f1c * math.sqrt((1 + p) / (1 + eps))
+    zeta_on = 1.0 / (2.0 * mode_q)
+    zeta_bench = (xi1 + xi2 * math.sqrt(eps * p)) / math.sqrt((1 + eps) * (1 + p))
+    k = zeta_on / zeta_bench
+    gain = truth.s_hz_per_m / (k1c * (1 + p))  # Hz per newton, quasi-static, of the stuck mode
+    s0 = stuck_rms_hz**2 / (gain**2 * math.pi * f_m / (4 * zeta_on))  # sigma^2 = S0 |G|^2 pi f_m / (4 zeta)
+    rng = np.random.default_rng(seed)
+    n = int(round(fs_hz * duration_s))
+    force = rng.standard_normal(n) * math.sqrt(s0 * fs_hz / 2.0)
+    pmu = truth.phi_d * truth.mu_n(installed_g)
+    r = simulate_forced(eps, p, xi1 * k, xi2 * k, force / pmu, 2 * math.pi * f1c / fs_hz)
+    det = truth.s_hz_per_m * pmu / k1c * (r.u - r.u.mean()) + broadband_hz * rng.standard_normal(n)
+    return det, {"kind": "exact stick-slip under a white tip force", "s0_n2_per_hz": s0, "installed_weight_g":
+                 installed_g, "stuck_rms_hz": stuck_rms_hz, "rms_hz": float(np.std(det)),
+                 "slip_fraction": r.slip_fraction, "mode_hz": f_m, "mode_q": mode_q, "sample_rate_hz": fs_hz,
+                 "duration_s": duration_s, "broadband_hz": broadband_hz}
+
+
+def write_record(path, name, det, fs_hz, *, loaded_q=5.0e6, f_r_hz=106.0e6, k_v_per_rad=1.0):
+    """A record's detuning as the LLRF detector's phase-error volts, one column, as the other records."""
+    volts = k_v_per_rad * phase_error_rad(det, loaded_q, f_r_hz)
+    with Path(path).open("w", encoding="utf-8") as fh:
+        fh.write(f"# LLRF tuner-loop phase error, cavity {name}, {fs_hz:g} samples/s\n# phase_error_V\n")
+        fh.write("\n".join(f"{v:.7g}" for v in volts) + "\n")
