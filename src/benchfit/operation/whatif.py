@@ -45,7 +45,8 @@ def mu_n_per_kg(dfit, const):
     return d_per_kg * const.k1_n_per_m.value / (const.s_hz_per_m.value * const.phi_d.value)
 
 
-def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, progress=None):
+def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, progress=None,
+            workers=None):
     """Predictions for every (record, weight, scale); ``records``: (name, detuning Hz, fs, analysis or None).
 
     Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "assumptions": ...}``.
@@ -69,7 +70,6 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     plateau_cold_installed = d_cold_installed * cold.plateau_amplitude
     excitation, rows, closure = [], [], []
     tasks = [(rec, w, sc) for rec in records for w in weights for sc in scales]
-    done = 0
     inferred = {}
     for name, det, fs, ra in records:
         mode = fit_mode(det, fs, f_guess)
@@ -93,11 +93,12 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
         excitation[-1]["damping_scale_from_bench"] = k
         system = dataclasses.replace(cold, xi1=min(cold.xi1 * k, 0.5), xi2=min(cold.xi2 * k, 0.99))
         inferred[name] = (fp.s0_n2_per_hz, det.size / fs, system, mode.background_hz2_per_hz)
-    for (name, det, fs, _), w, sc in tasks:
+    jobs = []
+    for (name, _det, fs, _), w, sc in tasks:
         s0, seconds, system, bg = inferred[name]
-        pr = predict_weight(system, w, per_kg * w * 1e-3, s0, fs, seconds,
-                            half_bandwidths_hz={m: half[(w, m)] for m in margins}, scale=sc,
-                            realisations=realisations, seed=seed, background_hz2_per_hz=bg)
+        jobs.append((system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
+                     realisations, seed, bg))
+    for ((name, det, _fs, _), w, sc), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
         rows.append({"record": name, **pr.to_row()})
         if w == float(installed) and sc == 1.0:
             # the Monte Carlo range, widened by the force inference's own uncertainty (rms ~ sqrt(S0): a relative
@@ -107,9 +108,6 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
             lo, hi = pr.rms_lo_hz * (1 - e), pr.rms_hi_hz * (1 + e)
             closure.append({"record": name, "weight_g": w, "measured_rms_hz": rms, "predicted_rms_hz": pr.rms_hz,
                             "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
-        done += 1
-        if progress:
-            progress(done, len(tasks))
     margins_by_record = {}
     for name, *_ in records:
         from benchfit.operation.montecarlo import Prediction
@@ -126,6 +124,37 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                             "record's damping ratio; the record's broadband background added unchanged; each weight's "
                             "loaded bandwidth from the projection "
                             "(bench plateau)")}
+
+
+def _job(args):
+    system, w, mu_n, s0, fs, seconds, half, sc, realisations, seed, bg = args
+    return predict_weight(system, w, mu_n, s0, fs, seconds, half_bandwidths_hz=half, scale=sc,
+                          realisations=realisations, seed=seed, background_hz2_per_hz=bg)
+
+
+def _run_jobs(jobs, workers, progress):
+    """Every (record, weight, scale) Monte Carlo, in worker processes when there are several CPUs (each job is
+    seeded on its own, so the results do not depend on how they are spread)."""
+    import os
+
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if workers <= 1 or len(jobs) < 4:
+        out = []
+        for k, j in enumerate(jobs):
+            out.append(_job(j))
+            if progress:
+                progress(k + 1, len(jobs))
+        return out
+    from concurrent.futures import ProcessPoolExecutor
+
+    out = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for k, pr in enumerate(pool.map(_job, jobs, chunksize=max(1, len(jobs) // (4 * workers)))):
+            out.append(pr)
+            if progress:
+                progress(k + 1, len(jobs))
+    return out
 
 
 #: a weight keeps the loop locked when its detuning is beyond the loaded half-bandwidth less than this share of time

@@ -98,7 +98,7 @@ def compute_operation(result, log=None):
     weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
     doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
                   realisations=op["realisations"], seed=op["seed"],
-                  progress=progress_callback("operation", result.quiet))
+                  progress=progress_callback("operation", result.quiet), workers=result.workers)
     result.operation = doc
     bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
     ok = [c["record"] for c in doc["closure"] if c["within"]]
