@@ -77,3 +77,18 @@ def test_friction_limits_the_response_of_a_strong_random_force():
 def test_bad_input(force, dt, words):
     with pytest.raises(InputError, match=words):
         simulate_forced(*SHAPE, force, dt)
+
+
+def test_damper_against_ground_under_white_noise_balances_energy_and_matches_stochastic_averaging():
+    """eps and p very large hold the damper still: u'' + 2 xi1 u' + u + sgn(u') = w(t), w white of two-sided
+    density S0 (sample variance 2 pi S0 / dt). Energy balance: E|u'| + 2 xi1 E[u'^2] = pi S0; stochastic
+    averaging of the undamped Coulomb oscillator: E[u^2] = 3 pi^4 S0^2 / 16 (f = omega = 1). Measured when
+    written: 1.1 % and 2.3 % low."""
+    eps, p, xi1, xi2 = 100.0, 1e4, 1e-4, 1e-3
+    dt, n, s0 = 0.05, 400_000, 2.34
+    rng = np.random.default_rng(1)
+    r = simulate_forced(eps, p, xi1, xi2, rng.standard_normal(n) * math.sqrt(2 * math.pi * s0 / dt), dt)
+    assert np.max(np.abs(r.y)) < 0.01  # the reinforcing tube does not move: friction against ground
+    u, v = r.u[n // 10:], r.du[n // 10:]
+    assert np.mean(np.abs(v)) + 2 * xi1 * np.mean(v**2) == pytest.approx(math.pi * s0, rel=0.03)
+    assert np.mean(u**2) == pytest.approx(3 * math.pi**4 * s0**2 / 16, rel=0.06)
