@@ -29,9 +29,11 @@ def register(sub):
 
 def _records(run, names):
     """The run's online records, read again from their files (the run's config names them)."""
+    import json
+
     from benchfit.config import load_config
     from benchfit.ingest import read_table
-    from benchfit.stages.online import record_series
+    from benchfit.stages.online import analyses_of, record_series
 
     cfg = load_config(run.cfg.path)
     mic = cfg.settings.get("microphonics")
@@ -44,13 +46,16 @@ def _records(run, names):
                              f"{', '.join(known)})")
     tables = {f"record_{r['name']}": read_table(cfg.tables[f"record_{r['name']}"]) for r in mic["records"]
               if not names or r["name"] in names}
-    return record_series(cfg, tables, run.dfit, run.damper_off, names)
+    mic_json = run.path / "microphonics.json"  # the run's own record analyses, not made again
+    analysed = analyses_of(json.loads(mic_json.read_text(encoding="utf-8"))) if mic_json.is_file() else {}
+    return record_series(cfg, tables, run.dfit, run.damper_off, names, analysed=analysed)
 
 
 def operate(args):
     from benchfit.operation.whatif import operate as compute
     from benchfit.progress import progress_callback
     from benchfit.runner import load_finished_run
+    from benchfit.stages import analysis
 
     if 2 in args.dim:
         raise ParameterError("--dim 2: the two-dimensional random case is not computed yet (1D only)")
@@ -59,8 +64,6 @@ def operate(args):
         raise ParameterError(f"{args.run_dir}: {run.caveat()}; no operation prediction from it")
     recs = _records(run, args.records)
     weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
-    from benchfit.stages import analysis
-
     doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
                   args.scales, realisations=args.realisations, seed=args.seed,
                   progress=progress_callback("operation", args.quiet))

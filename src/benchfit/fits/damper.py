@@ -566,7 +566,7 @@ def _analytic_view(data: DamperData):
 
 
 def _fit_analytic(data: DamperData, fit_proportional):
-    _validate(data)
+    """The analytic fit of already validated data (:func:`fit_damper` validates)."""
     start = _start_values(data)
     measured = data.omega1 is not None
     if not measured and data.omega1_config is None:

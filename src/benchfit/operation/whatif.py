@@ -20,6 +20,7 @@ from benchfit.errors import InputError
 from benchfit.fits.damper import exact_shape_parameters
 from benchfit.operation.excitation import cold_detuning_factor, cold_frequency_factor, fit_mode, force_psd
 from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
+from benchfit.projection.weights import mu_n_per_kg
 
 #: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
 NEAR_SLIP = 0.5
@@ -36,13 +37,6 @@ def cold_system(cfg, dfit, const, damper_off, rise):
                       k1_cold_n_per_m=const.k1_n_per_m.value / cold_detuning_factor(rise),
                       s_hz_per_m=const.s_hz_per_m.value, phi_d=const.phi_d.value,
                       plateau_amplitude=dfit.free.value("a1"))
-
-
-def mu_n_per_kg(dfit, const):
-    """mu N per kilogram of damper (the plateau is proportional to the weight, Fig. 12)."""
-    d_per_kg = (dfit.proportional.value("d_per_kg") if dfit.proportional is not None
-                else dfit.free.extra["d_w_hz"][0] / (dfit.weights_g[0] * 1e-3))
-    return d_per_kg * const.k1_n_per_m.value / (const.s_hz_per_m.value * const.phi_d.value)
 
 
 def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, progress=None,
@@ -71,6 +65,7 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     excitation, rows, closure = [], [], []
     tasks = [(rec, w, sc) for rec in records for w in weights for sc in scales]
     inferred = {}
+    zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
     for name, det, fs, ra in records:
         mode = fit_mode(det, fs, f_guess)
         fp = force_psd(mode, k1_n_per_m=const.k1_n_per_m.value, p=cold.p, s_hz_per_m=cold.s_hz_per_m, rise=rise)
@@ -88,33 +83,30 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
             "unreliable_because": reasons})
         # the record's own damping: both viscous terms scaled so that the stuck mode has the fitted damping ratio
         # (the transfer the force was inferred through), the friction and the stiffnesses as on the bench
-        zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
         k = mode.zeta / zeta_bench
         excitation[-1]["damping_scale_from_bench"] = k
         system = dataclasses.replace(cold, xi1=min(cold.xi1 * k, 0.5), xi2=min(cold.xi2 * k, 0.99))
-        inferred[name] = (fp.s0_n2_per_hz, det.size / fs, system, mode.background_hz2_per_hz)
+        inferred[name] = (fp.s0_n2_per_hz, det.size / fs, system, mode.background_hz2_per_hz,
+                          fp.s0_stderr / fp.s0_n2_per_hz)
     jobs = []
     for (name, _det, fs, _), w, sc in tasks:
-        s0, seconds, system, bg = inferred[name]
+        s0, seconds, system, bg, _ = inferred[name]
         jobs.append((system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
                      realisations, seed, bg))
+    by_record = {name: [] for name, *_ in records}
     for ((name, det, _fs, _), w, sc), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
         rows.append({"record": name, **pr.to_row()})
+        by_record[name].append(pr)
         if w == float(installed) and sc == 1.0:
             # the Monte Carlo range, widened by the force inference's own uncertainty (rms ~ sqrt(S0): a relative
             # error e of S0 is e/2 on the rms, so +-e is about two standard errors)
             rms = float(np.std(det))
-            e = next(x["force"]["s0_stderr"] / x["force"]["s0_n2_per_hz"] for x in excitation if x["record"] == name)
+            e = inferred[name][4]
             lo, hi = pr.rms_lo_hz * (1 - e), pr.rms_hi_hz * (1 + e)
             closure.append({"record": name, "weight_g": w, "measured_rms_hz": rms, "predicted_rms_hz": pr.rms_hz,
                             "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
-    margins_by_record = {}
-    for name, *_ in records:
-        from benchfit.operation.montecarlo import Prediction
-
-        preds = [Prediction(**{k: v for k, v in r.items() if k in Prediction.__dataclass_fields__},
-                            over_bandwidth_fraction={}) for r in rows if r["record"] == name]
-        margins_by_record[name] = {f"{w:g}": v for w, v in excitation_margins(preds).items()}
+    margins_by_record = {name: {f"{w:g}": v for w, v in excitation_margins(preds).items()}
+                         for name, preds in by_record.items()}
     decision = recommend(rows, rows_p, float(installed), safety)
     return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "installed_weight_g": float(installed), "dim": 1, "recommendation": decision,

@@ -128,6 +128,14 @@ def weight_results(dfit: DamperFit, constants: Constants, seed=0):
     return out
 
 
+def mu_n_per_kg(dfit: DamperFit, constants):
+    """mu N per kilogram of damper (the plateau is proportional to the weight, Fig. 12): from the proportional
+    fit, or the first weight's D_w; mu N = D_w k1 / (S phi_d)."""
+    d_per_kg = (dfit.proportional.value("d_per_kg") if dfit.proportional is not None
+                else dfit.free.extra["d_w_hz"][0] / (dfit.weights_g[0] * 1e-3))
+    return d_per_kg * constants.k1_n_per_m.value / (constants.s_hz_per_m.value * constants.phi_d.value)
+
+
 def _d_per_kg_samples(dfit: DamperFit, seed):
     """d = D_w / m_w for candidate weights: the proportional fit if there is one."""
     if dfit.proportional is not None:

@@ -134,8 +134,7 @@ def build_report(d: Path, res, log):
         job("choice", "damper_choice", lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]))
 
     figs = render(jobs, d)
-    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse,
-                    getattr(res, "operation", None))
+    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse, res.operation)
     md = _markdown(doc, figs)
     (d / "report.md.part").write_text(md, encoding="utf-8")
     (d / "report.md.part").replace(d / "report.md")

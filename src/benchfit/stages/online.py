@@ -16,6 +16,7 @@ from benchfit.calibration import DetectorCalibration
 from benchfit.errors import InputError
 from benchfit.microphonics import analyse_record, lightest_safe_weight, place_on_bench_curve
 from benchfit.progress import progress
+from benchfit.projection.weights import mu_n_per_kg
 from benchfit.stages import analysis
 
 
@@ -104,12 +105,10 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off, analysed=None, quiet=
         cold["records"].append({"name": ra.name, "nearest_peak_hz": near["freq_hz"] if near else None,
                                 "difference_hz": (near["freq_hz"] - f_cold) if near else None})
     # damper choice against the largest observed excitation
-    d_per_kg = (dfit.proportional.value("d_per_kg") if dfit.proportional is not None
-                else f.extra["d_w_hz"][0] / (cfg.weights_g[0] * 1e-3))
-    mu_n_per_kg = d_per_kg * const.k1_n_per_m.value / (const.s_hz_per_m.value * const.phi_d.value)
     excitation = max(ra.placement["implied_force_n_level"] for ra in records)
     cands = sorted(set(s["projection"]["candidates_g"]) | {installed})
-    choice = lightest_safe_weight(excitation, mu_n_per_kg, const.phi_d.value, mic["safety_factor"], cands)
+    choice = lightest_safe_weight(excitation, mu_n_per_kg(dfit, const), const.phi_d.value, mic["safety_factor"],
+                                  cands)
     proj = {r["weight_g"]: r for r in analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), cands,
                                                              [s["projection"]["margins"][0]])}
     for r in choice["candidates"]:
@@ -141,9 +140,10 @@ def to_json(result, with_arrays=False):
             "damper_choice": result["damper_choice"], "detector": result["detector"]}
 
 
-def record_series(cfg, tables, dfit, off, names=None):
+def record_series(cfg, tables, dfit, off, names=None, analysed=None):
     """(name, detuning Hz, sample rate, RecordAnalysis) of the campaign's online records (all, or ``names``),
-    from the checked tables: the operation what-if's input."""
+    from the checked tables: the operation what-if's input. ``analysed``: record name -> RecordAnalysis the
+    microphonics stage already made (not analysed again)."""
     from benchfit.microphonics.analysis import decimate, record_detuning
 
     mic = cfg.settings.get("microphonics")
@@ -161,5 +161,13 @@ def record_series(cfg, tables, dfit, off, names=None):
         k = rec.get("decimate") or 1
         if k > 1:
             det, fs = decimate(det, k), fs / k
-        out.append((rec["name"], det, fs, analyse_one(rec, table, detector, f_cold)))
+        ra = (analysed or {}).get(rec["name"]) or analyse_one(rec, table, detector, f_cold)
+        out.append((rec["name"], det, fs, ra))
     return out
+
+
+def analyses_of(microphonics_doc):
+    """RecordAnalysis by name from a microphonics result (``microphonics.json``), or {} without one."""
+    from benchfit.microphonics import RecordAnalysis
+
+    return {r["name"]: RecordAnalysis.from_dict(r) for r in (microphonics_doc or {}).get("records", [])}

@@ -86,7 +86,7 @@ def compute_operation(result, log=None):
     """Each candidate under the excitation of every online record (``operation``); needs the microphonics."""
     from benchfit.operation.whatif import operate
     from benchfit.progress import progress_callback
-    from benchfit.stages.online import record_series
+    from benchfit.stages.online import analyses_of, record_series
 
     log = log or _QUIET
     cfg = result.config
@@ -94,7 +94,7 @@ def compute_operation(result, log=None):
     if not op:
         result.operation = None
         return result
-    recs = record_series(cfg, result.tables, result.fit, result.damper_off)
+    recs = record_series(cfg, result.tables, result.fit, result.damper_off, analysed=analyses_of(result.microphonics))
     weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
     doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
                   realisations=op["realisations"], seed=op["seed"],
