@@ -123,13 +123,21 @@ def _summarise(prm, segments, t_section, period):
 
 
 def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-10,
-                 max_iter=40, settle_periods=4, verify_periods=2, amplitude_guess=None):
+                 max_iter=40, settle_periods=4, verify_periods=2, amplitude_guess=None, kappa_contact=None):
     """Periodic steady state of Eq. (2) at drive q and frequency omega.
 
     ``x0`` and ``t_section`` seed the search (continuation from a neighbouring point);
     otherwise the stuck solution scaled to ``amplitude_guess`` (default: the analytic
     maximum response) is settled for ``settle_periods`` periods first.
+    ``kappa_contact`` (kt / k1, finite) makes the contact elastic (:mod:`benchfit.simulate.jenkins_steady`);
+    None or infinity is the paper's rigid contact.
     """
+    if kappa_contact is not None and math.isfinite(kappa_contact):
+        from benchfit.simulate import jenkins_steady
+
+        return jenkins_steady.steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, x0=x0, t_section=t_section,
+                                           tol=tol, max_iter=max_iter, settle_periods=settle_periods,
+                                           verify_periods=verify_periods, amplitude_guess=amplitude_guess)
     check_params(eps, p, xi1, xi2)
     check_nonnegative("q", q)
     check_positive("omega", omega)

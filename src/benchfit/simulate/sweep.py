@@ -57,8 +57,15 @@ def _continue(prev: SteadyState, eps, p, xi1, xi2, q, omega, **kw):
     return res
 
 
-def stick_peak(eps, p, xi1, xi2, q):
-    """Peak of the stuck response over frequency (Eq. 3), if the damper stays stuck there."""
+def stick_peak(eps, p, xi1, xi2, q, kappa_contact=None):
+    """Peak of the stuck response over frequency (Eq. 3, or the elastic 2-DOF response), if the damper
+    stays stuck there."""
+    if _elastic(kappa_contact):
+        from benchfit.model import elastic
+        from benchfit.simulate.jenkins_steady import stuck_steady_state
+
+        om = elastic.stuck_peak(eps, p, xi1, xi2, kappa_contact)[0]
+        return om, stuck_steady_state(SystemParams(eps, p, xi1, xi2, q, om), kappa_contact)
     m, k = 1.0 + eps, 1.0 + p
     zeta = xi1 + xi2 * math.sqrt(eps * p)
     c = 2.0 * zeta
@@ -106,16 +113,31 @@ def drive_sweep_at_frequency(eps, p, xi1, xi2, qs, omega, direction="up", **kw):
     return out
 
 
+def _elastic(kappa_contact):
+    return kappa_contact is not None and math.isfinite(kappa_contact)
+
+
 def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, step=0.02,
-                        omega_tol=2e-5, keep_points=False, tol=1e-9):
-    """Largest steady amplitude over frequency at drive q, and where it occurs."""
-    om1 = stuck_resonance(eps, p)
-    if q <= slip_onset_drive(eps, p, xi1, xi2):
-        om, res = stick_peak(eps, p, xi1, xi2, q)
+                        omega_tol=2e-5, keep_points=False, tol=1e-9, kappa_contact=None):
+    """Largest steady amplitude over frequency at drive q, and where it occurs.
+
+    ``kappa_contact`` (kt / k1) makes the contact elastic: the search then starts below the elastic stuck
+    common mode, and the stuck regime ends at the elastic slip onset (:mod:`benchfit.model.elastic`)."""
+    if _elastic(kappa_contact):
+        from benchfit.model import elastic
+
+        onset = elastic.slip_onset(eps, p, xi1, xi2, kappa_contact)
+        om1, q_onset = elastic.stuck_common_mode(eps, p, kappa_contact), onset["q1"]
+    else:
+        om1, q_onset = stuck_resonance(eps, p), slip_onset_drive(eps, p, xi1, xi2)
+    if q <= q_onset:
+        om, res = stick_peak(eps, p, xi1, xi2, q, kappa_contact)
         if res is not None:
             return PeakResponse(q=q, omega=om, amplitude=res.amplitude, peak=res.peak,
                                 regime="stick", converged=True, omega_tol=0.0, n_points=1,
-                                message="closed form (stuck peak of Eq. 3)")
+                                message="closed form (stuck peak of Eq. 3)" if not _elastic(kappa_contact)
+                                else "closed form (stuck peak of the elastic 2-DOF response)",
+                                friction_law=res.friction_law)
     q3 = instability_drive(eps, p, xi1, xi2)
     if omega_lo is not None:
         lo = omega_lo
@@ -131,7 +153,7 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
         # towards the stability boundary a branch near the inner conductor's resonance can carry it
         lo = min(0.95, 0.95 * om1)
     hi = omega_hi if omega_hi is not None else om1 + 0.3
-    kw = {"tol": tol}
+    kw = {"tol": tol, "kappa_contact": kappa_contact}
     pts = []
     om = lo
     prev = None
@@ -226,7 +248,7 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     return PeakResponse(q=q, omega=best.omega, amplitude=best.amplitude, peak=best.peak,
                         regime=best.regime, converged=best.converged and "end of the sweep" not in message,
                         omega_tol=omega_tol, n_points=n_eval[0], message=message or best.message,
-                        points=pts if keep_points else [])
+                        friction_law=best.friction_law, points=pts if keep_points else [])
 
 
 def _peak_task(args):
@@ -247,6 +269,8 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="s
     if method == "track":
         from benchfit.simulate.tracking import track_master_curve
 
+        if _elastic(kw.get("kappa_contact")):
+            raise ValueError("peak tracking follows the rigid contact only: use method='search' for an elastic one")
         return track_master_curve(eps, p, xi1, xi2, qs, **{k: v for k, v in kw.items() if k in ("omega_tol", "tol")})
     if method != "search":
         raise ValueError(f"method must be 'search' or 'track', got {method!r}")

@@ -1,0 +1,401 @@
+"""Exact 1D stick-slip with an elastic (Jenkins) contact: a spring kappa = kt / k1 in series with the slider.
+
+The contact transmits f = kappa (u - y - z), |f| <= 1 (units of phi_d mu N); the slider z moves only
+while |f| = 1 and the relative motion loads it. Every piece is linear (:class:`~benchfit.simulate.
+pieces.LinearPiece`), so it is solved in closed form and its events are found on closed-form event
+functions, as for the rigid contact (:mod:`benchfit.simulate.oned`):
+
+- elastic stick (z frozen): Eq. (2) with f in place of the friction, a linear 4-state system whose
+  static part is proportional to z; it ends when |f| reaches 1 (transversally: f' = kappa (u' - y'));
+- slip with f = s = +-1: the rigid contact's slip piece, z = u - y - s / kappa slaved to it; it ends when
+  u' - y' reaches zero, and the contact then holds elastically (f moves back inside the limit).
+
+No "does it stick?" test is needed and there is no tangential stick -> slip start: the elastic contact is
+the regular one. A stiff contact adds a lightly damped contact mode near sqrt(kappa (1 + eps) / eps); the
+search grid is refined to resolve it (16 points per period of the fastest mode).
+
+The state a caller sees is w = (u, u', y, y', z). :func:`propagate` runs the compiled loop and, on
+request, the exact Jacobian of the end state with respect to w0 (flows times saltation matrices: at
+stick -> slip z's row becomes that of u - y, at slip -> stick the fields agree).
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from benchfit.errors import ComputationError
+from benchfit.simulate.fast import njit
+from benchfit.simulate.pieces import LinearPiece, SystemParams, slip_piece
+from benchfit.simulate.trajectory import GRID_PER_PERIOD
+
+#: geometric lead-in of every piece's event search, in units of the uniform step
+_LEAD = np.array([1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5])
+#: a stick piece that starts on the friction limit (after a slip) leaves it inwards; crossing back must
+#: exceed the limit by the rounding of kappa (u - y - z), LIMIT_SLACK + ROUNDING kappa |state|, so that
+#: rounding at the start does not end the piece at once (the event is still placed on |f| = 1 exactly)
+LIMIT_SLACK = 1e-11
+ROUNDING = 64 * 2.2e-16
+MAX_SEGMENTS = 1 << 16
+
+
+class Arrays(NamedTuple):
+    """The three pieces (0 elastic stick, 1 slip +1, 2 slip -1) for the compiled loop."""
+
+    lam: np.ndarray  # (3, 4)
+    V: np.ndarray  # (3, 4, 4)
+    Vi: np.ndarray  # (3, 4, 4)
+    X: np.ndarray  # (3, 4) harmonic particular solution
+    xs: np.ndarray  # (3, 4) static part (per unit z for the stick piece)
+    eV: np.ndarray  # (3, 4) event functional times V: kappa (u - y) in stick, u' - y' in slip
+    eX: np.ndarray  # (3,) event functional of X
+    exs: np.ndarray  # (3,) event functional of xs
+    E_uni: np.ndarray  # (3, n, 4)
+    E_lead: np.ndarray  # (3, n_lead, 4)
+    E_span: np.ndarray  # (3, 4)
+    W_uni: np.ndarray
+    W_lead: np.ndarray
+    h_uni: np.ndarray
+    h_lead: np.ndarray
+    real: np.ndarray  # omega, period, kappa, span
+
+
+class ElasticSystem:
+    """The 1D system with an elastic contact at fixed (eps, p, xi1, xi2, q, Omega, kappa)."""
+
+    def __init__(self, prm: SystemParams, kappa):
+        if not (kappa > 0 and math.isfinite(kappa)):
+            raise ValueError(f"kappa_contact must be positive and finite, got {kappa!r}")
+        self.prm = prm
+        self.kappa = float(kappa)
+        e, k = prm.eps, self.kappa
+        A = [[0, 1, 0, 0], [-(1 + k), -2 * prm.xi1, k, 0], [0, 0, 0, 1], [k / e, 0, -(prm.p + k) / e, -prm.c2 / e]]
+        self.stick = LinearPiece(A, [0, prm.q, 0, 0], [0, k, 0, -k / e], prm.omega)  # static part per unit z
+        self.slip = {+1: slip_piece(prm, +1), -1: slip_piece(prm, -1)}
+        fastest = max(float(np.max(np.abs(pc.lam.imag))) for pc in (self.stick, *self.slip.values()))
+        self.n_grid = max(GRID_PER_PERIOD, int(math.ceil(16 * fastest / prm.omega)))
+        self.arrays = self._pack()
+
+    def _pack(self):
+        prm, k = self.prm, self.kappa
+        pieces = [self.stick, self.slip[1], self.slip[-1]]
+        rows = [np.array([k, 0.0, -k, 0.0]), np.array([0.0, 1.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0, -1.0])]
+        dt = prm.period / self.n_grid
+        h_uni = dt * np.arange(1, self.n_grid + 1)
+        h_lead = _LEAD * dt
+        lam = np.array([pc.lam for pc in pieces])
+        return Arrays(
+            lam=lam, V=np.array([pc.V for pc in pieces]), Vi=np.array([pc.Vinv for pc in pieces]),
+            X=np.array([pc.X for pc in pieces]), xs=np.array([pc.xs for pc in pieces]),
+            eV=np.array([r @ pc.V for r, pc in zip(rows, pieces, strict=True)]),
+            eX=np.array([complex(r @ pc.X) for r, pc in zip(rows, pieces, strict=True)]),
+            exs=np.array([float(r @ pc.xs) for r, pc in zip(rows, pieces, strict=True)]),
+            E_uni=np.exp(h_uni[None, :, None] * lam[:, None, :]),
+            E_lead=np.exp(h_lead[None, :, None] * lam[:, None, :]),
+            E_span=np.exp(lam * dt * self.n_grid), W_uni=np.exp(1j * prm.omega * h_uni),
+            W_lead=np.exp(1j * prm.omega * h_lead), h_uni=h_uni, h_lead=h_lead,
+            real=np.array([prm.omega, prm.period, k, dt * self.n_grid]))
+
+    def contact_force(self, w):
+        return self.kappa * (w[0] - w[2] - w[4])
+
+    def consistent(self, w):
+        """(mode, w, dw/dw0) with the slider put on the limit when |f| >= 1: mode 0 elastic stick, +-1 slip."""
+        w = np.array(w, dtype=float)
+        f = self.contact_force(w)
+        J = np.eye(5)
+        if abs(f) < 1.0:
+            return 0, w, J
+        s = 1 if f > 0 else -1
+        w[4] = w[0] - w[2] - s / self.kappa
+        J[4] = [1.0, 0.0, -1.0, 0.0, 0.0]
+        mode = s if (w[1] - w[3]) * s > 0 else 0
+        return mode, w, J
+
+    def propagate(self, t0, w0, t_end, jacobian=False, summary=False, max_segments=None, trace=0):
+        """Exact propagation of w = (u, u', y, y', z) from t0 to t_end; a :class:`ElasticRun`.
+
+        ``trace``: record the first that many segments (mode, start, duration) in ``ElasticRun.segments``."""
+        mode, w, J0 = self.consistent(w0)
+        if max_segments is None:
+            max_segments = max(MAX_SEGMENTS, int(64 * (t_end - t0) / self.prm.period))
+        log = np.zeros((int(trace), 3))
+        out = _run(float(t0), w, _code(mode), float(t_end), bool(jacobian), bool(summary), self.arrays,
+                   max_segments, log)
+        wx, m, t, J, nev, ok, harm, umin, umax, t_slip, dissip = out
+        if trace:
+            self.last_trace = log[: min(int(trace), nev + 1)]
+        if not ok:
+            raise ComputationError(f"elastic contact: more than {max_segments} stick-slip segments, or pieces of no "
+                                   f"length in a row, before t = {t_end}")
+        return ElasticRun(w=wx, mode=_mode(m), t=t, jacobian=(J @ J0) if jacobian else None, n_events=nev,
+                          harmonic=harm, u_min=umin, u_max=umax, slip_time=t_slip, dissipated=dissip)
+
+
+class ElasticRun(NamedTuple):
+    """End state, mode and time; Jacobian (5x5) on request; along the way: events, the integral
+    int u e^{-i Omega t} dt, the range of u, the time spent slipping and the energy the slider dissipated
+    (sum of |Delta z| over slips, units of phi_d mu N times the displacement unit)."""
+
+    w: np.ndarray
+    mode: int
+    t: float
+    jacobian: np.ndarray | None
+    n_events: int
+    harmonic: complex
+    u_min: float
+    u_max: float
+    slip_time: float
+    dissipated: float
+
+
+def _code(mode):
+    return 0 if mode == 0 else (1 if mode > 0 else 2)
+
+
+def _mode(code):
+    return 0 if code == 0 else (1 if code == 1 else -1)
+
+
+@njit
+def _value(h, Gp, g0, a, lam_k, omega):
+    w = Gp * np.exp(1j * omega * h)
+    val = w.real + g0
+    slope = (1j * omega * w).real
+    for j in range(4):
+        e = a[j] * np.exp(lam_k[j] * h)
+        val += e.real
+        slope += (lam_k[j] * e).real
+    return val, slope
+
+
+@njit
+def _crossed(val, k, s, slack):
+    if k == 0:
+        return abs(val) >= 1.0 + slack
+    return val * s <= 0.0
+
+
+@njit
+def _refine(lo, hi, target, Gp, g0, a, lam_k, omega):
+    flo = _value(lo, Gp, g0, a, lam_k, omega)[0] - target
+    fhi = _value(hi, Gp, g0, a, lam_k, omega)[0] - target
+    if flo == 0.0:
+        return lo
+    if fhi == 0.0 or flo * fhi > 0.0:
+        return hi if abs(fhi) <= abs(flo) else lo
+    x = lo - flo * (hi - lo) / (fhi - flo)
+    for _ in range(80):
+        fx, dfx = _value(x, Gp, g0, a, lam_k, omega)
+        fx -= target
+        if fx == 0.0:
+            return x
+        if (fx < 0.0) == (flo < 0.0):
+            lo = x
+            flo = fx
+        else:
+            hi = x
+        xn = x - fx / dfx if dfx != 0.0 else 0.5 * (lo + hi)
+        if not (lo < xn < hi):
+            xn = 0.5 * (lo + hi)
+        if abs(xn - x) <= 1e-15 * (1.0 + abs(x)) or hi - lo <= 1e-15 * (1.0 + abs(x)):
+            return xn
+        x = xn
+    return x
+
+
+@njit
+def _search(k, s, hmax, Gp, g0, a, ar, slack):
+    """First grid bracket (found, lo, hi) in (0, hmax] where piece k's event function crosses."""
+    omega, span = ar.real[0], ar.real[3]
+    last = 0.0
+    for i in range(ar.h_lead.size):
+        h = ar.h_lead[i]
+        if h >= hmax:
+            break
+        val = (Gp * ar.W_lead[i]).real + g0
+        for j in range(4):
+            val += (ar.E_lead[k, i, j] * a[j]).real
+        if _crossed(val, k, s, slack):
+            return True, last, h
+        last = h
+    aj = a.copy()
+    gpj = Gp
+    wspan = np.exp(1j * omega * span)
+    n = ar.h_uni.size
+    jw = 0
+    while jw * span < hmax:
+        base = jw * span
+        for i in range(n):
+            h = base + ar.h_uni[i]
+            if h >= hmax:
+                break
+            val = (gpj * ar.W_uni[i]).real + g0
+            for j in range(4):
+                val += (ar.E_uni[k, i, j] * aj[j]).real
+            if _crossed(val, k, s, slack):
+                return True, last, h
+            last = h
+        for j in range(4):
+            aj[j] *= ar.E_span[k, j]
+        gpj *= wspan
+        jw += 1
+    val = _value(hmax, Gp, g0, a, ar.lam[k], omega)[0]
+    if _crossed(val, k, s, slack):
+        return True, last, hmax
+    return False, 0.0, hmax
+
+
+@njit
+def _flow(k, h, ar):
+    phi = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0j
+            for m in range(4):
+                acc += ar.V[k, i, m] * np.exp(ar.lam[k, m] * h) * ar.Vi[k, m, j]
+            phi[i, j] = acc.real
+    return phi
+
+
+@njit
+def _u_harmonic(k, t0, h, z0, zoff, ar):
+    """int_{t0}^{t0+h} u e^{-i Omega t} dt along piece k (u = Re(X e^{i Omega t}) + xs + transient)."""
+    omega = ar.real[0]
+    X = ar.X[k, 0]
+    xs = ar.xs[k, 0] * zoff
+    e0 = np.exp(-1j * omega * t0)
+    e1 = np.exp(-1j * omega * (t0 + h))
+    total = 0.5 * X * h + 0.5 * np.conj(X) * (e1 * e1 - e0 * e0) / (-2j * omega) + xs * (e1 - e0) / (-1j * omega)
+    for m in range(4):
+        mu = ar.lam[k, m] - 1j * omega
+        total += ar.V[k, 0, m] * z0[m] * e0 * (np.exp(mu * h) - 1.0) / mu
+    return total
+
+
+@njit
+def _state(k, t, z0, zoff, ar, out):
+    ph = np.exp(1j * ar.real[0] * t)
+    for i in range(4):
+        acc = (ar.X[k, i] * ph).real + ar.xs[k, i] * zoff
+        out[i] = acc
+
+
+@njit
+def _run(t0, w0, mode0, t_end, want_jac, summary, ar, max_segments, log):
+    """The event-driven loop: returns (w, mode, t, J, events, ok, harmonic, u_min, u_max, slip time, dissipated).
+
+    ``log`` (rows: mode, start, duration) records the first len(log) segments (an empty array: none)."""
+    omega, period, kappa = ar.real[0], ar.real[1], ar.real[2]
+    x = w0[:4].copy()
+    z = w0[4]
+    t = t0
+    k = mode0
+    J = np.eye(5)
+    nseg = 0
+    nev = 0
+    zero_run = 0
+    harm = 0.0j
+    umin = np.inf
+    umax = -np.inf
+    t_slip = 0.0
+    dissip = 0.0
+    xn = np.zeros(4)
+    r = np.zeros(4)
+    z0 = np.zeros(4, np.complex128)
+    while t < t_end:
+        if nseg >= max_segments:
+            return np.append(x, z), k, t, J, nev, False, harm, umin, umax, t_slip, dissip
+        zoff = z if k == 0 else 1.0
+        s = 1.0 if k == 1 else -1.0
+        _state(k, t, z0, zoff, ar, r)
+        for m in range(4):
+            acc = 0.0j
+            for i in range(4):
+                acc += ar.Vi[k, m, i] * (x[i] - r[i])
+            z0[m] = acc
+        Gp = ar.eX[k] * np.exp(1j * omega * t)
+        g0 = ar.exs[k] * zoff - (kappa * z if k == 0 else 0.0)
+        a = ar.eV[k] * z0
+        hmax = t_end - t
+        slack = LIMIT_SLACK + ROUNDING * kappa * (abs(x[0]) + abs(x[2]) + abs(z))
+        found, lo, hi = _search(k, s, hmax, Gp, g0, a, ar, slack)
+        h = hmax
+        sign = 0.0
+        if found:
+            target = 0.0
+            if k == 0:
+                sign = 1.0 if _value(hi, Gp, g0, a, ar.lam[k], omega)[0] > 0 else -1.0
+                target = sign
+            if lo == 0.0:
+                # a piece that ends before the first lead point (or starts on its own event, as a stick
+                # does on the friction limit): step down towards the start for a bracket that excludes it
+                lo = hi * 1e-3
+                while lo > 1e-14 and _crossed(_value(lo, Gp, g0, a, ar.lam[k], omega)[0], k, s, slack):
+                    lo *= 1e-3
+                if _crossed(_value(lo, Gp, g0, a, ar.lam[k], omega)[0], k, s, slack):
+                    lo = 0.0
+            h = _refine(lo, hi, target, Gp, g0, a, ar.lam[k], omega) if lo > 0.0 else 0.0
+            zero_run = zero_run + 1 if h == 0.0 else 0
+            if zero_run > 4:  # pieces of no length in a row: the event logic is stuck, say so
+                return np.append(x, z), k, t, J, nev, False, harm, umin, umax, t_slip, dissip
+        if nseg < log.shape[0]:
+            log[nseg, 0] = k
+            log[nseg, 1] = t
+            log[nseg, 2] = h
+        nseg += 1
+        # end state of the piece
+        _state(k, t + h, z0, zoff, ar, xn)
+        for i in range(4):
+            acc = 0.0
+            for m in range(4):
+                acc += (ar.V[k, i, m] * z0[m] * np.exp(ar.lam[k, m] * h)).real
+            xn[i] += acc
+        if summary and h > 0.0:
+            harm += _u_harmonic(k, t, h, z0, zoff, ar)
+            npts = max(2, int(math.ceil(128.0 * h / period)) + 1)
+            for j in range(npts):
+                tau = h * j / (npts - 1)
+                u = (ar.X[k, 0] * np.exp(1j * omega * (t + tau))).real + ar.xs[k, 0] * zoff
+                for m in range(4):
+                    u += (ar.V[k, 0, m] * z0[m] * np.exp(ar.lam[k, m] * tau)).real
+                umin = min(umin, u)
+                umax = max(umax, u)
+            if k != 0:
+                t_slip += h
+                dissip += abs((xn[0] - xn[2]) - (x[0] - x[2]))
+        if want_jac:
+            phi = _flow(k, h, ar)
+            F = np.zeros((5, 5))
+            F[:4, :4] = phi
+            F[4, 4] = 1.0
+            if k == 0:
+                for i in range(4):
+                    acc = ar.xs[0, i]
+                    for j in range(4):
+                        acc -= phi[i, j] * ar.xs[0, j]
+                    F[i, 4] = acc
+            else:
+                for j in range(4):
+                    F[4, j] = phi[0, j] - phi[2, j]
+                F[4, 0] -= 1.0
+                F[4, 2] += 1.0
+            J = F @ J
+        if k != 0:
+            z = z + (xn[0] - xn[2]) - (x[0] - x[2])
+        x = xn.copy()
+        t = t + h
+        if not found:
+            t = t_end
+            break
+        nev += 1
+        if k == 0:
+            k = 1 if sign > 0 else 2
+            z = x[0] - x[2] - sign / kappa
+            if want_jac:  # saltation at stick -> slip: z's row becomes that of u - y
+                for j in range(5):
+                    J[4, j] = J[0, j] - J[2, j]
+        else:
+            k = 0
+            z = x[0] - x[2] - s / kappa
+    return np.append(x, z), k, t, J, nev, True, harm, umin, umax, t_slip, dissip

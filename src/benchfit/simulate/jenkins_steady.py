@@ -1,0 +1,141 @@
+"""Periodic steady states of the 1D system with an elastic contact, by shooting on the exact period map.
+
+The same contract as :func:`benchfit.simulate.steady.steady_state` (a :class:`SteadyState`, converged only
+when the orbit is periodic to ``tol``, stable, and stays periodic over ``verify_periods`` more periods), on
+the 5-state w = (u, u', y, y', z) of :mod:`benchfit.simulate.jenkins`. When the elastic stuck response needs
+less than mu N over the whole cycle it is the steady state (closed form, :mod:`benchfit.model.elastic`).
+"""
+
+import math
+
+import numpy as np
+
+from benchfit.model import elastic as elastic_model
+from benchfit.model.validation import check_nonnegative, check_params, check_positive
+from benchfit.simulate.jenkins import ElasticSystem
+from benchfit.simulate.pieces import SystemParams
+from benchfit.simulate.steady import SteadyState
+
+FRICTION_LAW = "elastic Coulomb contact (Jenkins element, event-driven)"
+
+
+def stuck_steady_state(prm: SystemParams, kappa):
+    """The closed-form elastically stuck steady state, or None when its contact force would exceed mu N."""
+    U, Y, F = (complex(np.asarray(v).ravel()[0]) for v in
+               elastic_model.stuck_amplitudes(prm.q, prm.omega, prm.eps, prm.p, prm.xi1, prm.xi2, kappa))
+    if abs(F) > 1.0:
+        return None
+    w = prm.omega
+    state = (U.real, (1j * w * U).real, Y.real, (1j * w * Y).real, 0.0)
+    return SteadyState(q=prm.q, omega=w, amplitude=abs(U), peak=abs(U), phase=math.atan2(U.imag, U.real),
+                       regime="stick", slip_fraction=0.0, events_per_period=0, converged=True, residual=0.0,
+                       iterations=0, floquet_max=math.nan, friction_law=FRICTION_LAW,
+                       message=f"closed form (contact force {abs(F):.4g} of mu N)", state0=state, t_section=0.0)
+
+
+def _start(system: ElasticSystem, amplitude_guess):
+    """The elastic stuck state at t = 0 (slider at zero), scaled down to a guessed amplitude."""
+    prm = system.prm
+    U, Y, F = (complex(np.asarray(v).ravel()[0]) for v in
+               elastic_model.stuck_amplitudes(prm.q, prm.omega, prm.eps, prm.p, prm.xi1, prm.xi2, system.kappa))
+    scale = min(1.0, amplitude_guess / abs(U)) if amplitude_guess else 1.0
+    w = prm.omega
+    return scale * np.array([U.real, (1j * w * U).real, Y.real, (1j * w * Y).real, 0.0])
+
+
+def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_section=0.0, tol=1e-10, max_iter=40,
+                 settle_periods=4, verify_periods=2, amplitude_guess=None):
+    """Periodic steady state with the elastic contact ``kappa_contact`` = kt / k1 at drive q and frequency
+    omega; ``x0`` (5 states) and ``t_section`` seed it (continuation), else the stuck state scaled to
+    ``amplitude_guess`` (default: the rigid analytic maximum response) settles ``settle_periods`` first."""
+    check_params(eps, p, xi1, xi2)
+    check_nonnegative("q", q)
+    check_positive("omega", omega)
+    check_positive("kappa_contact", kappa_contact)
+    prm = SystemParams(eps, p, xi1, xi2, q, omega)
+    closed = stuck_steady_state(prm, kappa_contact)
+    if closed is not None:
+        return closed
+    system = ElasticSystem(prm, kappa_contact)
+    period = prm.period
+    if x0 is None:
+        if amplitude_guess is None:
+            from benchfit.model import max_response
+
+            amplitude_guess = max_response(q, eps, p, xi1, xi2)
+        w = _start(system, amplitude_guess)
+        t_section = 0.0
+        if settle_periods > 0:
+            run = system.propagate(0.0, w, settle_periods * period)
+            w, t_section = run.w, run.t
+    else:
+        w = np.asarray(x0, dtype=float)
+        if w.size == 4:  # a rigid orbit as the seed: the slider where the offset was
+            w = np.append(w, w[0] - w[2])
+    iterations, residual, converged, message = 0, math.inf, False, ""
+    J, step, w_prev, halvings = None, np.zeros(5), w, 0
+    while iterations < max_iter:
+        run = system.propagate(t_section, w, t_section + period, jacobian=True)
+        iterations += 1
+        r = run.w - w
+        new_res = float(np.max(np.abs(r))) / max(1.0, float(np.max(np.abs(w))))
+        if new_res <= tol:
+            residual, J, converged = new_res, run.jacobian, True
+            break
+        if new_res > residual and halvings < 3:
+            # the full Newton step increased the residual: go back part of the way (a few times at most;
+            # the period map is only piecewise smooth, and a worse point is often on the way)
+            step = 0.5 * step
+            w = w_prev + step
+            halvings += 1
+            continue
+        halvings = 0
+        residual, J = new_res, run.jacobian
+        step = np.linalg.lstsq(J - np.eye(5), -r, rcond=None)[0]
+        w_prev = w
+        w = w + step
+    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
+    if not converged:
+        message = f"Newton did not reach tol {tol:g} in {max_iter} iterations"
+    elif floquet >= 1.0 + 1e-9:
+        converged = False
+        message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
+    w = system.consistent(w)[1]
+    orbit = system.propagate(t_section, w, t_section + period, summary=True)
+    if converged and verify_periods:
+        check = system.propagate(orbit.t, orbit.w, orbit.t + verify_periods * period)
+        drift = float(np.max(np.abs(check.w - w))) / max(1.0, float(np.max(np.abs(w))))
+        if drift > 100 * tol:
+            converged = False
+            message = f"orbit not periodic over {verify_periods} more periods (drift {drift:.2e})"
+    C = 2.0 * orbit.harmonic / period
+    frac = orbit.slip_time / period
+    regime = "stick" if frac == 0.0 else ("full slip" if frac >= 1.0 - 1e-12 else "partial slip")
+    return SteadyState(q=q, omega=omega, amplitude=abs(C), peak=0.5 * (orbit.u_max - orbit.u_min),
+                       phase=math.atan2(C.imag, C.real), regime=regime, slip_fraction=frac,
+                       events_per_period=orbit.n_events, converged=converged, residual=residual,
+                       iterations=iterations, floquet_max=floquet, friction_law=FRICTION_LAW, message=message,
+                       state0=tuple(float(v) for v in w), t_section=t_section)
+
+
+def energy_per_cycle(eps, p, xi1, xi2, q, omega, kappa_contact, state0, t_section):
+    """(input, viscous + friction) work per period of a claimed orbit, from a dense sampling of it.
+
+    The drive's work int q cos(Omega t) u' dt must equal the viscous losses int 2 xi1 u'^2 + c2 y'^2 dt plus
+    the slider's int |dz| (friction 1 in units of phi_d mu N): the balance every steady state obeys."""
+    prm = SystemParams(eps, p, xi1, xi2, q, omega)
+    system = ElasticSystem(prm, kappa_contact)
+    n = 4000
+    ts = t_section + np.linspace(0.0, prm.period, n + 1)
+    ws = [np.asarray(state0, dtype=float)]
+    friction = 0.0
+    for a, b in zip(ts[:-1], ts[1:], strict=True):
+        run = system.propagate(a, ws[-1], b, summary=True)
+        ws.append(run.w)
+        friction += run.dissipated
+    W = np.array(ws)
+    from scipy.integrate import simpson
+
+    drive = simpson(q * np.cos(omega * ts) * W[:, 1], x=ts)
+    viscous = simpson(2 * xi1 * W[:, 1] ** 2 + prm.c2 * W[:, 3] ** 2, x=ts)
+    return float(drive), float(viscous + friction)

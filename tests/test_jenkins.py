@@ -1,0 +1,107 @@
+"""The elastic (Jenkins) contact: its stuck model in closed form and the exact event-driven simulator.
+
+Ground truths: the rigid simulator as kappa_contact -> infinity, the 2-DOF linear frequency response
+while the slider holds, the energy balance of every periodic orbit, finite differences for the
+Jacobian, and a dense frequency scan for the peak finder.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from benchfit.model import elastic
+from benchfit.simulate import frequency_sweep, peak_over_frequency, steady_state
+from benchfit.simulate.jenkins import ElasticSystem
+from benchfit.simulate.jenkins_steady import energy_per_cycle
+from benchfit.simulate.pieces import SystemParams
+
+SHAPE = (0.073, 0.34, 0.0013, 0.006)
+
+
+def test_stuck_common_mode_tends_to_the_rigid_one_and_p_inverts_it():
+    eps, p = SHAPE[:2]
+    rigid = math.sqrt((1 + p) / (1 + eps))
+    assert elastic.stuck_common_mode(eps, p, 3.0) < rigid
+    assert elastic.stuck_common_mode(eps, p, 1e9) == pytest.approx(rigid, rel=1e-8)
+    for kappa in (2.0, 3.0, 10.0):
+        w = elastic.stuck_common_mode(eps, p, kappa)
+        assert elastic.p_for_common_mode(w, eps, kappa) == pytest.approx(p, rel=1e-12)
+
+
+def test_elastic_slip_onset_tends_to_eq5():
+    from benchfit import model
+
+    t = model.thresholds(*SHAPE)
+    onset = elastic.slip_onset(*SHAPE, 1e8)
+    assert onset["q1"] == pytest.approx(t["q1"], rel=1e-5)
+    assert onset["a1"] == pytest.approx(t["A1"], rel=1e-5)
+    # a compliant contact reaches mu N later, at a larger stuck amplitude
+    assert elastic.slip_onset(*SHAPE, 3.0)["a1"] > 1.05 * t["A1"]
+
+
+@pytest.mark.parametrize("q, omega", [(0.1, 1.12), (1.0, 1.05)])
+def test_stiff_contact_recovers_the_rigid_steady_state(q, omega):
+    rigid = steady_state(*SHAPE, q, omega)
+    errors = []
+    for kappa in (1e3, 1e5, 1e7):
+        el = steady_state(*SHAPE, q, omega, kappa_contact=kappa, x0=rigid.state0, t_section=rigid.t_section)
+        assert el.converged, el.message
+        errors.append(abs(el.amplitude / rigid.amplitude - 1))
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 1e-6
+
+
+def test_stuck_orbit_propagated_equals_the_two_dof_frequency_response():
+    q, omega, kappa = 0.005, 1.10, 3.0
+    prm = SystemParams(*SHAPE, q, omega)
+    res = steady_state(*SHAPE, q, omega, kappa_contact=kappa)
+    assert res.regime == "stick" and "closed form" in res.message
+    run = ElasticSystem(prm, kappa).propagate(0.0, res.state0, prm.period, summary=True)
+    assert run.slip_time == 0.0
+    assert np.max(np.abs(run.w - np.array(res.state0))) < 1e-12
+    U = complex(elastic.stuck_amplitudes(q, omega, *SHAPE, kappa)[0])
+    assert 2 * run.harmonic / prm.period == pytest.approx(U, rel=1e-10)
+
+
+def test_partial_slip_orbit_balances_energy_and_its_jacobian_matches_finite_differences():
+    q, kappa = 0.3, 3.0
+    pk = peak_over_frequency(*SHAPE, q, kappa_contact=kappa)
+    res = steady_state(*SHAPE, q, pk.omega, kappa_contact=kappa)
+    assert res.converged and res.regime == "partial slip"
+    drive, losses = energy_per_cycle(*SHAPE, q, pk.omega, kappa, res.state0, res.t_section)
+    assert losses == pytest.approx(drive, rel=1e-6)
+    prm = SystemParams(*SHAPE, q, pk.omega)
+    system = ElasticSystem(prm, kappa)
+    w0 = np.array(res.state0)
+    # a point off the orbit (inside the limit) so that every column of the Jacobian matters
+    w0[4] += 0.1 / kappa
+    J = system.propagate(res.t_section, w0, res.t_section + prm.period, jacobian=True).jacobian
+    h = 1e-7
+    for j in range(5):
+        d = np.zeros(5)
+        d[j] = h
+        fd = (system.propagate(res.t_section, w0 + d, res.t_section + prm.period).w
+              - system.propagate(res.t_section, w0 - d, res.t_section + prm.period).w) / (2 * h)
+        assert np.max(np.abs(fd - J[:, j])) < 1e-5 * max(1.0, np.max(np.abs(J)))
+
+
+@pytest.mark.parametrize("q", [0.1, 1.0])
+def test_peak_finder_finds_the_dense_scans_maximum(q):
+    kappa = 3.0
+    pk = peak_over_frequency(*SHAPE, q, kappa_contact=kappa)
+    assert pk.converged and "elastic" in pk.friction_law
+    oms = np.linspace(pk.omega - 0.06, pk.omega + 0.06, 241)
+    amps = np.array([r.amplitude if r.converged else np.nan
+                     for r in frequency_sweep(*SHAPE, q, oms, direction="up", kappa_contact=kappa)])
+    assert pk.amplitude >= np.nanmax(amps) * (1 - 1e-4)
+    assert pk.amplitude <= np.nanmax(amps) * (1 + 1e-3)  # not invented: a scan point lies within the step
+
+
+def test_compliant_contact_ramps_faster_in_partial_slip():
+    """The paper's bench observation (Sec. IV): past the slip onset the amplitude rises faster than the
+    rigid model's."""
+    qs = (0.1, 0.5)
+    rigid = [peak_over_frequency(*SHAPE, q).amplitude for q in qs]
+    soft = [peak_over_frequency(*SHAPE, q, kappa_contact=3.0).amplitude for q in qs]
+    assert soft[1] / soft[0] > rigid[1] / rigid[0] + 0.02
