@@ -3,6 +3,7 @@
 The exact peak responses are computed once per test session; each seed only adds noise.
 """
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -140,3 +141,41 @@ def messy_campaign(seed, rel=0.01, glitches=3, fixed_as_peak=False, loss="soft_l
                       omega1=base.omega1, omega1_config=base.omega1_config, eps=base.eps, loss=loss,
                       chain_rel_noise=rel)
     return data, {"gains": [MESSY_GAIN], "glitches": glitched}
+
+
+# -- an elastic (Jenkins) contact: the truth the rigid models cannot represent (issue: contact models)
+@functools.lru_cache(maxsize=8)
+def elastic_amplitudes(kappa):
+    """Exact peak responses per weight with the contact kappa_contact = kappa (noise-free, cached)."""
+    truth = dataclasses.replace(TRUTH, kappa_contact=kappa)
+    out = {}
+    for w in truth.weights_g:
+        v = drives_for(w, True)
+        res = master_curve(truth.eps, truth.p, truth.xi1, truth.xi2, truth.q_of_drive(v, w), workers=2,
+                           kappa_contact=kappa)
+        assert all(r.converged for r in res)
+        out[w] = (v, np.array([r.amplitude for r in res]))
+    return out
+
+
+def elastic_campaign(kappa, seed, rel=0.02):
+    """A campaign like :func:`campaign` whose damper has the elastic contact kappa; the common mode read on
+    the bench is the elastic stuck mode."""
+    from benchfit.model import elastic
+
+    rng = np.random.default_rng(seed)
+    weights = []
+    for w, (v, a) in elastic_amplitudes(kappa).items():
+        df = TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
+        weights.append(WeightCurve(w, v, df, detuning_err_hz=rel * df))
+    off_v = np.geomspace(1e-3, 1.0, 20)
+    off = damper_off_detuning(off_v, TRUTH.gain_hz_per_v(), TRUTH.xi1) * (1 + rel * rng.standard_normal(off_v.size))
+    om_c = elastic.stuck_common_mode(TRUTH.eps, TRUTH.p, kappa)
+    xi1_err = 0.01 * TRUTH.xi1
+    return DamperData(
+        off_drive_v=off_v, off_detuning_hz=off, off_detuning_err_hz=rel * off, weights=weights,
+        xi1=Prior(TRUTH.xi1 + xi1_err * rng.standard_normal(), xi1_err, "damper-off sweep"),
+        omega1=Prior(om_c * (1 + 3e-4 * rng.standard_normal()), 3e-4 * om_c, "common mode"),
+        omega1_config=Prior(om_c * 1.01, 0.01 * om_c, "configured eps, p"),
+        eps=Prior(TRUTH.eps, 0.1 * TRUTH.eps),
+    )

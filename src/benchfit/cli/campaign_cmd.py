@@ -1,6 +1,7 @@
 """``benchfit run``, ``validate``, ``schema``, ``synth`` and ``predict``: the campaign commands."""
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -59,6 +60,11 @@ def register(sub):
                                          "instead of tracking the peak")
     p.add_argument("--frequency-sweeps", type=bounded_int(0, 20), default=0, metavar="N",
                    help="N damper-on frequency sweeps at one drive in the damping-effective range")
+    p.add_argument("--contact", choices=("rigid", "elastic"), default="rigid",
+                   help="the damper's contact: the paper's rigid slider, or elastic (a tangential spring "
+                        "kappa_contact = kt / k1 in series with it)")
+    p.add_argument("--kappa-contact", dest="kappa_contact", type=bounded_float(0.01, 1e8), default=None,
+                   metavar="K", help="kt / k1 of the elastic contact (needs --contact elastic)")
     p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
                    help="instead of a bench campaign: a microphonics survey of N online records (some with a "
                         "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")
@@ -143,8 +149,13 @@ def synth(args):
     check_params(args.eps, args.p, args.xi1, args.xi2)
     if args.mu <= 0 or any(w <= 0 for w in args.weights):
         raise ParameterError("mu and the weights must be > 0")
+    if args.contact == "elastic" and args.kappa_contact is None:
+        raise ParameterError("--contact elastic needs --kappa-contact K (kt / k1, e.g. 3)")
+    if args.contact == "rigid" and args.kappa_contact is not None:
+        raise ParameterError("--kappa-contact is the elastic contact's stiffness: add --contact elastic")
     truth = TrueParameters(eps=args.eps, p=args.p, xi1=args.xi1, xi2=args.xi2, mu=args.mu,
-                           weights_g=tuple(args.weights))
+                           weights_g=tuple(args.weights),
+                           kappa_contact=args.kappa_contact if args.contact == "elastic" else math.inf)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"--out {out}: exists and is not a directory (the data files go in a folder)")

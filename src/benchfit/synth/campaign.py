@@ -60,7 +60,8 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     f0 = truth.f0_hz()
-    om1 = model.stuck_resonance(truth.eps, truth.p)
+    om1 = truth.common_mode()
+    kc = {"kappa_contact": truth.contact}
     files = {}
     export = ["Synthetic export made by benchfit synth", f"seed {seed}"]
 
@@ -100,7 +101,13 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
     w_ref = max(truth.weights_g)
     q_cm = float(truth.q_of_drive(COMMON_MODE_DRIVE_V, w_ref))
     f_cm = np.linspace(f0 * om1 * (1 - 0.012), f0 * om1 * (1 + 0.012), 41)
-    df_cm = truth.d_w_hz(w_ref) * model.stick_response(q_cm, f_cm / f0, truth.eps, truth.p, truth.xi1, truth.xi2)
+    if truth.contact is None:
+        df_cm = truth.d_w_hz(w_ref) * model.stick_response(q_cm, f_cm / f0, truth.eps, truth.p, truth.xi1, truth.xi2)
+    else:
+        from benchfit.model import elastic
+
+        df_cm = truth.d_w_hz(w_ref) * np.abs(elastic.stuck_amplitudes(q_cm, f_cm / f0, truth.eps, truth.p, truth.xi1,
+                                                                       truth.xi2, truth.contact)[0])
     files["common_mode"] = out / "common_mode.tsv"
     _write(files["common_mode"], export + [f"Damper on ({w_ref:g} g), source {COMMON_MODE_DRIVE_V} V, stuck"],
            ["freq_Hz", "line_Vrms"], zip(f_cm, reading(df_cm) / math.sqrt(2), strict=True))
@@ -112,10 +119,10 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
     for w in truth.weights_g:
         v = default_drives(truth, w)
         if w in fixed_frequency:
-            res = drive_sweep_at_frequency(*shape, truth.q_of_drive(v, w), om1, direction="up")
+            res = drive_sweep_at_frequency(*shape, truth.q_of_drive(v, w), om1, direction="up", **kc)
             om = np.full(v.size, om1)
         else:
-            res = master_curve(*shape, truth.q_of_drive(v, w), workers=workers, progress=progress)
+            res = master_curve(*shape, truth.q_of_drive(v, w), workers=workers, progress=progress, **kc)
             om = np.array([r.omega for r in res])
         bad = [r.q for r in res if not r.converged]
         if bad:
@@ -173,9 +180,9 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
         w = by_weight[k % len(by_weight)]
         q = q_mid * (1.0, 0.35, 2.0)[(k // len(by_weight)) % 3]
         drive = q * truth.d_w_hz(w) / truth.gain_hz_per_v()
-        pk = peak_over_frequency(*shape, q)
+        pk = peak_over_frequency(*shape, q, **kc)
         oms = np.linspace(pk.omega * 0.965, pk.omega * 1.035, 25)
-        res = frequency_sweep(*shape, q, oms, direction="up")
+        res = frequency_sweep(*shape, q, oms, direction="up", **kc)
         if not all(r.converged for r in res):
             raise ComputationError(f"simulator did not converge along the frequency sweep at {w:g} g")
         amp = np.array([r.amplitude for r in res])
@@ -211,7 +218,8 @@ def exact_plateau_amplitude(truth: TrueParameters):
     """Exact peak response at the centre of the damping-effective range (where a plateau is read)."""
     t = model.thresholds(truth.eps, truth.p, truth.xi1, truth.xi2)
     q_mid = math.sqrt(t["q1"] * t["q3"])
-    return q_mid, peak_over_frequency(truth.eps, truth.p, truth.xi1, truth.xi2, q_mid).amplitude
+    return q_mid, peak_over_frequency(truth.eps, truth.p, truth.xi1, truth.xi2, q_mid,
+                                      kappa_contact=truth.contact).amplitude
 
 
 def truth_summary(truth: TrueParameters, chain: Chain, seed, exact=None, candidates_g=(45.0, 60.0, 85.0, 120.0)):

@@ -5,6 +5,7 @@ arctan(2 Q_L df / f_r) (Eq. 24) -> detector K dphi (+ offset) -> DSA line amplit
 relative noise and a noise floor (complex Gaussian, so the floor adds in quadrature).
 """
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -30,6 +31,18 @@ class TrueParameters:
     weights_g: tuple = (120.0, 85.0, 60.0)
     s_hz_per_m: float = 4.3e6  # detuning sensitivity
     kappa_n_per_v: float = 0.1  # shaker force per drive volt
+    kappa_contact: float = math.inf  # tangential contact stiffness kt / k1 (infinite: the rigid slider)
+
+    @property
+    def contact(self):
+        """None for the paper's rigid contact, else kappa_contact (what the simulator takes)."""
+        return None if math.isinf(self.kappa_contact) else float(self.kappa_contact)
+
+    def common_mode(self):
+        """Stuck common mode in units of f0: Eq. (3)'s Omega1, or the elastic system's lower mode."""
+        from benchfit.model import elastic
+
+        return elastic.stuck_common_mode(self.eps, self.p, self.kappa_contact)
 
     def mu_n(self, weight_g):
         """Friction force mu N with N the assembly's weight."""
@@ -53,6 +66,7 @@ class TrueParameters:
     def to_dict(self):
         d = asdict(self)
         d["weights_g"] = list(self.weights_g)
+        d["kappa_contact"] = None if math.isinf(self.kappa_contact) else self.kappa_contact
         return d
 
 

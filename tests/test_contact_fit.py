@@ -1,0 +1,58 @@
+"""Which contact the data show: truth recovery on campaigns the elastic simulator made, and on rigid ones.
+
+Campaigns: the paper's parameters, three weights, 2 % noise (tests/campaigns.py); the elastic one has
+kappa_contact = kt / k1 = 3, the compliant contact of the paper's observation (Sec. IV). The larger
+study (kappa 2, 3, 5, 10, four seeds each) is benchmarks/bench_contact.py.
+"""
+
+import pytest
+
+from benchfit.fits.contact import fit_contact
+from benchfit.fits.damper import _dkey, fit_damper
+from tests.campaigns import TRUTH, campaign, elastic_campaign
+
+
+def _d_w_errors(data, d_w):
+    return [d / TRUTH.d_w_hz(w.weight_g) - 1 for w, d in zip(data.weights, d_w, strict=True)]
+
+
+@pytest.fixture(scope="module")
+def elastic_result():
+    data = elastic_campaign(3.0, seed=1)
+    exact = fit_damper(data, model="exact", workers=2)
+    return data, exact, fit_contact(data, exact.free, workers=2)
+
+
+def test_auto_picks_the_elastic_contact_and_recovers_kappa_and_mu_n(elastic_result):
+    data, _, out = elastic_result
+    assert out["contact"]["model"] == "elastic", out["contact"]["reason"]
+    k = out["kappa_contact"]
+    assert k["determined"] and k["lo95"] <= 3.0 <= k["hi95"], k
+    assert k["value"] == pytest.approx(3.0, rel=0.1)
+    errors = _d_w_errors(data, out["fits"]["elastic"].d_w)
+    assert max(abs(e) for e in errors) < 0.05, errors  # mu N is D_w times known factors
+    comparison = {row["contact"]: row for row in out["model_comparison"]}
+    assert comparison["elastic"]["bic"] < comparison["rigid"]["bic"] - 10
+
+
+def test_the_rigid_model_cannot_represent_the_elastic_data(elastic_result):
+    """How wrong the rigid contact is on these data, in numbers: its chi-square per point is far above the
+    elastic one's (the shape of the ramp in partial slip, not the friction scale, is what it misses)."""
+    _, _, out = elastic_result
+    rigid, el = out["fits"]["rigid"], out["fits"]["elastic"]
+    assert rigid.chi2 / rigid.n_points > 1.5 * el.chi2 / el.n_points
+    assert out["likelihood_ratio"]["p_value"] < 1e-6
+
+
+def test_auto_keeps_the_rigid_contact_on_rigid_data_and_gives_a_lower_bound():
+    data = campaign(1)
+    exact = fit_damper(data, model="exact", workers=2)
+    out = fit_contact(data, exact.free, workers=2)
+    assert out["contact"]["model"] == "rigid", out["contact"]["reason"]
+    assert out["kappa_contact"] is None
+    bound = out["kappa_contact_elastic"]["lower_bound"]
+    assert bound is not None and bound > 20
+    # the rigid contact model agrees with the exact rigid fit within its errors
+    for k, (d, d_exact) in enumerate(zip(out["fits"]["rigid"].d_w, exact.free.extra["d_w_hz"], strict=True)):
+        err = exact.free.stderr(_dkey(k))
+        assert abs(d - d_exact) < 3 * err + 0.02 * d_exact, (k, d, d_exact, err)
