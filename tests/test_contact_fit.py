@@ -56,3 +56,39 @@ def test_auto_keeps_the_rigid_contact_on_rigid_data_and_gives_a_lower_bound():
     for k, (d, d_exact) in enumerate(zip(out["fits"]["rigid"].d_w, exact.free.extra["d_w_hz"], strict=True)):
         err = exact.free.stderr(_dkey(k))
         assert abs(d - d_exact) < 3 * err + 0.02 * d_exact, (k, d, d_exact, err)
+
+
+def test_synth_writes_an_elastic_campaign(tmp_path):
+    import json
+
+    import numpy as np
+
+    from benchfit.cli import main
+    from benchfit.model import elastic
+
+    out = tmp_path / "data"
+    assert main(["synth", "--out", str(out), "--weights", "120", "--contact", "elastic", "--kappa-contact", "3",
+                 "--workers", "1"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["parameters"]["kappa_contact"] == 3.0
+    f_c = truth["derived"]["f0_hz"] * elastic.stuck_common_mode(TRUTH.eps, TRUTH.p, 3.0)
+    assert truth["derived"]["f_common_hz"] == pytest.approx(f_c, rel=1e-12)
+    cm = np.genfromtxt(out / "common_mode.tsv", comments="#", skip_header=4)
+    assert cm[np.argmax(cm[:, 1]), 0] == pytest.approx(f_c, rel=1e-3)  # the bench sees the elastic stuck mode
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--contact", "elastic"], "--kappa-contact"),
+    (["--kappa-contact", "3"], "--contact elastic"),
+    (["--contact", "elastic", "--kappa-contact", "-1"], "kappa-contact"),
+])
+def test_synth_contact_options_are_checked(tmp_path, capsys, args, words):
+    from benchfit.cli import main
+
+    try:
+        rc = main(["synth", "--out", str(tmp_path / "d"), *args])
+    except SystemExit as stop:  # argparse's own range check exits
+        rc = stop.code
+    assert rc == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err and not (tmp_path / "d").exists()

@@ -238,7 +238,7 @@ def truth_summary(truth: TrueParameters, chain: Chain, seed, exact=None, candida
     return {
         "parameters": truth.to_dict(), "chain": chain.to_dict(), "seed": seed,
         "derived": {"f0_hz": truth.f0_hz(), "gain_hz_per_v": truth.gain_hz_per_v(), **t,
-                    "f_common_hz": truth.f0_hz() * t["omega1"],
+                    "f_common_hz": truth.f0_hz() * truth.common_mode(),
                     "xi2_sqrt_eps_p": truth.xi2 * math.sqrt(truth.eps * truth.p),
                     "q_plateau_centre": q_mid, "exact_plateau_amplitude": a_mid},
         "weights": per_w,

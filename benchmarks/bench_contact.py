@@ -1,0 +1,89 @@
+"""Study and benchmark: the contact-model choice on synthetic campaigns the elastic simulator made.
+
+Run: python benchmarks/bench_contact.py [--kappas 2 3 5 10] [--seeds 1 2 3 4] [--rigid-seeds 1 2 3 4 5] [--json]
+
+For every (kappa_contact, seed): a campaign (paper parameters, three weights, 2 % noise; tests/campaigns.py),
+the rigid exact fit (the baseline, timed in the same process) and the contact comparison
+(benchfit.fits.contact.fit_contact, timed). Printed: how often ``auto`` picks elastic, the largest D_w error
+per campaign, whether kappa lies in its 95 % interval, the median times. On rigid campaigns: how often
+``auto`` keeps rigid. Master curves are cached on disk (BENCHFIT_NO_CACHE=1 for cold timings).
+"""
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tests.campaigns import TRUTH, campaign, elastic_campaign  # noqa: E402
+
+from benchfit.fits.contact import fit_contact  # noqa: E402
+from benchfit.fits.damper import fit_damper  # noqa: E402
+
+
+def one(data, workers):
+    t0 = time.perf_counter()
+    exact = fit_damper(data, model="exact", workers=workers)
+    t1 = time.perf_counter()
+    out = fit_contact(data, exact.free, workers=workers)
+    t2 = time.perf_counter()
+    return exact, out, t1 - t0, t2 - t1
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kappas", type=float, nargs="+", default=[2.0, 3.0, 5.0, 10.0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4])
+    ap.add_argument("--rigid-seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    rows = []
+    for kappa in args.kappas:
+        for seed in args.seeds:
+            data = elastic_campaign(kappa, seed)
+            exact, out, t_rigid, t_contact = one(data, args.workers)
+            el = out["fits"]["elastic"]
+            k = out["kappa_contact_elastic"]
+            errs = [d / TRUTH.d_w_hz(w.weight_g) - 1 for w, d in zip(data.weights, el.d_w, strict=True)]
+            rig = [d / TRUTH.d_w_hz(w) - 1 for w, d in zip(exact.weights_g, exact.free.extra["d_w_hz"], strict=True)]
+            rows.append({"truth": kappa, "seed": seed, "picked": out["contact"]["model"], "kappa": k["value"],
+                         "lo95": k["lo95"], "hi95": k["hi95"],
+                         "covered": bool(k["lo95"] and k["lo95"] <= kappa <= (k["hi95"] or float("inf"))),
+                         "max_d_w_error": max(abs(e) for e in errs),
+                         "rigid_exact_max_d_w_error": max(abs(e) for e in rig),
+                         "t_rigid_s": t_rigid, "t_contact_s": t_contact})
+            r = rows[-1]
+            if not args.json:
+                print(f"kappa {kappa:5g} seed {seed}: picked {r['picked']:7s} kappa {r['kappa'] or float('inf'):7.3f} "
+                      f"[{r['lo95'] or 0:.3g}, {r['hi95'] or float('inf'):.3g}] covered {r['covered']!s:5s} "
+                      f"max |D_w err| {100 * r['max_d_w_error']:.1f} % "
+                      f"(rigid exact {100 * r['rigid_exact_max_d_w_error']:.1f} %) "
+                      f"fit {t_contact:.1f} s vs rigid exact {t_rigid:.1f} s", flush=True)
+    rigid_rows = []
+    for seed in args.rigid_seeds:
+        exact, out, t_rigid, t_contact = one(campaign(seed), args.workers)
+        rigid_rows.append({"seed": seed, "picked": out["contact"]["model"],
+                           "lower_bound": out["kappa_contact_elastic"].get("lower_bound"), "t_contact_s": t_contact})
+        if not args.json:
+            print(f"rigid seed {seed}: picked {out['contact']['model']} ({out['contact']['reason']})", flush=True)
+    summary = {
+        "elastic_picked": sum(r["picked"] == "elastic" for r in rows), "elastic_cases": len(rows),
+        "kappa_covered": sum(r["covered"] for r in rows),
+        "max_d_w_error": max((r["max_d_w_error"] for r in rows), default=None),
+        "rigid_kept": sum(r["picked"] == "rigid" for r in rigid_rows), "rigid_cases": len(rigid_rows),
+        "median_contact_fit_s": statistics.median([r["t_contact_s"] for r in rows + rigid_rows]),
+        "median_rigid_exact_fit_s": statistics.median([r["t_rigid_s"] for r in rows]) if rows else None,
+    }
+    if args.json:
+        print(json.dumps({"summary": summary, "elastic": rows, "rigid": rigid_rows}))
+    else:
+        print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
