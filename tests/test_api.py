@@ -18,9 +18,11 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "benchfit"
 def _same_projection(a, b):
     """Equal to the 10 significant digits projection.csv keeps."""
     assert list(a.columns) == list(b.columns)
-    num = [c for c in b.columns if c != "critically_coupled"]
+    labels = ("critically_coupled", "contact")
+    num = [c for c in b.columns if c not in labels]
     np.testing.assert_allclose(a[num].to_numpy(float), b[num].to_numpy(float), rtol=1e-9)
-    assert a["critically_coupled"].tolist() == b["critically_coupled"].tolist()
+    for c in labels:
+        assert a[c].tolist() == b[c].tolist()
 
 
 def test_issue_example_equals_benchfit_run(campaign, tmp_path, capsys):

@@ -436,6 +436,9 @@ def _damper_sweeps(ctx, s, tables):
     if exact_only and s["fit"]["model"] != "exact":
         ctx.fail(["fit", "model"], f"{exact_only} needs the exact model (fixed-frequency and frequency sweeps "
                  f"have no analytic form): set fit.model: exact")
+    if s["fit"]["contact"] == "elastic" and s["fit"]["model"] != "exact":
+        ctx.fail(["fit", "contact"], "an elastic contact has no analytic model (expected fit.model: exact, or "
+                 "fit.contact: rigid or auto)")
     return weights, sweeps
 
 

@@ -173,8 +173,14 @@ CAMPAIGN = Section("a bench campaign", {
                                                          default="up", choices=("up", "down"))}),
     }, required=True),
     "fit": Section("fit settings", {
-        "model": Field("choice", "response model of the global fit", default="analytic",
+        "model": Field("choice", "response model of the global fit: exact (the event-driven stick-slip simulator's "
+                       "steady states) or analytic (the paper's maximum-response model, Eqs. 4-10, quick; the exact "
+                       "fit reports it alongside as the cross-check)", default="exact",
                        choices=("analytic", "exact")),
+        "contact": Field("choice", "the damper's contact model (fit.model: exact): rigid (the paper's Coulomb "
+                         "slider), elastic (a tangential stiffness kappa_contact = kt / k1 in series with it, fitted), "
+                         "or auto (fit both, compare them by chi-square, AIC, BIC and the likelihood ratio, and "
+                         "choose)", default="auto", choices=("rigid", "elastic", "auto")),
         "loss": Field("choice", "loss on the data residuals: soft_l1 and huber limit what a glitch can pull (its "
                       "scale is the data's own robust noise); points beyond 4 sigma are listed as outliers either way",
                       default="soft_l1", choices=("linear", "soft_l1", "huber")),

@@ -34,6 +34,7 @@ KAPPA_GRID = (math.inf, 100.0, 50.0, 30.0, 20.0, 14.0, 10.0, 7.0, 5.0, 3.8, 3.0,
 #: the likelihood ratio's p value below which the elastic contact is preferred (and BIC must agree)
 LR_P_MAX = 0.01
 Q_LEVELS = 36
+DENSE_Q, DENSE_U = 1441, 801
 
 
 def peak_view(data: DamperData):
@@ -108,14 +109,23 @@ class Surface:
         self.log_amp = np.array(rows)
         self.omega = np.array(omegas)
         # monotone cubic in log q along each curve (the slip onset is a kink a spline would ring at), then
-        # monotone cubic across u
-        self._rows = [PchipInterpolator(np.log(self.q), r, extrapolate=True) for r in self.log_amp]
+        # monotone cubic across u, evaluated once on a dense grid that the fit reads bilinearly (the
+        # interpolation error of the dense grid is below 1e-5 in log A)
+        lq = np.log(self.q)
+        self._lq = np.linspace(lq[0], lq[-1], DENSE_Q)
+        order = np.argsort(self.u)
+        along_q = np.array([PchipInterpolator(lq, r)(self._lq) for r in self.log_amp[order]])
+        self._u = np.linspace(0.0, self.u.max(), DENSE_U)
+        self._table = PchipInterpolator(self.u[order], along_q, axis=0)(self._u)
 
     def amplitude(self, q, u):
-        lq = np.log(np.asarray(q, float))
-        vals = np.array([row(lq) for row in self._rows])
-        order = np.argsort(self.u)
-        return np.exp(PchipInterpolator(self.u[order], vals[order], axis=0)(u))
+        """A at drives q (extrapolated flat outside the tabulated range) for the contact u = 1 / kappa."""
+        lq = np.clip(np.log(np.asarray(q, float)), self._lq[0], self._lq[-1])
+        x = float(np.clip(u, 0.0, self._u[-1])) / self._u[-1] * (self._u.size - 1)
+        i = min(int(x), self._u.size - 2)
+        f = x - i
+        row = (1.0 - f) * self._table[i] + f * self._table[i + 1]
+        return np.exp(np.interp(lq, self._lq, row))
 
 
 @dataclasses.dataclass
@@ -288,3 +298,39 @@ def _kappa_interval(el, profile):
         hi1 = float(one_sided.max())
         doc["lower_bound"] = None if hi1 <= 0 else 1.0 / hi1
     return doc
+
+
+def summary(out):
+    """The JSON part of :func:`fit_contact`'s result (fit.json's ``contact``, ``kappa_contact``,
+    ``model_comparison``, with the likelihood ratio and kappa's profile)."""
+    doc = {"contact": out["contact"], "kappa_contact": out.get("kappa_contact"),
+           "model_comparison": out["model_comparison"], "noise_scale": out["noise"],
+           "points": "peak-tracked drive sweeps and the damper-off sweep"}
+    for key in ("likelihood_ratio", "profile", "kappa_contact_elastic"):
+        if key in out:
+            doc[key] = out[key]
+    return doc
+
+
+def plateau_centre(fit):
+    """q at the geometric centre of the damping-effective range (q1, q3), as the exact fit reads the plateau."""
+    from benchfit.fits.damper import model_a1
+    from benchfit.model import FOUR_OVER_PI
+
+    xi1, c, om = fit.value("xi1"), fit.value("c"), fit.value("omega1")
+    a1m = float(model_a1(om, c))
+    return math.sqrt(2 * (xi1 + c) * om * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
+
+
+def plateau_stderr(out, rigid_fit):
+    """The elastic plateau's standard error from kappa's 95 % profile interval (its half-width / 1.96), or None
+    when the interval does not close."""
+    k = out.get("kappa_contact") or {}
+    if not k.get("lo95"):
+        return None
+    surface = out["surface"]
+    q = np.array([plateau_centre(rigid_fit)])
+    u_hi = 1.0 / k["lo95"]
+    u_lo = 1.0 / k["hi95"] if k.get("hi95") else 0.0
+    a_hi, a_lo = float(surface.amplitude(q, u_hi)[0]), float(surface.amplitude(q, u_lo)[0])
+    return abs(a_hi - a_lo) / (2 * 1.96)

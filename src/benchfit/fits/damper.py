@@ -201,6 +201,9 @@ class DamperFit:
     comparison: dict = field(default_factory=dict)
     #: the determination gate (:mod:`benchfit.fits.gate`): what the data determine, check by check
     gate: dict = field(default_factory=dict)
+    #: which contact the fit assumes and why (:mod:`benchfit.fits.contact`): ``contact``, ``kappa_contact``,
+    #: ``model_comparison`` (fit.json's keys) and ``models`` (each contact's friction scale and plateau)
+    contact: dict = field(default_factory=dict)
 
     @property
     def determined(self):
@@ -241,14 +244,15 @@ class DamperFit:
         return {"free": self.free.to_dict(),
                 "proportional": self.proportional.to_dict() if self.proportional else None,
                 "a1_free": self.a1_free, "identifiability": self.identifiability,
-                "weights_g": self.weights_g, "comparison": self.comparison, "gate": self.gate}
+                "weights_g": self.weights_g, "comparison": self.comparison, "gate": self.gate,
+                "contact": self.contact}
 
     @classmethod
     def from_dict(cls, d):
         return cls(free=FitResult.from_dict(d["free"]),
                    proportional=FitResult.from_dict(d["proportional"]) if d["proportional"] else None,
                    a1_free=d["a1_free"], identifiability=d["identifiability"], weights_g=d["weights_g"],
-                   comparison=d.get("comparison", {}), gate=d.get("gate", {}))
+                   comparison=d.get("comparison", {}), gate=d.get("gate", {}), contact=d.get("contact", {}))
 
 
 def _dkey(k):
@@ -519,28 +523,101 @@ def _sig(err, y):
     return np.maximum(np.asarray(err, float) / np.asarray(y, float), 1e-9)
 
 
-def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", workers=None):
+def fit_damper(data: DamperData, *, fit_proportional=True, model="analytic", workers=None, contact="rigid"):
     """Fit both parametrisations; decide what the data determine; flag what they do not.
 
     ``model="exact"`` refits the friction scales (g, D_w) against the exact stick-slip master
     curve (peak over frequency, :mod:`benchfit.simulate`) computed at the analytic fit's
     shape parameters (xi1, c, Omega1 with eps from the configuration); the analytic result
     is kept alongside for comparison.
+
+    ``contact`` (exact model only): "rigid" (the paper's slider), "elastic" or "auto" (fit both and choose,
+    :mod:`benchfit.fits.contact`); with an elastic contact the returned fit is the exact fit with it, and the
+    rigid exact fit is kept as ``comparison["rigid_free"]``.
     """
     if model not in ("analytic", "exact"):
         raise InputError(f"model must be 'analytic' or 'exact', got {model!r}")
+    if contact not in ("rigid", "elastic", "auto"):
+        raise InputError(f"contact must be 'rigid', 'elastic' or 'auto', got {contact!r}")
+    if contact == "elastic" and model != "exact":
+        raise InputError("an elastic contact has no analytic model: fit it with model='exact' (fit.model: exact)")
     _validate(data)
     if data.needs_exact and model != "exact":
         raise InputError("fixed-frequency drive sweeps and frequency sweeps are modelled only by the exact "
                          "simulator: fit them with model='exact' (fit.model: exact)")
     fit = _fit_analytic(_analytic_view(data), fit_proportional)
     if model == "exact":
-        fit = _refit_exact(data, fit, workers)
+        analytic = fit
+        fit = _refit_exact(data, analytic, workers)
+        fit = _choose_contact(data, analytic, fit, workers, contact)
+    else:
+        fit.contact = {"contact": {"model": "rigid", "reason": "the analytic model is the paper's rigid contact; "
+                                   "contacts are compared with fit.model: exact"},
+                       "kappa_contact": None, "model_comparison": [_comparison_row(fit.free, "rigid", "analytic")]}
     fit.gate = gate.evaluate(data, fit.free, fit.identifiability["regimes"],
                              "exact" if "exact" in fit.free.model else "analytic")
     for reason in fit.gate["not_determined"]:
         fit.free.warnings.append(f"not determined: {reason}")
     return fit
+
+
+def _comparison_row(fit: FitResult, contact, model):
+    n = max(int(fit.n_used or 0), 1)
+    chi2 = float(fit.chisqr)
+    return {"contact": contact, "model": model, "chi2": chi2, "n_params": int(fit.nvarys),
+            "aic": chi2 + 2 * fit.nvarys, "bic": chi2 + fit.nvarys * math.log(n), "kappa_contact": None}
+
+
+def _d_per_kg(dfit: DamperFit):
+    if dfit.proportional is not None:
+        return dfit.proportional.value("d_per_kg")
+    return dfit.free.extra["d_w_hz"][0] / (dfit.weights_g[0] * 1e-3)
+
+
+def _choose_contact(data, analytic: DamperFit, rigid: DamperFit, workers, contact):
+    """The rigid exact fit, or (when the comparison picks it, or it is configured) the exact fit with the
+    elastic contact; ``contact`` says which and why."""
+    if contact == "rigid":
+        rigid.contact = {"contact": {"model": "rigid", "reason": "configured (fit.contact: rigid)"},
+                         "kappa_contact": None, "model_comparison": [_comparison_row(rigid.free, "rigid", "exact")]}
+        return rigid
+    from benchfit.fits import contact as contacts
+    from benchfit.model import elastic
+
+    try:
+        choice = contacts.fit_contact(data, rigid.free, workers=workers, contact=contact)
+    except ComputationError as err:
+        if contact == "elastic":
+            raise
+        reason = f"the contacts could not be compared ({err}); the rigid contact is kept"
+        rigid.free.warnings.append(f"contact model: {reason}")
+        rigid.contact = {"contact": {"model": "rigid", "reason": reason}, "kappa_contact": None,
+                         "model_comparison": [_comparison_row(rigid.free, "rigid", "exact")]}
+        return rigid
+    doc = contacts.summary(choice)
+    doc["models"] = {"rigid": {"d_per_kg_hz": _d_per_kg(rigid), "a1": rigid.free.value("a1")}}
+    if choice["contact"]["model"] != "elastic":
+        el = choice["fits"].get("elastic")
+        if el is not None:  # what the best elastic contact would give, beside the chosen rigid one
+            view = contacts.peak_view(data)
+            per_kg = float(np.median([d / (w.weight_g * 1e-3) for d, w in zip(el.d_w, view.weights, strict=True)]))
+            a1 = float(choice["surface"].amplitude(np.array([contacts.plateau_centre(rigid.free)]), el.u)[0])
+            doc["models"]["elastic"] = {"d_per_kg_hz": per_kg, "a1": a1,
+                                        "kappa_contact": None if math.isinf(el.kappa) else el.kappa,
+                                        "note": "the comparison's best elastic fit (peak-tracked points)"}
+        rigid.contact = doc
+        return rigid
+    k = choice["kappa_contact"]
+    kappa = k["value"]
+    shape = contacts.shape_at(kappa, data.eps.value, rigid.free.value("omega1"), rigid.free.value("xi1"),
+                              rigid.free.value("c"))
+    out = _refit_exact(data, analytic, workers, contact={
+        "kappa": kappa, "shape": shape, "a1_stderr": contacts.plateau_stderr(choice, rigid.free),
+        "slip_onset_q": elastic.slip_onset(*shape, kappa)["q1"]})
+    out.comparison["rigid_free"] = rigid.free.to_dict()
+    doc["models"]["elastic"] = {"d_per_kg_hz": _d_per_kg(out), "a1": out.free.value("a1"), "kappa_contact": kappa}
+    out.contact = doc
+    return out
 
 
 def _analytic_view(data: DamperData):
@@ -851,7 +928,12 @@ def exact_shape_parameters(fit: FitResult, eps):
     return eps, p, xi1, min(max(xi2, 1e-9), 0.99)
 
 
-def _refit_exact(data: DamperData, fit: DamperFit, workers):
+def _refit_exact(data: DamperData, fit: DamperFit, workers, contact=None):
+    """g, D_w (and the repeats' gains) against the exact master curve at the analytic fit's shape.
+
+    ``contact``: None for the rigid slider, or ``{"kappa": kappa_contact, "shape": (eps, p, xi1, xi2),
+    "a1_stderr": ..., "slip_onset_q": ...}`` for an elastic contact (:mod:`benchfit.fits.contact` chose it
+    and its shape)."""
     from scipy.interpolate import PchipInterpolator
 
     from benchfit.fits import exact_sweeps
@@ -859,7 +941,8 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
     from benchfit.simulate.cache import cached
 
     base = fit.free
-    shape = exact_shape_parameters(base, data.eps.value)
+    kappa = contact["kappa"] if contact else None
+    shape = tuple(contact["shape"]) if contact else exact_shape_parameters(base, data.eps.value)
     eps, p, xi1, xi2 = shape
     g0 = base.value("g")
     d0 = base.extra["d_w_hz"]
@@ -872,11 +955,12 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
     q_grid = np.geomspace(qs_data.min() / 3, qs_data.max() * 3, 48)
 
     def solve():
-        curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers)
+        curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers, kappa_contact=kappa)
         return {"amplitude": [r.amplitude for r in curve], "omega": [r.omega for r in curve],
                 "converged": [bool(r.converged) for r in curve]}
 
-    curve = cached("master_curve", {"shape": shape, "q": q_grid}, solve)
+    key = {"shape": shape, "q": q_grid}
+    curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
     ok = curve["converged"].astype(bool) & np.isfinite(curve["amplitude"])
     if ok.sum() < 10:
         if data.needs_exact:
@@ -890,8 +974,9 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
     def amp(q):
         return np.exp(interp(np.log(q)))
 
-    amps, tables = exact_sweeps.weight_models(data, shape, amp, g0, d0)
+    amps, tables = exact_sweeps.weight_models(data, shape, amp, g0, d0, kappa_contact=kappa)
     prep = _Prepared.of(data)
+    model_label = "exact stick-slip" if kappa is None else "exact stick-slip, elastic contact"
     f_scale = base.extra.get("data_noise_scale") or 1.0  # the robust loss's scale: the analytic fit's noise
 
     def once(proportional, noise, start):
@@ -928,11 +1013,14 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
         g_fit, d_fit = res.params["g"].value, prep.friction_scales(res.params, proportional)
         lr = prep.log_residuals(g_fit, xi1, d_fit, amps, gains=prep.gains(res.params))
         out = _to_result(data, res, d_fit, proportional, False, False, prep.n_gains, fit.identifiability["regimes"],
-                         log_residuals=lr, model_name="exact stick-slip")
-        out.name += " (exact stick-slip master curve)"
-        out.model = ("exact stick-slip steady states (event-driven simulator): peak over frequency for "
-                     "peak-tracked sweeps, the fixed-frequency branch for the others; interpolated in log-log; "
-                     "log residuals")
+                         log_residuals=lr, model_name=model_label)
+        out.name += (" (exact stick-slip master curve)" if kappa is None
+                     else f" (exact stick-slip master curve, elastic contact kappa_contact = {kappa:.3g})")
+        out.model = ("exact stick-slip steady states (event-driven simulator"
+                     + (", rigid Coulomb contact" if kappa is None else
+                        f", elastic contact kt / k1 = {kappa:.4g} in series with the slider")
+                     + "): peak over frequency for peak-tracked sweeps, the fixed-frequency branch for the others; "
+                     "interpolated in log-log; log residuals")
         a1m = float(model_a1(base.value("omega1"), base.value("c")))
         q_mid = math.sqrt(2 * (xi1 + base.value("c")) * base.value("omega1") * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
         out.params["a1"] = Parameter(float(amp(np.array([q_mid]))[0]), None, fixed=True,
@@ -940,10 +1028,15 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
                                           "of the damping-effective range (q1, q3)")
         for k in ("xi1", "c", "omega1"):
             out.params[k] = Parameter(base.value(k), base.stderr(k), fixed=True,
-                                      note="shape fixed at the analytic fit")
+                                      note="shape fixed at the analytic fit" if kappa is None else
+                                      "shape fixed at the analytic fit; with the elastic contact Omega1 is its "
+                                      "stuck common mode and p, xi2 follow from it and the stuck peak")
+        if kappa is not None:
+            _add_contact_uncertainty(out, contact)
         out.extra["exact_curve"] = {"q": q_grid[ok].tolist(), "amplitude": np.exp(la).tolist(),
                                     "omega": np.asarray(curve["omega"])[ok].tolist()}
-        out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2}
+        out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2,
+                              "kappa_contact": None if kappa is None else float(kappa)}
         out.extra["frequency_sweeps"] = _frequency_sweep_curves(data, g_fit, d_fit, amps, prep.gains(res.params))
         for label in exact_sweeps.outside_grid(data, tables, g_fit, d_fit):
             out.warnings.append(f"{label}: the fitted drive left the tabulated exact response (extrapolated); "
@@ -962,6 +1055,24 @@ def _refit_exact(data: DamperData, fit: DamperFit, workers):
                     weights_g=fit.weights_g, comparison=comparison)
     out.comparison["analytic_free"] = fit.free.to_dict()
     return out
+
+
+def _add_contact_uncertainty(out: FitResult, contact):
+    """The elastic plateau's uncertainty from kappa_contact's interval, as an extra sampled parameter (taken
+    independent of the others: kappa is fixed in this refit), and the elastic slip onset for the projection."""
+    sigma = contact.get("a1_stderr")
+    a1 = out.params["a1"].value
+    out.params["a1"] = Parameter(a1, sigma, fixed=sigma is None,
+                                 note=out.params["a1"].note + "; its error from kappa_contact's 95 % interval")
+    names = list(out.extra.get("var_names") or [])
+    cov = out.extra.get("covar")
+    if sigma is not None and cov is not None:
+        c = np.zeros((len(names) + 1, len(names) + 1))
+        c[:-1, :-1] = np.asarray(cov)
+        c[-1, -1] = sigma**2
+        out.extra["var_names"] = names + ["a1"]
+        out.extra["covar"] = c.tolist()
+    out.extra["slip_onset_q"] = contact.get("slip_onset_q")
 
 
 def _frequency_sweep_curves(data, g, d_w, amps, gains):

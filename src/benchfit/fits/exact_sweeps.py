@@ -70,38 +70,47 @@ def _amp(r):
     return r.amplitude if (r is not None and r.converged and np.isfinite(r.amplitude)) else np.nan
 
 
-def fixed_frequency_curve(shape, q_points, omega, direction, label, per_decade=16):
-    """A(q) of a drive sweep held at ``omega``, followed in ``direction`` (Eq. 2, exact)."""
+def _contact_key(inputs, kappa_contact):
+    """Cache inputs, with the contact only when it is elastic (so rigid keys stay what they were)."""
+    return inputs if kappa_contact is None else {**inputs, "kappa_contact": float(kappa_contact)}
+
+
+def fixed_frequency_curve(shape, q_points, omega, direction, label, per_decade=16, kappa_contact=None):
+    """A(q) of a drive sweep held at ``omega``, followed in ``direction`` (Eq. 2, exact; ``kappa_contact``
+    for an elastic contact)."""
     from benchfit.simulate import drive_sweep_at_frequency
 
     q_points = np.asarray(q_points, float)
     lo, hi = q_points.min() / GRID_SPAN, q_points.max() * GRID_SPAN
     grid = np.geomspace(lo, hi, max(int(per_decade * np.log10(hi / lo)) + 1, 8))
     def solve():
-        return {"amplitude": [_amp(r) for r in drive_sweep_at_frequency(*shape, grid, omega, direction=direction)]}
+        return {"amplitude": [_amp(r) for r in drive_sweep_at_frequency(*shape, grid, omega, direction=direction,
+                                                                        kappa_contact=kappa_contact)]}
 
-    amps = cached("fixed_frequency", {"shape": shape, "q": grid, "omega": omega, "direction": direction}, solve)
+    amps = cached("fixed_frequency", _contact_key({"shape": shape, "q": grid, "omega": omega, "direction": direction},
+                                                  kappa_contact), solve)
     lq = np.log(grid)
     return Tabulated(lq, _fill(lq, amps["amplitude"], label), "fixed", label)
 
 
-def frequency_sweep_table(shape, q0, omegas, direction, label, n=17):
+def frequency_sweep_table(shape, q0, omegas, direction, label, n=17, kappa_contact=None):
     """A at each of ``omegas`` for drives q0 / 3 .. 3 q0, each level swept in ``direction`` (Eq. 2, exact)."""
     from benchfit.simulate import frequency_sweep
 
     grid = q0 * np.geomspace(1.0 / GRID_SPAN, GRID_SPAN, n)
 
     def solve():
-        return {"amplitude": [[_amp(r) for r in frequency_sweep(*shape, float(q), omegas, direction=direction)]
+        return {"amplitude": [[_amp(r) for r in frequency_sweep(*shape, float(q), omegas, direction=direction,
+                                                                kappa_contact=kappa_contact)]
                               for q in grid]}
 
-    amps = cached("frequency_sweep", {"shape": shape, "q": grid, "omega": np.asarray(omegas, float),
-                                      "direction": direction}, solve)
+    amps = cached("frequency_sweep", _contact_key({"shape": shape, "q": grid, "omega": np.asarray(omegas, float),
+                                                   "direction": direction}, kappa_contact), solve)
     lq = np.log(grid)
     return Tabulated(lq, _fill(lq, amps["amplitude"], label), "frequency", label)
 
 
-def weight_models(data, shape, peak_amp, g0, d0):
+def weight_models(data, shape, peak_amp, g0, d0, kappa_contact=None):
     """One amplitude function per weight, A of every point of the weight at its q, and the tables built.
 
     ``peak_amp(q)`` is the master curve (peak over frequency) for peak-tracked points; the other
@@ -128,9 +137,11 @@ def weight_models(data, shape, peak_amp, g0, d0):
             label = f"{s.table or w.table} ({w.weight_g:g} g)"
             q = g0 * v[idx] / dw
             if s.kind == "fixed":
-                tab = fixed_frequency_curve(shape, q, float(np.median(om[idx])), s.direction, label)
+                tab = fixed_frequency_curve(shape, q, float(np.median(om[idx])), s.direction, label,
+                                            kappa_contact=kappa_contact)
             else:
-                tab = frequency_sweep_table(shape, float(q[0]), om[idx], s.direction, label)
+                tab = frequency_sweep_table(shape, float(q[0]), om[idx], s.direction, label,
+                                            kappa_contact=kappa_contact)
             tables.append(((k, s_idx), tab))
             pieces.append((idx, tab))
 

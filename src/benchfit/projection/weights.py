@@ -77,6 +77,13 @@ def _summ(best, samples, note=""):
             "lo95": float(lo), "hi95": float(hi), **({"note": note} if note else {})}
 
 
+def _slip_onset_q(fit, zeta, om, a1m):
+    """Drive q at the slip onset: 2 zeta Omega1 A1 (Eq. 5), or the elastic contact's (|f| reaches mu N at the
+    stuck peak, :func:`benchfit.model.elastic.slip_onset`) when the fit has one."""
+    q1 = fit.extra.get("slip_onset_q")
+    return q1 if q1 is not None else 2 * zeta * om * a1m
+
+
 def _shape(fit, s):
     """Per-sample zeta, Omega1, xi1, A1 (plateau) and A1 (model, for the corners)."""
     xi1, c, om = s["xi1"], s["c"], s["omega1"]
@@ -114,7 +121,7 @@ def weight_results(dfit: DamperFit, constants: Constants, seed=0):
                 "mu_n": mu_n,
                 "mu": mu_n / (w * 1e-3 * constants.g0_m_per_s2),
                 "plateau_hz": d * a1p,
-                "slip_onset_drive_v": 2 * zeta * om * a1m * d / g,
+                "slip_onset_drive_v": _slip_onset_q(fit, zeta, om, a1m) * d / g,
                 "instability_drive_v": (FOUR_OVER_PI + 2 * xi1 * a1m) * d / g,
                 "instability_drive_2d_v": (1.0 + 2 * xi1 * a1m) * d / g,
             }
@@ -191,7 +198,7 @@ def project(dfit: DamperFit, constants: Constants, cavity: Cavity, candidates_g,
             g = src["g"] * (scale if label == "samp" else 1.0)
             res[label] = {
                 "max_detuning_hz": dw * a1p,
-                "slip_onset_drive_v": 2 * zeta * om * a1m * dw / g,
+                "slip_onset_drive_v": _slip_onset_q(fit, zeta, om, a1m) * dw / g,
                 "instability_drive_v": (FOUR_OVER_PI + 2 * xi1 * a1m) * dw / g,
                 "instability_drive_2d_v": (1.0 + 2 * xi1 * a1m) * dw / g,
             }
@@ -222,6 +229,11 @@ def project(dfit: DamperFit, constants: Constants, cavity: Cavity, candidates_g,
                 "power_saving_pct": (float(100.0 * (1 - pf / cavity.present_forward_power_w))
                                      if cavity.present_forward_power_w else None),
             }
+            models = (dfit.contact or {}).get("models") or {}
+            row["contact"] = ((dfit.contact or {}).get("contact") or {}).get("model", "rigid")
+            for name in ("rigid", "elastic"):
+                mdl = models.get(name)
+                row[f"max_detuning_hz_{name}"] = (float(mdl["d_per_kg_hz"] * m * mdl["a1"]) if mdl else None)
             if twod is not None:
                 dw = d_best * m
                 row["max_detuning_2d_analytic_hz"] = float(dw * twod["a1"])
@@ -236,6 +248,7 @@ PROJECTION_COLUMNS = [
     "slip_onset_drive_v", "instability_drive_v", "loaded_bandwidth_hz", "loaded_q", "forward_power_w",
     "instability_drive_2d_v", "forward_power_at_max_detuning_w", "power_saving_pct",
     "max_detuning_2d_analytic_hz", "max_detuning_2d_exact_hz", "ellipse_extra_detuning_hz", "critically_coupled",
+    "contact", "max_detuning_hz_rigid", "max_detuning_hz_elastic",
 ]
 
 
@@ -270,6 +283,14 @@ def _repeats_json(fit, gate):
     return out
 
 
+def _kappa_json(k):
+    """kappa_contact as a parameter object {value, stderr, fixed, lo95, hi95} (null for the rigid contact)."""
+    if not k:
+        return None
+    return {"value": k.get("value"), "stderr": k.get("stderr"), "fixed": bool(k.get("fixed", False)),
+            "lo95": k.get("lo95"), "hi95": k.get("hi95"), "determined": k.get("determined")}
+
+
 def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
     """The fit.json contract: parameter objects {value, stderr, fixed} and per-weight results."""
     fit = dfit.free
@@ -295,7 +316,12 @@ def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
         "frequency_sweeps": list(fit.extra.get("frequency_sweeps") or []),
         "proportional_fit": ({"d_per_kg_hz": dfit.proportional.params["d_per_kg"].to_dict(),
                               "redchi": dfit.proportional.redchi} if dfit.proportional else None),
-        "comparison": {k: v for k, v in dfit.comparison.items() if k != "analytic_free"},
+        "comparison": {k: v for k, v in dfit.comparison.items() if k not in ("analytic_free", "rigid_free")},
+        "contact": (dfit.contact or {}).get("contact"),
+        "kappa_contact": _kappa_json((dfit.contact or {}).get("kappa_contact")),
+        "model_comparison": list((dfit.contact or {}).get("model_comparison") or []),
+        "contact_detail": {k: v for k, v in (dfit.contact or {}).items()
+                           if k not in ("contact", "kappa_contact", "model_comparison")},
         "uncertainty_method": "sampling from the fit covariance and the configured constants' standard errors "
                               f"({N_SAMPLES} seeded draws); 95 % intervals are the 2.5/97.5 percentiles",
     }

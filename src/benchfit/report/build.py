@@ -218,6 +218,7 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
                                                                       "slip_onset_drive_v", "instability_drive_v")])
               for w in fitjson["weights"]]
     sections.append(("Global fit: per weight", None, [w_head] + w_rows))
+    sections.append(_contact_section(fitjson, rows))
     repeats = fitjson.get("repeats") or []
     if repeats:
         r_rows = [("weight (g)", "repeat", "gain factor (first sweep = 1)", "agrees with the first sweep")]
@@ -291,6 +292,36 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     sections.append(("Analytic model against the exact simulation", "master", [
         ("exact points", str(len(sim1["q"])) if sim1 else "not simulated (report.simulate_master_curve: false)")]))
     return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
+
+
+def _contact_section(fitjson, rows):
+    """Which contact the fit assumes, why, and what the other contact would give."""
+    c = fitjson.get("contact") or {"model": "rigid", "reason": "not compared"}
+    k = fitjson.get("kappa_contact")
+    detail = fitjson.get("contact_detail") or {}
+    out = [("contact model", "metric", "value")]
+    out.append(("chosen", c["model"], c["reason"]))
+    if k:
+        out.append(("elastic", "kappa_contact = kt / k1",
+                    f"{_fmt(k['value'])} (95 % {_fmt(k['lo95'])} .. {_fmt(k['hi95'])})"))
+    el = detail.get("kappa_contact_elastic")
+    if el and not k:
+        bound = el.get("lower_bound")
+        out.append(("elastic", "kappa_contact", f"best {_fmt(el.get('value'))}" +
+                    (f"; > {_fmt(bound)} at 95 % (not distinguishable from rigid)" if bound else "")))
+    for m in fitjson.get("model_comparison") or []:
+        out.append((m["contact"], f"{m['model']}: chi-square / AIC / BIC ({m['n_params']} parameters)",
+                    f"{m['chi2']:.1f} / {m['aic']:.1f} / {m['bic']:.1f}"))
+    lr = detail.get("likelihood_ratio")
+    if lr:
+        out.append(("elastic vs rigid", "likelihood ratio", f"delta chi-square {lr['delta_chi2']:.1f}, "
+                    f"p = {lr['p_value']:.2g} (half a chi-square with one degree of freedom)"))
+    if rows and rows[0].get("max_detuning_hz_elastic") is not None:
+        for r in rows:
+            if r["margin"] == rows[0]["margin"]:
+                out.append((f"{r['weight_g']:g} g", "max detuning rigid / elastic (Hz)",
+                            f"{_fmt(r['max_detuning_hz_rigid'])} / {_fmt(r['max_detuning_hz_elastic'])}"))
+    return ("Contact model: rigid slider or elastic (Jenkins) contact", None, out)
 
 
 def _decision_section(op, fitjson):

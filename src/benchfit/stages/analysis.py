@@ -242,7 +242,9 @@ def fit_global(cfg: CampaignConfig, data: DamperData, workers=None):
     -------
     DamperFit
     """
-    return fit_damper(data, model=cfg.settings["fit"]["model"], workers=workers)
+    f = cfg.settings["fit"]
+    contact = f["contact"] if f["model"] == "exact" else "rigid"
+    return fit_damper(data, model=f["model"], workers=workers, contact=contact)
 
 
 def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margins=None, two_d=True):

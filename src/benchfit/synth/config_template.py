@@ -66,6 +66,7 @@ dampers:
 {frequency_sweeps}
 fit:
   model: {model}
+  contact: auto
 
 projection:
   candidates_g: [45, 60, 85, 120]
@@ -136,7 +137,10 @@ def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2",
     fsweeps = ("  frequency_sweeps:            # damper-on frequency sweeps at one drive\n"
                + "".join(FSWEEP.format(w=f["weight_g"], data=data_rel, table=f["table"], drive=f["drive_v"],
                                        direction=f["direction"]) for f in fs)) if fs else ""
-    model = "exact" if (fs or fixed) else "analytic"
+    elastic = (doc.get("parameters") or {}).get("kappa_contact") is not None
+    # the analytic fit keeps synthetic campaigns quick; sweeps without an analytic form, and an elastic
+    # contact (which only the exact model has), need the exact one
+    model = "exact" if (fs or fixed or elastic) else "analytic"
     records = "".join(RECORD.format(name=n, data=data_rel) for n in record_names)
     return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records, runs_dir=runs_dir,
                           frequency_sweeps=fsweeps, model=model)
