@@ -83,29 +83,27 @@ class Surface:
     """log A(log q, u) from exact master curves on the KAPPA_GRID, cached on disk per shape."""
 
     def __init__(self, eps, omega_c, xi1, c, q_lo, q_hi, workers=None):
-        from benchfit.simulate import master_curve
         from benchfit.simulate.cache import cached
 
         self.q = np.geomspace(q_lo, q_hi, Q_LEVELS)
         self.u = np.array([0.0 if math.isinf(k) else 1.0 / k for k in KAPPA_GRID])
+        jobs = [(shape_at(k, eps, omega_c, xi1, c), None if math.isinf(k) else k) for k in KAPPA_GRID]
+        keys = [{"shape": shape, "kappa": str(k), "q": self.q, "method": "track"}
+                for (shape, _), k in zip(jobs, KAPPA_GRID, strict=True)]
+        got = [_lookup(key) for key in keys]
+        missing = [i for i, g in enumerate(got) if g is None]
+        for i, curve in zip(missing, _solve_rows([(jobs[i][0], jobs[i][1], self.q) for i in missing], workers),
+                            strict=True):
+            got[i] = cached("master_curve_contact", keys[i], lambda curve=curve: curve)
         rows, omegas = [], []
-        for kappa in KAPPA_GRID:
-            shape = shape_at(kappa, eps, omega_c, xi1, c)
-            kc = None if math.isinf(kappa) else kappa
-
-            def solve(shape=shape, kc=kc):
-                curve = master_curve(*shape, self.q, workers=workers, kappa_contact=kc)
-                return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve],
-                        "omega": [r.omega for r in curve]}
-
-            got = cached("master_curve_contact", {"shape": shape, "kappa": str(kappa), "q": self.q}, solve)
-            amp = np.asarray(got["amplitude"], float)
+        for kappa, g in zip(KAPPA_GRID, got, strict=True):
+            amp = np.asarray(g["amplitude"], float)
             if not np.all(np.isfinite(amp)):
                 bad = self.q[~np.isfinite(amp)]
                 raise ComputationError(f"exact master curve at kappa_contact {kappa:g}: no converged peak at "
                                        f"q = {', '.join(f'{v:.3g}' for v in bad[:4])}")
             rows.append(np.log(amp))
-            omegas.append(np.asarray(got["omega"], float))
+            omegas.append(np.asarray(g["omega"], float))
         self.log_amp = np.array(rows)
         self.omega = np.array(omegas)
         # monotone cubic in log q along each curve (the slip onset is a kink a spline would ring at), then
@@ -126,6 +124,46 @@ class Surface:
         f = x - i
         row = (1.0 - f) * self._table[i] + f * self._table[i + 1]
         return np.exp(np.interp(lq, self._lq, row))
+
+
+class _Missing(Exception):
+    pass
+
+
+def _lookup(key):
+    """A cached curve, or None."""
+    from benchfit.simulate.cache import cached
+
+    def missing():
+        raise _Missing
+
+    try:
+        return cached("master_curve_contact", key, missing)
+    except _Missing:
+        return None
+
+
+def _solve_row(job):
+    """One tabulated contact: the peak over frequency tracked along q (:mod:`benchfit.simulate.tracking`, which
+    searches where it cannot track; equal to the search within 6e-5 on these curves)."""
+    from benchfit.simulate import master_curve
+
+    shape, kappa, q = job
+    curve = master_curve(*shape, q, method="track", kappa_contact=kappa)
+    return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve], "omega": [r.omega for r in curve]}
+
+
+def _solve_rows(jobs, workers):
+    """The missing curves, one per process (every core by default)."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if workers <= 1 or len(jobs) <= 1:
+        return [_solve_row(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        return list(pool.map(_solve_row, jobs))
 
 
 @dataclasses.dataclass

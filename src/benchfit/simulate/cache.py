@@ -22,7 +22,7 @@ import numpy as np
 
 #: bump when the simulator's results change (a new event finder, a different steady-state criterion)
 #: 2: the peak search also refines below every drop of the branch (maxima a coarse step straddled)
-SOLVER_REVISION = 2
+SOLVER_REVISION = 3
 
 
 def cache_dir() -> Path:

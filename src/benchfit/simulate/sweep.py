@@ -145,6 +145,10 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
         # large motion: the inner conductor's own resonance (Omega = 1, Eq. 9) carries the maximum
         lo, step = 0.98, min(step, 0.004)
         omega_hi = 1.03 if omega_hi is None else omega_hi
+    elif _elastic(kappa_contact):
+        # an elastic contact softens as it slips: the peak moves from the stuck mode towards the inner
+        # conductor's own resonance (Omega = 1) well before the stability boundary, so the scan starts below it
+        lo = min(0.98, 0.99 * om1)
     elif q < 0.6 * FOUR_OVER_PI:
         # partial slip: the response leans to higher frequency from the stuck resonance, so the
         # upper branch is followed from just below Omega1
@@ -224,6 +228,12 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     left = pts[i - 1] if i > 0 else None
     right = pts[i + 1] if i + 1 < len(pts) else None
     at_end = right is None
+    if left is None and right is not None and right.converged and right.amplitude > 0.7 * best.amplitude:
+        # the largest sampled response is the scan's first point (a contact that softens the stuck mode can
+        # put the peak just below the start): search a step below it too
+        r = brent(best, best.omega - (right.omega - best.omega), right.omega)
+        if r is not None:
+            candidates.append((r, "maximum near the start of the scan"))
     if left is not None and right is not None and right.converged and left.converged and \
             right.amplitude > 0.7 * best.amplitude:
         # interior maximum on a smooth branch: Brent's bounded search, warm-started
@@ -269,9 +279,8 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="s
     if method == "track":
         from benchfit.simulate.tracking import track_master_curve
 
-        if _elastic(kw.get("kappa_contact")):
-            raise ValueError("peak tracking follows the rigid contact only: use method='search' for an elastic one")
-        return track_master_curve(eps, p, xi1, xi2, qs, **{k: v for k, v in kw.items() if k in ("omega_tol", "tol")})
+        return track_master_curve(eps, p, xi1, xi2, qs, **{k: v for k, v in kw.items()
+                                                           if k in ("omega_tol", "tol", "kappa_contact")})
     if method != "search":
         raise ValueError(f"method must be 'search' or 'track', got {method!r}")
     qs = [float(q) for q in qs]

@@ -24,14 +24,14 @@ DROP = 0.9
 MAX_STEPS = 8
 
 
-def _solve(seed, shape, q, omega, counter, tol):
+def _solve(seed, shape, q, omega, counter, tol, kappa_contact=None):
     from benchfit.simulate.sweep import _continue
 
     counter[0] += 1
-    return _continue(seed, *shape, q, float(omega), tol=tol)
+    return _continue(seed, *shape, q, float(omega), tol=tol, kappa_contact=kappa_contact)
 
 
-def track_peak(shape, q, seed, omega0, h, omega_tol=2e-5, tol=1e-9):
+def track_peak(shape, q, seed, omega0, h, omega_tol=2e-5, tol=1e-9, kappa_contact=None):
     """The largest steady amplitude near ``omega0`` at drive q, from the orbit ``seed``.
 
     Returns ``(best SteadyState, steady states solved, bracket half-width)``, or ``(None, solved, h)``
@@ -41,7 +41,7 @@ def track_peak(shape, q, seed, omega0, h, omega_tol=2e-5, tol=1e-9):
     pts = {}
 
     def at(om, near):
-        r = _solve(near, shape, q, om, n, tol)
+        r = _solve(near, shape, q, om, n, tol, kappa_contact)
         pts[float(om)] = r
         return r
 
@@ -86,7 +86,7 @@ def track_peak(shape, q, seed, omega0, h, omega_tol=2e-5, tol=1e-9):
     return best, n[0], min(max(width, 4 * omega_tol), 0.01)
 
 
-def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9):
+def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_contact=None):
     """Peak over frequency at each drive in ``qs`` (any order; solved in increasing q), tracking the peak
     from level to level and searching where it cannot be tracked. Returns PeakResponse objects in the
     order of ``qs``, each saying how it was found (``message``) and how many steady states it took."""
@@ -96,7 +96,13 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9):
     qs = [float(q) for q in qs]
     order = np.argsort(qs, kind="stable")
     out = [None] * len(qs)
-    q1 = slip_onset_drive(*shape)
+    kc = {"kappa_contact": kappa_contact}
+    if kappa_contact is not None and math.isfinite(kappa_contact):
+        from benchfit.model import elastic
+
+        q1 = elastic.slip_onset(*shape, kappa_contact)["q1"]
+    else:
+        q1 = slip_onset_drive(*shape)
     prev = None  # (SteadyState at the previous peak, previous peak omega, omega shift per log q)
     h = 2e-3
     for k in order:
@@ -105,7 +111,7 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9):
         if prev is not None and q > q1:
             seed, om_prev, lq_prev, slope = prev
             guess = om_prev + slope * (math.log(q) - lq_prev)
-            best, n, h_new = track_peak(shape, q, seed, guess, h, omega_tol, tol)
+            best, n, h_new = track_peak(shape, q, seed, guess, h, omega_tol, tol, kappa_contact)
             if best is not None:
                 res = PeakResponse(q=q, omega=best.omega, amplitude=best.amplitude, peak=best.peak,
                                    regime=best.regime, converged=True, omega_tol=omega_tol, n_points=n,
@@ -113,16 +119,16 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9):
                 slope = (best.omega - om_prev) / (math.log(q) - lq_prev) if q != math.exp(lq_prev) else 0.0
                 prev, h = (best, best.omega, math.log(q), slope), h_new
             else:
-                searched = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol)
+                searched = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol, **kc)
                 res = PeakResponse(**{**searched.to_dict(), "n_points": searched.n_points + n,
                                       "message": f"searched (not trackable here: a fold or a jump); "
                                                  f"{searched.message}"})
         if res is None:
-            res = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol)
+            res = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol, **kc)
         if not res.message.startswith("tracked"):
             prev = None
             if res.converged and res.regime != "stick":
-                orbit = steady_state(*shape, q, res.omega, tol=tol)
+                orbit = steady_state(*shape, q, res.omega, tol=tol, **kc)
                 if orbit.converged:
                     prev = (orbit, res.omega, math.log(q), 0.0)
                     res = PeakResponse(**{**res.to_dict(), "n_points": res.n_points + 1})
