@@ -86,6 +86,7 @@ dampers:
 
 fit:
   model: exact
+  contact: auto           # compare the rigid slider with an elastic contact and choose (fits/contact.py)
 
 projection:
   candidates_g: [45, 60, 85, 120]

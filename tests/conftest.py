@@ -17,13 +17,16 @@ def paper():
     return dict(PAPER)
 
 
-def _copy_example(folder, operation=False):
+def _copy_example(folder, operation=False, contact=False):
     """The example campaign in ``folder`` with a fast report; without its operation what-if (a few seconds of
-    Monte Carlo) unless ``operation``."""
+    Monte Carlo) unless ``operation``, and with the rigid contact (no contact comparison) unless ``contact``."""
     shutil.copytree(ROOT / "bench_configs" / "example_106mhz", folder / "example_106mhz")
     cfg = folder / "camp.yaml"
     text = EXAMPLE.read_text().replace("simulate_master_curve: true", "simulate_master_curve: false")
     text = text.replace("runs_dir: ../runs", "runs_dir: runs")
+    if not contact:
+        assert "  contact: auto" in text, "the example campaign compares the contacts"
+        text = text.replace("  contact: auto", "  contact: rigid")
     if not operation:
         head, sep, _ = text.partition("\noperation:")
         assert sep, "the example campaign has an operation section"
@@ -38,7 +41,7 @@ def finished_example_run(tmp_path_factory):
     from benchfit.cli import main
 
     folder = tmp_path_factory.mktemp("finished")
-    cfg = _copy_example(folder, operation=True)
+    cfg = _copy_example(folder, operation=True, contact=True)
     assert main(["run", str(cfg), "--quiet"]) == 0
     return folder / "runs" / "camp" / "run-001"
 

@@ -92,3 +92,54 @@ def test_synth_contact_options_are_checked(tmp_path, capsys, args, words):
     assert rc == 2
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err and not (tmp_path / "d").exists()
+
+
+def test_benchfit_run_on_an_elastic_campaign_picks_it_and_projects_with_it(tmp_path):
+    """From the data files to the projection: synth writes a campaign whose damper has kappa_contact 3; the run
+    chooses the elastic contact, and recovers D_w, the plateau and a lighter candidate's maximum detuning."""
+    import json
+
+    import pandas as pd
+
+    from benchfit.cli import main
+
+    cfg = tmp_path / "camp.yaml"
+    assert main(["synth", "--out", str(tmp_path / "data"), "--config", str(cfg), "--weights", "120", "60",
+                 "--contact", "elastic", "--kappa-contact", "3", "--seed", "2"]) == 0
+    assert main(["run", str(cfg), "--quiet"]) == 0
+    run = tmp_path / "runs" / "camp" / "run-001"
+    fit = json.loads((run / "fit.json").read_text())
+    truth = json.loads((tmp_path / "data" / "truth.json").read_text())
+    assert fit["contact"]["model"] == "elastic" and "likelihood ratio" in fit["contact"]["reason"]
+    assert fit["kappa_contact"]["value"] == pytest.approx(3.0, rel=0.15)
+    assert {m["contact"] for m in fit["model_comparison"]} == {"rigid", "elastic"}
+    true_w = {w["weight_g"]: w for w in truth["weights"]}
+    for w in fit["weights"]:
+        assert w["d_w_hz"]["value"] == pytest.approx(true_w[w["weight_g"]]["d_w_hz"], rel=0.05)
+        assert w["plateau_hz"]["value"] == pytest.approx(true_w[w["weight_g"]]["plateau_hz_exact"], rel=0.04)
+    proj = pd.read_csv(run / "projection.csv")
+    light = proj[proj["weight_g"] == 45].iloc[0]  # 25 % below the lightest measured weight
+    assert light["contact"] == "elastic"
+    assert light["max_detuning_hz"] == pytest.approx(true_w[45.0]["plateau_hz_exact"], rel=0.06)
+    assert light["max_detuning_hz_lo"] <= light["max_detuning_hz"] <= light["max_detuning_hz_hi"]
+    assert light["max_detuning_hz_rigid"] < light["max_detuning_hz_elastic"]
+    report = (run / "report.md").read_text()
+    assert "Contact model" in report and "kt / k1" in report
+
+
+def test_the_residual_structure_warning_names_the_fitted_model(elastic_result):
+    _, exact, _ = elastic_result  # the rigid exact fit of elastic data
+    assert any("the exact stick-slip model misses" in w for w in exact.free.warnings), exact.free.warnings
+
+
+def test_the_example_report_shows_the_contact_comparison(finished_example_run):
+    import json
+
+    fit = json.loads((finished_example_run / "fit.json").read_text())
+    assert fit["contact"]["model"] == "rigid" and "cannot tell" in fit["contact"]["reason"]
+    assert fit["kappa_contact"] is None
+    assert [m["contact"] for m in fit["model_comparison"]] == ["rigid", "elastic"]
+    assert fit["contact_detail"]["kappa_contact_elastic"]["lower_bound"] > 10
+    report = (finished_example_run / "report.md").read_text()
+    assert "Contact model: rigid slider or elastic (Jenkins) contact" in report
+    assert "likelihood ratio" in report
