@@ -1,12 +1,16 @@
 """Study and benchmark: the contact-model choice on synthetic campaigns the elastic simulator made.
 
 Run: python benchmarks/bench_contact.py [--kappas 2 3 5 10] [--seeds 1 2 3 4] [--rigid-seeds 1 2 3 4 5] [--json]
+       python benchmarks/bench_contact.py --example [--repeat 3]   (the example campaign's auto fit only)
 
 For every (kappa_contact, seed): a campaign (paper parameters, three weights, 2 % noise; tests/campaigns.py),
 the rigid exact fit (the baseline, timed in the same process) and the contact comparison
 (benchfit.fits.contact.fit_contact, timed). Printed: how often ``auto`` picks elastic, the largest D_w error
 per campaign, whether kappa lies in its 95 % interval, the median times. On rigid campaigns: how often
 ``auto`` keeps rigid. Master curves are cached on disk (BENCHFIT_NO_CACHE=1 for cold timings).
+
+``--example``: the auto fit (fit.contact: auto) of the example campaign on one core, cold (an empty cache
+folder each repeat), against the rigid exact fit of the same data in the same process; medians.
 """
 
 import argparse
@@ -33,6 +37,34 @@ def one(data, workers):
     return exact, out, t1 - t0, t2 - t1
 
 
+def example(repeat):
+    import os
+    import tempfile
+
+    from benchfit.config import load_config
+    from benchfit.stages import analysis
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_config(root / "bench_configs" / "example_106mhz.yaml")
+    tables = analysis.ingest(cfg)
+    cal, conv = analysis.calibrate(cfg, tables)
+    off = analysis.fit_damper_off(cfg, conv, tables)
+    data = analysis.damper_data(cfg, conv, off, cal)
+    t_auto, t_rigid = [], []
+    for _ in range(repeat):
+        for contact, times in (("rigid", t_rigid), ("auto", t_auto)):
+            with tempfile.TemporaryDirectory() as cache:
+                os.environ["BENCHFIT_CACHE_DIR"] = cache
+                t0 = time.perf_counter()
+                fit = fit_damper(data, model="exact", workers=1, contact=contact)
+                times.append(time.perf_counter() - t0)
+    out = {"example_auto_fit_s": statistics.median(t_auto), "example_rigid_exact_fit_s": statistics.median(t_rigid),
+           "ratio": statistics.median(t_auto) / statistics.median(t_rigid), "contact": fit.contact["contact"],
+           "target_s": 20.0}
+    print(json.dumps(out, indent=1))
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kappas", type=float, nargs="+", default=[2.0, 3.0, 5.0, 10.0])
@@ -40,7 +72,11 @@ def main(argv=None):
     ap.add_argument("--rigid-seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--example", action="store_true", help="time the example campaign's auto fit only")
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
+    if args.example:
+        return example(args.repeat)
     rows = []
     for kappa in args.kappas:
         for seed in args.seeds:

@@ -1,12 +1,34 @@
-"""Shared fixtures: the paper's parameter set (Fig. 4 caption) and a copy of the example campaign."""
+"""Shared fixtures: the paper's parameter set (Fig. 4 caption) and a copy of the example campaign.
 
+Exact responses (master curves, fixed-frequency and frequency-sweep tables, the contact comparison's curves)
+are cached on disk by their inputs, the solver revision and the version (:mod:`benchfit.simulate.cache`).
+The suite runs with its own cache folder, seeded from ``tests/data/exact_cache`` (the curves the
+truth-recovery tests need), so that it does not recompute minutes of simulation on every fresh clone and
+never writes into the user's cache. A seed that no longer matches (the solver revision or the version
+changed) is simply not used: the curves are recomputed, correctly and slower. Refresh it with
+``BENCHFIT_CACHE_DIR=/tmp/seed python -m pytest`` and copying ``/tmp/seed/*.npz`` into ``tests/data/exact_cache``.
+A caller's own ``BENCHFIT_CACHE_DIR`` is respected.
+"""
+
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "bench_configs" / "example_106mhz.yaml"
+SEED_CACHE = ROOT / "tests" / "data" / "exact_cache"
+
+
+def pytest_configure(config):
+    if os.environ.get("BENCHFIT_CACHE_DIR"):
+        return
+    folder = Path(tempfile.mkdtemp(prefix="benchfit-test-cache-"))
+    for f in SEED_CACHE.glob("*.npz") if SEED_CACHE.is_dir() else ():
+        shutil.copy2(f, folder / f.name)
+    os.environ["BENCHFIT_CACHE_DIR"] = str(folder)
 
 PAPER = {"eps": 0.073, "p": 0.34, "xi1": 0.0013, "xi2": 0.006}
 PAPER_PHYSICAL = {"k1": 1.11e5, "m1": 0.61, "phi_d": 0.31}

@@ -105,3 +105,33 @@ def test_compliant_contact_ramps_faster_in_partial_slip():
     rigid = [peak_over_frequency(*SHAPE, q).amplitude for q in qs]
     soft = [peak_over_frequency(*SHAPE, q, kappa_contact=3.0).amplitude for q in qs]
     assert soft[1] / soft[0] > rigid[1] / rigid[0] + 0.02
+
+
+def _circular_power_balance(c, q, omega, kappa):
+    """Drive power against viscous and slider losses of a co-rotating orbit (per unit time)."""
+    eps, p, xi1, xi2 = SHAPE
+    c2 = 2 * xi2 * math.sqrt(eps * p)
+    drive = q * omega * abs((1j * c.a).real)
+    viscous = 2 * xi1 * omega**2 * abs(c.a) ** 2 + c2 * omega**2 * abs(c.b) ** 2
+    slider = 0.0
+    if c.regime == "full slip":
+        w = c.a - c.b
+        z = w - c.friction / kappa  # f = kappa (w - z)
+        slider = omega * abs(z)  # |f| = 1 times the slider's speed
+    return drive, viscous + slider
+
+
+@pytest.mark.parametrize("q, omega", [(0.02, 1.11), (0.6, 1.05), (1.5, 1.0)])
+def test_circular_orbit_with_an_elastic_contact_balances_power_and_tends_to_the_rigid_one(q, omega):
+    from benchfit.simulate import circular_steady_state
+
+    kappa = 3.0
+    c = circular_steady_state(*SHAPE, q, omega, kappa_contact=kappa)
+    assert c is not None and "elastic" in c.friction_law
+    if c.regime == "full slip":
+        assert abs(c.friction) == pytest.approx(1.0, rel=1e-12)
+    drive, losses = _circular_power_balance(c, q, omega, kappa)
+    assert losses == pytest.approx(drive, rel=1e-9)
+    rigid = circular_steady_state(*SHAPE, q, omega)
+    stiff = circular_steady_state(*SHAPE, q, omega, kappa_contact=1e8)
+    assert stiff.regime == rigid.regime and stiff.amplitude == pytest.approx(rigid.amplitude, rel=1e-6)

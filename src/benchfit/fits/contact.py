@@ -30,11 +30,11 @@ from benchfit.fits.damper import DamperData, _minimize, _noise_scale, _Prepared,
 from benchfit.model import elastic
 
 #: kappa_contact values tabulated (u = 1 / kappa; infinity is the rigid contact)
-KAPPA_GRID = (math.inf, 100.0, 50.0, 30.0, 20.0, 14.0, 10.0, 7.0, 5.0, 3.8, 3.0, 2.4, 1.9, 1.5, 1.2, 1.0)
+#: the contacts u = 1 / kappa the profile starts from (0 is the rigid slider); it is refined about its minimum
+U_GRID = (0.0, 1 / 60, 1 / 25, 1 / 12, 1 / 7, 1 / 4.5, 1 / 3.2, 1 / 2.4, 1 / 1.7, 1 / 1.2)
 #: the likelihood ratio's p value below which the elastic contact is preferred (and BIC must agree)
 LR_P_MAX = 0.01
-Q_LEVELS = 36
-DENSE_Q, DENSE_U = 1441, 801
+Q_LEVELS = 24
 
 
 def peak_view(data: DamperData):
@@ -79,51 +79,88 @@ def shape_at(kappa, eps, omega_c, xi1, c):
     return eps, p, xi1, math.exp(brentq(gap, lo, hi, xtol=1e-10))
 
 
-class Surface:
-    """log A(log q, u) from exact master curves on the KAPPA_GRID, cached on disk per shape."""
+class Curves:
+    """Exact master curves A(q) at any contact u = 1 / kappa, computed on demand (cached in memory and on
+    disk): each on its own drives (:func:`_row_drives`), monotone cubic in log q between them and the stuck
+    line below the slip onset. No interpolation across kappa: the curve's features (a steep rise where the
+    slip pattern changes, near q ~ 0.1 for kappa ~ 3) move with kappa, so every kappa the fit evaluates is
+    simulated."""
 
     def __init__(self, eps, omega_c, xi1, c, q_lo, q_hi, workers=None):
+        self.args = (eps, omega_c, xi1, c)
+        self.q_lo, self.q_hi = q_lo, q_hi
+        self.workers = workers
+        self._rows = {}
+        self.solved = 0
+
+    def _key(self, u):
+        return round(float(u), 10)
+
+    def prefetch(self, us):
+        """Solve the curves of several contacts at once (in parallel processes)."""
         from benchfit.simulate.cache import cached
 
-        self.q = np.geomspace(q_lo, q_hi, Q_LEVELS)
-        self.u = np.array([0.0 if math.isinf(k) else 1.0 / k for k in KAPPA_GRID])
-        jobs = [(shape_at(k, eps, omega_c, xi1, c), None if math.isinf(k) else k) for k in KAPPA_GRID]
-        keys = [{"shape": shape, "kappa": str(k), "q": self.q, "method": "track"}
-                for (shape, _), k in zip(jobs, KAPPA_GRID, strict=True)]
-        got = [_lookup(key) for key in keys]
-        missing = [i for i, g in enumerate(got) if g is None]
-        for i, curve in zip(missing, _solve_rows([(jobs[i][0], jobs[i][1], self.q) for i in missing], workers),
-                            strict=True):
-            got[i] = cached("master_curve_contact", keys[i], lambda curve=curve: curve)
-        rows, omegas = [], []
-        for kappa, g in zip(KAPPA_GRID, got, strict=True):
-            amp = np.asarray(g["amplitude"], float)
-            if not np.all(np.isfinite(amp)):
-                bad = self.q[~np.isfinite(amp)]
-                raise ComputationError(f"exact master curve at kappa_contact {kappa:g}: no converged peak at "
-                                       f"q = {', '.join(f'{v:.3g}' for v in bad[:4])}")
-            rows.append(np.log(amp))
-            omegas.append(np.asarray(g["omega"], float))
-        self.log_amp = np.array(rows)
-        self.omega = np.array(omegas)
-        # monotone cubic in log q along each curve (the slip onset is a kink a spline would ring at), then
-        # monotone cubic across u, evaluated once on a dense grid that the fit reads bilinearly (the
-        # interpolation error of the dense grid is below 1e-5 in log A)
-        lq = np.log(self.q)
-        self._lq = np.linspace(lq[0], lq[-1], DENSE_Q)
-        order = np.argsort(self.u)
-        along_q = np.array([PchipInterpolator(lq, r)(self._lq) for r in self.log_amp[order]])
-        self._u = np.linspace(0.0, self.u.max(), DENSE_U)
-        self._table = PchipInterpolator(self.u[order], along_q, axis=0)(self._u)
+        todo = []
+        for u in us:
+            k = self._key(u)
+            if k in self._rows:
+                continue
+            shape, kc, q, key = self._job(u)
+            got = _lookup(key)
+            if got is None:
+                todo.append((k, shape, kc, q, key))
+            else:
+                self._rows[k] = (q, got)
+        for (k, _shape, _kc, q, key), curve in zip(todo, _solve_rows([(t[1], t[2], t[3]) for t in todo],
+                                                                   self.workers), strict=True):
+            self._rows[k] = (q, cached("master_curve_contact", key, lambda curve=curve: curve))
+            self.solved += 1
+
+    def _job(self, u):
+        kappa = math.inf if u <= 0 else 1.0 / u
+        shape = shape_at(kappa, *self.args)
+        kc = None if math.isinf(kappa) else kappa
+        q = _row_drives(shape, kc, self.q_lo, self.q_hi)
+        return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": "track"}
+
+    def row(self, u):
+        """log A as a function of log q for the contact u."""
+        k = self._key(u)
+        if k not in self._rows:
+            self.prefetch([u])
+        q, got = self._rows[k]
+        amp = np.asarray(got["amplitude"], float)
+        if not np.all(np.isfinite(amp)):
+            bad = q[~np.isfinite(amp)]
+            kappa = math.inf if u <= 0 else 1.0 / u
+            raise ComputationError(f"exact master curve at kappa_contact {kappa:g}: no converged peak at "
+                                   f"q = {', '.join(f'{v:.3g}' for v in bad[:4])}")
+        lq, la = np.log(q), np.log(amp)
+        spline = PchipInterpolator(lq, la, extrapolate=True)
+
+        def log_amp(x):
+            return np.where(x < lq[0], la[0] + (x - lq[0]), spline(x))
+
+        return log_amp
 
     def amplitude(self, q, u):
-        """A at drives q (extrapolated flat outside the tabulated range) for the contact u = 1 / kappa."""
-        lq = np.clip(np.log(np.asarray(q, float)), self._lq[0], self._lq[-1])
-        x = float(np.clip(u, 0.0, self._u[-1])) / self._u[-1] * (self._u.size - 1)
-        i = min(int(x), self._u.size - 2)
-        f = x - i
-        row = (1.0 - f) * self._table[i] + f * self._table[i + 1]
-        return np.exp(np.interp(lq, self._lq, row))
+        """A at drives q for the contact u = 1 / kappa (u = 0: rigid)."""
+        return np.exp(self.row(u)(np.log(np.asarray(q, float))))
+
+
+def _row_drives(shape, kappa, q_lo, q_hi):
+    """Drives of one tabulated curve: its slip onset q1 (below it the stuck response is a straight line in
+    log-log, used exactly), Q_LEVELS levels from q1 to q_hi, and more about the stability boundary q3, where
+    the curve jumps to the large-motion branch."""
+    from benchfit.model import instability_drive, slip_onset_drive
+
+    q1 = slip_onset_drive(*shape) if kappa is None else elastic.slip_onset(*shape, kappa)["q1"]
+    q1 = min(max(q1, q_lo), q_hi / 1.5)
+    q = q1 * np.geomspace(1.0, q_hi / q1, Q_LEVELS + 1)
+    q3 = instability_drive(*shape)
+    near = q3 * np.linspace(0.9, 1.1, 9)
+    q = np.concatenate([q, near[(near > q1 * 1.01) & (near < q_hi)]])
+    return np.unique(q)
 
 
 class _Missing(Exception):
@@ -187,20 +224,22 @@ class ContactFit:
         return math.inf if self.u <= 0 else 1.0 / self.u
 
 
-def _fit(prep, surface, data, start, u_fixed=None, noise=1.0):
+def _fit(prep, curves, data, start, u, noise=1.0):
+    """g, D_w per weight and the repeats' gains at the contact u (least squares, the campaign's loss)."""
     pp = lmfit.Parameters()
     pp.add("g", value=start["g"], min=start["g"] / 10, max=start["g"] * 10)
     for k, dw in enumerate(start["d_w"]):
         pp.add(f"d{k}", value=dw, min=dw / 10, max=dw * 10)
     prep.add_gains(pp, start.get("gains"))
-    pp.add("u", value=start.get("u", 0.2) if u_fixed is None else u_fixed, min=0.0, max=1.0, vary=u_fixed is None)
     xi1 = start["xi1"]
+    row = curves.row(u)
+
+    def amp(q):
+        return np.exp(row(np.log(q)))
 
     def residual(par):
-        u = par["u"].value
         d_w = [par[f"d{k}"].value for k in range(len(start["d_w"]))]
-        parts = prep.data_residual(par["g"].value, xi1, d_w, lambda q: surface.amplitude(q, u), noise=noise,
-                                   gains=prep.gains(par))
+        parts = prep.data_residual(par["g"].value, xi1, d_w, amp, noise=noise, gains=prep.gains(par))
         parts = [robust(r, data.loss) for r in parts]
         if prep.n_gains:
             parts.append(prep.gain_priors(par, data.gain_prior_rel))
@@ -209,10 +248,30 @@ def _fit(prep, surface, data, start, u_fixed=None, noise=1.0):
     res = _minimize(residual, pp)
     d_w = [res.params[f"d{k}"].value for k in range(len(start["d_w"]))]
     n = int(sum(c[0].size for c in prep.curves) + prep.off_v.size)
-    return ContactFit(contact="rigid" if u_fixed == 0.0 else "elastic", u=res.params["u"].value,
-                      g=res.params["g"].value, d_w=d_w, gains=list(prep.gains(res.params)),
-                      chi2_raw=float(np.sum(residual(res.params) ** 2)), n_params=res.nvarys, n_points=n,
-                      xi1=xi1, result=res)
+    return ContactFit(contact="rigid" if u == 0.0 else "elastic", u=float(u), g=res.params["g"].value, d_w=d_w,
+                      gains=list(prep.gains(res.params)), chi2_raw=float(np.sum(residual(res.params) ** 2)),
+                      n_params=res.nvarys + (0 if u == 0.0 else 1), n_points=n, xi1=xi1, result=res)
+
+
+class _Profile:
+    """chi-square against u, each point the fit at that contact (fits and curves kept)."""
+
+    def __init__(self, prep, curves, data, start, noise):
+        self.prep, self.curves, self.data, self.start, self.noise = prep, curves, data, start, noise
+        self.fits = {}
+
+    def fit(self, u):
+        u = float(min(max(u, 0.0), U_GRID[-1]))
+        key = round(u, 10)
+        if key not in self.fits:
+            self.fits[key] = _fit(self.prep, self.curves, self.data, self.start, u)
+        return self.fits[key]
+
+    def chi2(self, u):
+        return _chi2(self.prep, self.curves, self.data, self.fit(u), self.noise)
+
+    def table(self):
+        return sorted(((u, _chi2(self.prep, self.curves, self.data, f, self.noise)) for u, f in self.fits.items()))
 
 
 def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
@@ -220,7 +279,9 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     ``kappa_contact`` and ``model_comparison`` entries of fit.json and the per-model fits.
 
     ``exact_fit`` is the rigid exact :class:`~benchfit.fits.damper.DamperData` fit's ``free`` result (its
-    g, D_w, xi1, c, Omega1 are the start and the shape)."""
+    g, D_w, xi1, c, Omega1 are the start and the shape). The elastic contact's u = 1 / kappa is found by
+    minimising the profile chi-square (the other parameters refitted at each u, every u simulated), first on
+    U_GRID, then by Brent's method about its minimum; kappa's 95 % interval is where the profile rises by 3.84."""
     if contact not in ("rigid", "elastic", "auto"):
         raise ValueError(f"contact must be rigid, elastic or auto, got {contact!r}")
     view = peak_view(data)
@@ -232,38 +293,48 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     d_all = dict(zip([w.weight_g for w in data.weights], base.extra["d_w_hz"], strict=True))
     d0 = [d_all[w.weight_g] for w in view.weights]
     qs = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(view.weights, d0, strict=True)])
-    surface = Surface(eps, omega_c, xi1, c, qs.min() / 3, qs.max() * 3, workers=workers)
+    curves = Curves(eps, omega_c, xi1, c, qs.min() / 3, qs.max() * 3, workers=workers)
     prep = _Prepared.of(view)
     start = {"g": g0, "d_w": d0, "xi1": xi1,
              "gains": [base.value(f"gain{j}") for j in range(view.n_gains)] if view.n_gains else None}
-    # the noise level of the richer model's residuals sets the units of every chi-square
-    rigid = _fit(prep, surface, view, start, u_fixed=0.0)
+    if contact == "rigid":
+        curves.prefetch([0.0])
+    else:
+        curves.prefetch(U_GRID)
+    rigid = _fit(prep, curves, view, start, 0.0)
+    # chi-squares in the units of the rigid fit's own noise while searching; the comparison then uses the
+    # richer model's
+    prof = _Profile(prep, curves, view, {**start, "g": rigid.g, "d_w": rigid.d_w}, 1.0)
+    prof.noise = _noise_scale(_raw(prep, curves, rigid), rigid.n_params, view.loss)
+    prof.fits[0.0] = rigid
     fits = {"rigid": rigid}
     if contact != "rigid":
-        best = None
-        for u0 in (0.05, 0.3, 0.7):
-            f = _fit(prep, surface, view, {**start, "u": u0, "g": rigid.g, "d_w": rigid.d_w})
-            if best is None or f.chi2_raw < best.chi2_raw:
-                best = f
-        fits["elastic"] = best
+        fits["elastic"] = prof.fit(_minimum(prof, curves))
     richer = fits.get("elastic", rigid)
-    noise = _noise_scale(_raw(prep, surface, richer), richer.n_params, view.loss)
+    prof.noise = _noise_scale(_raw(prep, curves, richer), richer.n_params, view.loss)
     comparison = []
     for name, f in fits.items():
-        chi2 = _chi2(prep, surface, view, f, noise)
-        f.chi2 = chi2
-        comparison.append({"contact": name, "model": "exact", "chi2": chi2, "n_params": f.n_params,
-                           "aic": chi2 + 2 * f.n_params, "bic": chi2 + f.n_params * math.log(f.n_points),
+        f.chi2 = prof.chi2(f.u)
+        comparison.append({"contact": name, "model": "exact", "chi2": f.chi2, "n_params": f.n_params,
+                           "aic": f.chi2 + 2 * f.n_params, "bic": f.chi2 + f.n_params * math.log(f.n_points),
                            "kappa_contact": None if math.isinf(f.kappa) else f.kappa})
-    out = {"model_comparison": comparison, "fits": fits, "surface": surface, "noise": noise}
+    out = {"model_comparison": comparison, "fits": fits, "surface": curves, "noise": prof.noise}
     if contact == "rigid":
         out["contact"] = {"model": "rigid", "reason": "configured (fit.contact: rigid)"}
         out["kappa_contact"] = None
         return out
+    kappa_param = _kappa_interval(prof, fits["elastic"])
+    u_min = min(prof.table(), key=lambda t: t[1])[0]
+    if u_min != fits["elastic"].u:  # the interval's scan found a lower point: the elastic fit is there
+        fits["elastic"] = prof.fit(u_min)
+        fits["elastic"].chi2 = prof.chi2(u_min)
+        row = comparison[1]
+        row.update(chi2=fits["elastic"].chi2, aic=fits["elastic"].chi2 + 2 * row["n_params"],
+                   bic=fits["elastic"].chi2 + row["n_params"] * math.log(fits["elastic"].n_points),
+                   kappa_contact=fits["elastic"].kappa)
     el = fits["elastic"]
-    profile = _profile(prep, surface, view, el, noise)
-    out["profile"] = profile
-    kappa_param = _kappa_interval(el, profile)
+    out["profile"] = [{"kappa_contact": None if u == 0 else 1.0 / u, "u": u, "chi2": x} for u, x in prof.table()]
+    out["curves_solved"] = curves.solved
     delta = rigid.chi2 - el.chi2
     p_lr = 0.5 * float(chi2_dist.sf(max(delta, 0.0), 1))
     bic_better = comparison[1]["bic"] < comparison[0]["bic"]
@@ -300,41 +371,71 @@ def _chi2(prep, surface, data, f, noise):
     return cost
 
 
-def _profile(prep, surface, data, el, noise):
-    """chi-square (common noise units) minimised over the other parameters at each tabulated u."""
-    rows = []
-    for u in np.unique(np.concatenate([surface.u, np.linspace(0.0, min(1.0, 3 * el.u + 0.05), 25)])):
-        f = _fit(prep, surface, data, {"g": el.g, "d_w": el.d_w, "xi1": el.xi1, "gains": el.gains or None},
-                 u_fixed=float(u))
-        rows.append({"kappa_contact": None if u == 0 else 1.0 / u, "u": float(u),
-                     "chi2": _chi2(prep, surface, data, f, noise)})
-    return rows
+#: relative steps about the profile's minimum in u at which the interval is read (both sides)
+INTERVAL_STEPS = (0.02, 0.05, 0.1, 0.2, 0.35, 0.6)
 
 
-def _kappa_interval(el, profile):
-    """kappa's value, a curvature error and the 95 % profile interval; a lower bound where the profile does
-    not close towards the rigid contact."""
-    u = np.array([r["u"] for r in profile])
-    chi = np.array([r["chi2"] for r in profile])
-    best = min(float(np.min(chi)), el.chi2)
-    fine = np.linspace(0.0, u.max(), 2001)
-    prof = np.interp(fine, u, chi)
-    inside = fine[prof - best <= 3.84]
-    one_sided = fine[prof - best <= 2.71]
-    kappa = el.kappa if el.u > 1e-6 else math.inf  # u at its bound 0: the rigid contact
+def _minimum(prof, curves):
+    """u at the profile's minimum: the coarse grid, then 8 contacts between the best point's neighbours (solved
+    in parallel); the profile is not smooth enough for a derivative-based search (a steep rise of A(q) moves
+    with kappa across the data points). The interval's scan then refines it (:func:`_kappa_interval`)."""
+    best = min(U_GRID, key=prof.chi2)
+    i = U_GRID.index(best)
+    lo, hi = U_GRID[max(i - 1, 0)], U_GRID[min(i + 1, len(U_GRID) - 1)]
+    pts = [u for u in np.linspace(lo, hi, 10)[1:-1] if u > 0]
+    curves.prefetch(pts)
+    return min([best, *pts], key=prof.chi2)
+
+
+def _kappa_interval(prof, el):
+    """kappa's value, a curvature error and its 95 % interval: the outermost contacts about the minimum where
+    the profile has risen by less than 3.84 (read on INTERVAL_STEPS, solved in parallel, linearly interpolated
+    to the crossing); where it does not rise that much towards the rigid contact, a lower bound on kappa (the
+    one-sided 95 % point, a rise of 2.71)."""
+    u0 = el.u
+    steps = np.array(INTERVAL_STEPS)
+    # relative steps about the minimum, continued by the coarse grid's contacts beyond them
+    ups = sorted({*(u0 * (1 + steps) if u0 > 0 else []), *(u for u in U_GRID if u > u0 * (1 + steps[-1]))})
+    downs = sorted({*(u0 * (1 - steps) if u0 > 0 else []), *(u for u in U_GRID if u < u0 * (1 - steps[-1]))},
+                   reverse=True)
+    prof.curves.prefetch([*ups, *downs])
+    for u in [*ups, *downs]:
+        prof.chi2(u)
+    table = prof.table()  # every contact evaluated so far, by u; the minimum may have moved
+    u0, best = min(table, key=lambda t: t[1])
+    us = np.array([t[0] for t in table])
+    d = np.array([t[1] for t in table]) - best
+    i0 = int(np.argmin(d))
+
+    def edge(target, side):
+        """The crossing of best + target walking from the minimum towards larger (side > 0) or smaller u,
+        interpolated linearly; None when the profile stays below it to the end of what was evaluated."""
+        k = i0
+        while 0 <= k + side < us.size:
+            if d[k + side] > target:
+                return us[k] + (us[k + side] - us[k]) * (target - d[k]) / (d[k + side] - d[k])
+            k += side
+        return None
+
+    lo_u = edge(3.84, -1) if u0 > 0 else None
+    closes_at_rigid = u0 > 0 and lo_u is not None and lo_u > 0
+    hi_u = edge(3.84, +1)
+    kappa = 1.0 / u0 if u0 > 0 else math.inf
     stderr = None
-    err_u = el.result.params["u"].stderr
-    if err_u and not math.isinf(kappa):
-        stderr = float(err_u / el.u**2)
-    closes_at_rigid = prof[0] - best > 3.84
-    hi_u, lo_u = float(inside.max()), float(inside.min())
+    inside = [(u, x - best) for u, x in prof.table() if x - best <= 4.0]
+    if u0 > 0 and len(inside) >= 3:
+        x = np.array([t[0] for t in inside])
+        y = np.array([t[1] for t in inside])
+        a2 = np.polyfit(x - u0, y, 2)[0] if np.ptp(x) > 0 else 0.0
+        if a2 > 0:
+            stderr = float(1.0 / math.sqrt(a2) / u0**2)  # chi2 ~ a2 (u - u0)^2: sigma_u = 1 / sqrt(a2)
     doc = {"value": None if math.isinf(kappa) else kappa, "stderr": stderr, "fixed": False,
-           "lo95": None if hi_u <= 0 else 1.0 / hi_u, "hi95": None if lo_u <= 0 else 1.0 / lo_u,
+           "lo95": None if not hi_u else 1.0 / hi_u, "hi95": 1.0 / lo_u if closes_at_rigid else None,
            "determined": bool(closes_at_rigid)}
-    if not closes_at_rigid:
-        doc["hi95"] = None
-        hi1 = float(one_sided.max())
-        doc["lower_bound"] = None if hi1 <= 0 else 1.0 / hi1
+    if not closes_at_rigid:  # only a one-sided statement: kappa above this at 95 %
+        one = edge(2.71, +1)
+        doc["lower_bound"] = None if not one else 1.0 / one
+        doc["lo95"] = doc["lower_bound"]
     return doc
 
 

@@ -166,10 +166,14 @@ def two_dimensional(fit: FitResult, shape, ellipse_dq_fraction=0.1):
     from benchfit.simulate import circular_peak
 
     eps, p, xi1, xi2 = shape
+    kappa = (fit.extra.get("shape") or {}).get("kappa_contact")
+    if kappa is not None:  # the elastic contact's own shape (p and xi2 follow from its common mode)
+        sh = fit.extra["shape"]
+        eps, p, xi1, xi2 = sh["eps"], sh["p"], sh["xi1"], sh["xi2"]
     a1 = float(model_a1(fit.value("omega1"), fit.value("c")))
     zeta, om = fit.value("xi1") + fit.value("c"), fit.value("omega1")
     q_mid = math.sqrt(2 * zeta * om * a1 * (1.0 + 2 * fit.value("xi1") * a1))
-    circ = circular_peak(eps, p, xi1, xi2, q_mid)
+    circ = circular_peak(eps, p, xi1, xi2, q_mid, kappa_contact=kappa)
     return {"q": q_mid, "a1": a1, "circular_exact": circ.amplitude if circ else math.nan,
             "ellipse_da": float(ellipse_amplitude(ellipse_dq_fraction * q_mid, eps, p, xi1, xi2)),
             "ellipse_dq_fraction": ellipse_dq_fraction}

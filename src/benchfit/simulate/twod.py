@@ -39,6 +39,9 @@ class CircularSteadyState:
     friction_law: str = "closed form in the co-rotating frame"
 
 
+ELASTIC_LAW = "closed form in the co-rotating frame, elastic (Jenkins) contact"
+
+
 def _receptances(eps, p, xi1, xi2, omega):
     c2 = 2.0 * xi2 * math.sqrt(eps * p)
     h1 = 1.0 / complex(1.0 - omega**2, 2.0 * xi1 * omega)
@@ -46,21 +49,37 @@ def _receptances(eps, p, xi1, xi2, omega):
     return h1, h2
 
 
-def circular_steady_state(eps, p, xi1, xi2, q, omega, branch="low"):
+def circular_steady_state(eps, p, xi1, xi2, q, omega, branch="low", kappa_contact=None):
     """Steady circular orbit for equal drives in quadrature (Eq. 11, Eqs. 12-16).
 
     With Z = u + i v = a e^{i Omega t} and Y = y + i x = b e^{i Omega t}: stick when the
     stuck circle needs |f| <= 1; else full slip with f = i(a - b)/|a - b|, where
     rho = |a - b| solves |H1 + H2 - i rho| = |H1| q. Where two slip circles exist,
     ``branch`` picks the smaller ("low") or larger ("high") one.
+
+    ``kappa_contact`` (kt / k1): an elastic contact, f = kappa (w - z) with w = a - b. Stuck, the 2-DOF
+    circle of :mod:`benchfit.model.elastic` while |f| <= 1. Slipping, the slider circles with z = Z e^{i Omega t}
+    and f = i Z / |Z| (along its velocity), so w = f (1/kappa - i |Z|) and, with w = H1 q - (H1 + H2) f,
+    f = H1 q / (H1 + H2 + 1/kappa - i |Z|): the rigid solution with H1 + H2 shifted by 1/kappa, |Z| in the
+    place of rho (exact; kappa -> infinity is the rigid circle).
     """
     h1, h2 = _receptances(eps, p, xi1, xi2, omega)
     c2 = 2.0 * xi2 * math.sqrt(eps * p)
-    stuck = q / complex((1 + p) - (1 + eps) * omega**2, 2 * (xi1 + xi2 * math.sqrt(eps * p)) * omega)
-    f_stick = stuck * complex(p - eps * omega**2, c2 * omega)
-    if abs(f_stick) <= 1.0:
-        return CircularSteadyState(q, omega, abs(stuck), abs(stuck), f_stick, "stick", stuck, stuck)
-    s = h1 + h2
+    elastic = kappa_contact is not None and math.isfinite(kappa_contact)
+    if elastic:
+        from benchfit.model.elastic import stuck_amplitudes
+
+        a_st, b_st, f_stick = (complex(np.asarray(v).ravel()[0])
+                               for v in stuck_amplitudes(q, omega, eps, p, xi1, xi2, kappa_contact))
+        if abs(f_stick) <= 1.0:
+            return CircularSteadyState(q, omega, abs(a_st), abs(b_st), f_stick, "stick", a_st, b_st,
+                                       friction_law=ELASTIC_LAW)
+    else:
+        stuck = q / complex((1 + p) - (1 + eps) * omega**2, 2 * (xi1 + xi2 * math.sqrt(eps * p)) * omega)
+        f_stick = stuck * complex(p - eps * omega**2, c2 * omega)
+        if abs(f_stick) <= 1.0:
+            return CircularSteadyState(q, omega, abs(stuck), abs(stuck), f_stick, "stick", stuck, stuck)
+    s = h1 + h2 + (1.0 / kappa_contact if elastic else 0.0)
     disc = (abs(h1) * q) ** 2 - s.real**2
     if disc < 0:
         return None
@@ -72,16 +91,18 @@ def circular_steady_state(eps, p, xi1, xi2, q, omega, branch="low"):
         phi = h1 * q / (s - 1j * rho)
         a = h1 * (q - phi)
         b = h2 * phi
-        sols.append(CircularSteadyState(q, omega, abs(a), abs(b), phi, "full slip", a, b))
+        sols.append(CircularSteadyState(q, omega, abs(a), abs(b), phi, "full slip", a, b,
+                                        **({"friction_law": ELASTIC_LAW} if elastic else {})))
     sols.sort(key=lambda c: c.amplitude)
     return sols[0] if branch == "low" else sols[-1]
 
 
-def circular_peak(eps, p, xi1, xi2, q, omega_lo=0.9, omega_hi=1.4, n=4001, branch="low"):
+def circular_peak(eps, p, xi1, xi2, q, omega_lo=0.9, omega_hi=1.4, n=4001, branch="low", kappa_contact=None):
     """Largest circular response over frequency (grid, then parabolic refinement)."""
     oms = np.linspace(omega_lo, omega_hi, n)
+    kc = {"kappa_contact": kappa_contact}
     amps = np.array([
-        (c.amplitude if (c := circular_steady_state(eps, p, xi1, xi2, q, om, branch)) else 0.0)
+        (c.amplitude if (c := circular_steady_state(eps, p, xi1, xi2, q, om, branch, **kc)) else 0.0)
         for om in oms
     ])
     k = int(np.argmax(amps))
@@ -90,10 +111,10 @@ def circular_peak(eps, p, xi1, xi2, q, omega_lo=0.9, omega_hi=1.4, n=4001, branc
         den = y0 - 2 * y1 + y2
         shift = 0.5 * (y0 - y2) / den if den != 0 else 0.0
         om = oms[k] + shift * (oms[1] - oms[0])
-        best = circular_steady_state(eps, p, xi1, xi2, q, om, branch)
+        best = circular_steady_state(eps, p, xi1, xi2, q, om, branch, **kc)
         if best is not None and best.amplitude >= y1:
             return best
-    return circular_steady_state(eps, p, xi1, xi2, q, oms[k], branch)
+    return circular_steady_state(eps, p, xi1, xi2, q, oms[k], branch, **kc)
 
 
 @dataclass
