@@ -26,7 +26,7 @@ from scipy.interpolate import PchipInterpolator
 from scipy.stats import chi2 as chi2_dist
 
 from benchfit.errors import ComputationError
-from benchfit.fits.damper import DamperData, _minimize, _noise_scale, _Prepared, robust
+from benchfit.fits.damper import DamperData, _minimize, _noise_scale, _Prepared, points_where, robust
 from benchfit.model import elastic
 
 #: kappa_contact values tabulated (u = 1 / kappa; infinity is the rigid contact)
@@ -38,22 +38,8 @@ Q_LEVELS = 24
 
 
 def peak_view(data: DamperData):
-    """The peak-tracked points only (what the tabulated master curves model)."""
-    weights = []
-    for w in data.weights:
-        keep = w.kinds() == "peak"
-        if keep.all():
-            weights.append(w)
-            continue
-
-        def sub(a, keep=keep):
-            return None if a is None else np.asarray(a)[keep]
-
-        weights.append(dataclasses.replace(
-            w, drive_v=sub(w.drive_v), detuning_hz=sub(w.detuning_hz), detuning_err_hz=sub(w.detuning_err_hz),
-            freq_hz=sub(w.freq_hz), lines=sub(w.lines), reading_v=sub(w.reading_v), sweep=sub(w.sweep_of_point()),
-            omega=sub(w.omega)))
-    return dataclasses.replace(data, weights=[w for w in weights if np.asarray(w.drive_v).size])
+    """The peak-tracked points only (what the contact comparison's master curves model)."""
+    return points_where(data, lambda kinds: kinds == "peak", drop_empty=True)
 
 
 def shape_at(kappa, eps, omega_c, xi1, c):

@@ -620,16 +620,16 @@ def _choose_contact(data, analytic: DamperFit, rigid: DamperFit, workers, contac
     return out
 
 
-def _analytic_view(data: DamperData):
-    """The data the analytic model can take: frequency sweeps left out, fixed-frequency drive sweeps read as
-    if peak-tracked (biased low in partial slip; only the exact fit's start then)."""
-    if not any(np.any(w.kinds() == "frequency") for w in data.weights):
-        return data
+def points_where(data: DamperData, keep_kind, drop_empty=False):
+    """The data with, for each weight, only the points whose sweep kind passes ``keep_kind(kinds)`` (a boolean
+    mask per point); with ``drop_empty`` weights left with no point are dropped."""
     weights = []
     for w in data.weights:
-        keep = w.kinds() != "frequency"
+        keep = np.asarray(keep_kind(w.kinds()), bool)
         if keep.all():
             weights.append(w)
+            continue
+        if drop_empty and not keep.any():
             continue
 
         def sub(a, keep=keep):
@@ -640,6 +640,14 @@ def _analytic_view(data: DamperData):
             freq_hz=sub(w.freq_hz), lines=sub(w.lines), reading_v=sub(w.reading_v), sweep=sub(w.sweep_of_point()),
             omega=sub(w.omega)))
     return dataclasses.replace(data, weights=weights)
+
+
+def _analytic_view(data: DamperData):
+    """The data the analytic model can take: frequency sweeps left out, fixed-frequency drive sweeps read as
+    if peak-tracked (biased low in partial slip; only the exact fit's start then)."""
+    if not any(np.any(w.kinds() == "frequency") for w in data.weights):
+        return data
+    return points_where(data, lambda kinds: kinds != "frequency")
 
 
 def _fit_analytic(data: DamperData, fit_proportional):
