@@ -28,7 +28,7 @@ def test_auto_picks_the_elastic_contact_and_recovers_kappa_and_mu_n(elastic_resu
     assert out["contact"]["model"] == "elastic", out["contact"]["reason"]
     k = out["kappa_contact"]
     # the interval holds the shape (xi1, c, Omega1) at the analytic fit, so it can be too narrow: its coverage
-    # over kappa 2-10 and four seeds is measured by benchmarks/bench_contact.py, not asserted on one seed
+    # over kappa 2-10 and four seeds is measured by benchmarks/bench_contact.py (12 of 16), not asserted here
     assert k["determined"] and k["lo95"] <= k["value"] <= k["hi95"], k
     assert k["value"] == pytest.approx(3.0, rel=0.05)
     errors = _d_w_errors(data, out["fits"]["elastic"].d_w)
