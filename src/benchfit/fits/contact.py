@@ -366,6 +366,10 @@ def _minimum(prof, curves):
     in parallel); the profile is not smooth enough for a derivative-based search (a steep rise of A(q) moves
     with kappa across the data points). The interval's scan then refines it (:func:`_kappa_interval`)."""
     best = min(U_GRID, key=prof.chi2)
+    if best == 0.0:
+        # the rigid contact is the best of the grid: the stiff contacts between it and the grid's stiffest are
+        # the costliest curves and cannot lower chi-square by much (the comparison then reads p = 0.5)
+        return 0.0
     i = U_GRID.index(best)
     lo, hi = U_GRID[max(i - 1, 0)], U_GRID[min(i + 1, len(U_GRID) - 1)]
     pts = [u for u in np.linspace(lo, hi, 10)[1:-1] if u > 0]
@@ -420,6 +424,18 @@ def _kappa_interval(prof, el):
            "determined": bool(closes_at_rigid)}
     if not closes_at_rigid:  # only a one-sided statement: kappa above this at 95 %
         one = edge(2.71, +1)
+        if one is not None:  # read the crossing on four more contacts between its grid neighbours
+            right = min((u for u in us if u > one), default=one)
+            left = max((u for u in us if u < one), default=0.0)
+            extra = list(np.linspace(left, right, 6)[1:-1])
+            prof.curves.prefetch(extra)
+            for u in extra:
+                prof.chi2(u)
+            table = prof.table()
+            us = np.array([t[0] for t in table])
+            d = np.array([t[1] for t in table]) - best
+            i0 = int(np.argmin(d))
+            one = edge(2.71, +1)
         doc["lower_bound"] = None if not one else 1.0 / one
         doc["lo95"] = doc["lower_bound"]
     return doc
