@@ -2,19 +2,19 @@
 
 A contact of tangential stiffness kt in series with the slider (kappa_contact = kt / k1) lets the amplitude
 climb faster in partial slip than the rigid model allows (paper Sec. IV, Fig. 11). There is no closed-form
-plateau for it: the model is the exact master curve A(q; kappa) (:mod:`benchfit.simulate.jenkins`), computed
-on a grid of u = 1 / kappa (u = 0 is the rigid contact) and interpolated in (log q, u).
+plateau for it: the model is the exact master curve A(q; kappa) (:mod:`benchfit.simulate.jenkins`), simulated
+at every contact u = 1 / kappa the fit evaluates (u = 0 is the rigid contact; :class:`Curves`).
 
 At every u the stuck common mode is held at the measured one (the elastic lower mode, not
-sqrt((1 + p)/(1 + eps))): p follows from it (:func:`benchfit.model.elastic.p_for_common_mode`), xi1 and the
-tube's damping c = xi2 sqrt(eps p) are the exact fit's.
+sqrt((1 + p)/(1 + eps))): p follows from it (:func:`benchfit.model.elastic.p_for_common_mode`), and xi2 from
+the stuck peak's height; xi1 is the exact fit's.
 
-The fit: g, D_w per weight, the repeats' gains and u, by least squares on the peak-tracked points (and the
-damper-off sweep) with the campaign's loss; the rigid model is the same fit with u = 0, so the two are
-nested and compared by chi-square, AIC, BIC and the likelihood ratio (the boundary case: half a chi-square
-with one degree of freedom). kappa's interval is the profile likelihood's; where the profile does not rise
-by 3.84 towards the rigid contact, the data cannot tell the contact from rigid and only a lower bound
-(the one-sided 95 % point, a rise of 2.71) is given.
+The fit: at each u, g, D_w per weight and the repeats' gains by least squares on the peak-tracked points (and
+the damper-off sweep) with the campaign's loss; u minimises that profile chi-square. The rigid model is the
+profile at u = 0, so the two are nested and compared by chi-square, AIC, BIC and the likelihood ratio (the
+boundary case: half a chi-square with one degree of freedom). kappa's interval is where the profile rises by
+3.84; where it does not rise that much towards the rigid contact, the data cannot tell the contact from rigid
+and only a lower bound (the one-sided 95 % point, a rise of 2.71) is given.
 """
 
 import dataclasses
@@ -29,7 +29,6 @@ from benchfit.errors import ComputationError
 from benchfit.fits.damper import DamperData, _minimize, _noise_scale, _Prepared, points_where, robust
 from benchfit.model import elastic
 
-#: kappa_contact values tabulated (u = 1 / kappa; infinity is the rigid contact)
 #: the contacts u = 1 / kappa the profile starts from (0 is the rigid slider); it is refined about its minimum
 U_GRID = (0.0, 1 / 60, 1 / 25, 1 / 12, 1 / 7, 1 / 4.5, 1 / 3.2, 1 / 2.4, 1 / 1.7, 1 / 1.2)
 #: the likelihood ratio's p value below which the elastic contact is preferred (and BIC must agree)
@@ -77,6 +76,7 @@ class Curves:
         self.q_lo, self.q_hi = q_lo, q_hi
         self.workers = workers
         self._rows = {}
+        self._funcs = {}
         self.solved = 0
 
     def _key(self, u):
@@ -84,7 +84,7 @@ class Curves:
 
     def prefetch(self, us):
         """Solve the curves of several contacts at once (in parallel processes)."""
-        from benchfit.simulate.cache import cached
+        from benchfit.simulate.cache import cached, lookup
 
         todo = []
         for u in us:
@@ -92,7 +92,7 @@ class Curves:
             if k in self._rows:
                 continue
             shape, kc, q, key = self._job(u)
-            got = _lookup(key)
+            got = lookup("master_curve_contact", key)
             if got is None:
                 todo.append((k, shape, kc, q, key))
             else:
@@ -110,8 +110,10 @@ class Curves:
         return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": "track"}
 
     def row(self, u):
-        """log A as a function of log q for the contact u."""
+        """log A as a function of log q for the contact u (built once per contact)."""
         k = self._key(u)
+        if k in self._funcs:
+            return self._funcs[k]
         if k not in self._rows:
             self.prefetch([u])
         q, got = self._rows[k]
@@ -127,6 +129,7 @@ class Curves:
         def log_amp(x):
             return np.where(x < lq[0], la[0] + (x - lq[0]), spline(x))
 
+        self._funcs[k] = log_amp
         return log_amp
 
     def amplitude(self, q, u):
@@ -147,23 +150,6 @@ def _row_drives(shape, kappa, q_lo, q_hi):
     near = q3 * np.linspace(0.9, 1.1, 9)
     q = np.concatenate([q, near[(near > q1 * 1.01) & (near < q_hi)]])
     return np.unique(q)
-
-
-class _Missing(Exception):
-    pass
-
-
-def _lookup(key):
-    """A cached curve, or None."""
-    from benchfit.simulate.cache import cached
-
-    def missing():
-        raise _Missing
-
-    try:
-        return cached("master_curve_contact", key, missing)
-    except _Missing:
-        return None
 
 
 def _solve_row(job):
@@ -198,7 +184,6 @@ class ContactFit:
     g: float
     d_w: list
     gains: list
-    chi2_raw: float  # sum of squared (robust) residuals at unit noise
     n_params: int
     n_points: int
     xi1: float
@@ -210,7 +195,7 @@ class ContactFit:
         return math.inf if self.u <= 0 else 1.0 / self.u
 
 
-def _fit(prep, curves, data, start, u, noise=1.0):
+def _fit(prep, curves, data, start, u):
     """g, D_w per weight and the repeats' gains at the contact u (least squares, the campaign's loss)."""
     pp = lmfit.Parameters()
     pp.add("g", value=start["g"], min=start["g"] / 10, max=start["g"] * 10)
@@ -225,7 +210,7 @@ def _fit(prep, curves, data, start, u, noise=1.0):
 
     def residual(par):
         d_w = [par[f"d{k}"].value for k in range(len(start["d_w"]))]
-        parts = prep.data_residual(par["g"].value, xi1, d_w, amp, noise=noise, gains=prep.gains(par))
+        parts = prep.data_residual(par["g"].value, xi1, d_w, amp, gains=prep.gains(par))
         parts = [robust(r, data.loss) for r in parts]
         if prep.n_gains:
             parts.append(prep.gain_priors(par, data.gain_prior_rel))
@@ -235,16 +220,18 @@ def _fit(prep, curves, data, start, u, noise=1.0):
     d_w = [res.params[f"d{k}"].value for k in range(len(start["d_w"]))]
     n = int(sum(c[0].size for c in prep.curves) + prep.off_v.size)
     return ContactFit(contact="rigid" if u == 0.0 else "elastic", u=float(u), g=res.params["g"].value, d_w=d_w,
-                      gains=list(prep.gains(res.params)), chi2_raw=float(np.sum(residual(res.params) ** 2)),
-                      n_params=res.nvarys + (0 if u == 0.0 else 1), n_points=n, xi1=xi1, result=res)
+                      gains=list(prep.gains(res.params)), n_params=res.nvarys + (0 if u == 0.0 else 1), n_points=n,
+                      xi1=xi1, result=res)
 
 
 class _Profile:
-    """chi-square against u, each point the fit at that contact (fits and curves kept)."""
+    """chi-square against u, each point the fit at that contact (fits, curves and costs kept); ``noise`` is the
+    common noise level the costs are in."""
 
     def __init__(self, prep, curves, data, start, noise):
         self.prep, self.curves, self.data, self.start, self.noise = prep, curves, data, start, noise
         self.fits = {}
+        self._costs = {}
 
     def fit(self, u):
         u = float(min(max(u, 0.0), U_GRID[-1]))
@@ -254,10 +241,14 @@ class _Profile:
         return self.fits[key]
 
     def chi2(self, u):
-        return _chi2(self.prep, self.curves, self.data, self.fit(u), self.noise)
+        f = self.fit(u)
+        key = (f.u, self.noise)
+        if key not in self._costs:
+            self._costs[key] = _chi2(self.prep, self.curves, self.data, f, self.noise)
+        return self._costs[key]
 
     def table(self):
-        return sorted(((u, _chi2(self.prep, self.curves, self.data, f, self.noise)) for u, f in self.fits.items()))
+        return sorted((u, self.chi2(u)) for u in self.fits)
 
 
 def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
@@ -267,7 +258,8 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     ``exact_fit`` is the rigid exact :class:`~benchfit.fits.damper.DamperData` fit's ``free`` result (its
     g, D_w, xi1, c, Omega1 are the start and the shape). The elastic contact's u = 1 / kappa is found by
     minimising the profile chi-square (the other parameters refitted at each u, every u simulated), first on
-    U_GRID, then by Brent's method about its minimum; kappa's 95 % interval is where the profile rises by 3.84."""
+    U_GRID, then between the best point's neighbours and on a scan about the minimum (:func:`_minimum`,
+    :func:`_kappa_interval`); kappa's 95 % interval is where the profile rises by 3.84."""
     if contact not in ("rigid", "elastic", "auto"):
         raise ValueError(f"contact must be rigid, elastic or auto, got {contact!r}")
     view = peak_view(data)
@@ -290,8 +282,8 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     rigid = _fit(prep, curves, view, start, 0.0)
     # chi-squares in the units of the rigid fit's own noise while searching; the comparison then uses the
     # richer model's
-    prof = _Profile(prep, curves, view, {**start, "g": rigid.g, "d_w": rigid.d_w}, 1.0)
-    prof.noise = _noise_scale(_raw(prep, curves, rigid), rigid.n_params, view.loss)
+    prof = _Profile(prep, curves, view, {**start, "g": rigid.g, "d_w": rigid.d_w},
+                    _noise_scale(_raw(prep, curves, rigid), rigid.n_params, view.loss))
     prof.fits[0.0] = rigid
     fits = {"rigid": rigid}
     if contact != "rigid":
@@ -304,7 +296,7 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
         comparison.append({"contact": name, "model": "exact", "chi2": f.chi2, "n_params": f.n_params,
                            "aic": f.chi2 + 2 * f.n_params, "bic": f.chi2 + f.n_params * math.log(f.n_points),
                            "kappa_contact": None if math.isinf(f.kappa) else f.kappa})
-    out = {"model_comparison": comparison, "fits": fits, "surface": curves, "noise": prof.noise}
+    out = {"model_comparison": comparison, "fits": fits, "curves": curves, "noise": prof.noise}
     if contact == "rigid":
         out["contact"] = {"model": "rigid", "reason": "configured (fit.contact: rigid)"}
         out["kappa_contact"] = None
@@ -317,7 +309,7 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
         row = comparison[1]
         row.update(chi2=fits["elastic"].chi2, aic=fits["elastic"].chi2 + 2 * row["n_params"],
                    bic=fits["elastic"].chi2 + row["n_params"] * math.log(fits["elastic"].n_points),
-                   kappa_contact=fits["elastic"].kappa)
+                   kappa_contact=None if math.isinf(fits["elastic"].kappa) else fits["elastic"].kappa)
     el = fits["elastic"]
     out["profile"] = [{"kappa_contact": None if u == 0 else 1.0 / u, "u": u, "chi2": x} for u, x in prof.table()]
     out["curves_solved"] = curves.solved
@@ -343,15 +335,15 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     return out
 
 
-def _raw(prep, surface, f):
+def _raw(prep, curves, f):
     """Data residuals of a fit at unit noise (before the robust transform)."""
-    return np.concatenate(prep.data_residual(f.g, f.xi1, f.d_w, lambda q: surface.amplitude(q, f.u),
+    return np.concatenate(prep.data_residual(f.g, f.xi1, f.d_w, lambda q: curves.amplitude(q, f.u),
                                              gains=np.array(f.gains)))
 
 
-def _chi2(prep, surface, data, f, noise):
+def _chi2(prep, curves, data, f, noise):
     """The fit's cost at the common noise level: squared (robust) residuals plus the gain priors."""
-    cost = float(np.sum(robust(_raw(prep, surface, f) / noise, data.loss) ** 2))
+    cost = float(np.sum(robust(_raw(prep, curves, f) / noise, data.loss) ** 2))
     if prep.n_gains:
         cost += float(np.sum(((np.array(f.gains) - 1.0) / data.gain_prior_rel) ** 2))
     return cost
@@ -412,7 +404,7 @@ def _kappa_interval(prof, el):
     hi_u = edge(3.84, +1)
     kappa = 1.0 / u0 if u0 > 0 else math.inf
     stderr = None
-    inside = [(u, x - best) for u, x in prof.table() if x - best <= 4.0]
+    inside = [(u, x - best) for u, x in table if x - best <= 4.0]
     if u0 > 0 and len(inside) >= 3:
         x = np.array([t[0] for t in inside])
         y = np.array([t[1] for t in inside])
@@ -469,9 +461,9 @@ def plateau_stderr(out, rigid_fit):
     k = out.get("kappa_contact") or {}
     if not k.get("lo95"):
         return None
-    surface = out["surface"]
+    curves = out["curves"]
     q = np.array([plateau_centre(rigid_fit)])
     u_hi = 1.0 / k["lo95"]
     u_lo = 1.0 / k["hi95"] if k.get("hi95") else 0.0
-    a_hi, a_lo = float(surface.amplitude(q, u_hi)[0]), float(surface.amplitude(q, u_lo)[0])
+    a_hi, a_lo = float(curves.amplitude(q, u_hi)[0]), float(curves.amplitude(q, u_lo)[0])
     return abs(a_hi - a_lo) / (2 * 1.96)

@@ -58,16 +58,29 @@ def key(kind, inputs) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
+def _path(kind, inputs):
+    return cache_dir() / f"{kind}-{key(kind, inputs)[:32]}.npz"
+
+
+def lookup(kind, inputs):
+    """The stored result of a computation with these inputs, or None (also when the cache is off)."""
+    if not enabled():
+        return None
+    try:
+        with np.load(_path(kind, inputs), allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+
+
 def cached(kind, inputs, compute):
     """``compute()`` (a dict of arrays), or its result from an earlier call with the same inputs."""
     if not enabled():
         return {k: np.asarray(v) for k, v in compute().items()}
-    path = cache_dir() / f"{kind}-{key(kind, inputs)[:32]}.npz"
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
-        pass
+    found = lookup(kind, inputs)
+    if found is not None:
+        return found
+    path = _path(kind, inputs)
     out = {k: np.asarray(v) for k, v in compute().items()}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

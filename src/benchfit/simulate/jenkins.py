@@ -274,7 +274,8 @@ def _u_harmonic(k, t0, h, z0, zoff, ar):
 
 
 @njit
-def _state(k, t, z0, zoff, ar, out):
+def _state(k, t, zoff, ar, out):
+    """The particular part (harmonic and static) of piece k's state at t; the caller adds the transient."""
     ph = np.exp(1j * ar.real[0] * t)
     for i in range(4):
         acc = (ar.X[k, i] * ph).real + ar.xs[k, i] * zoff
@@ -308,7 +309,7 @@ def _run(t0, w0, mode0, t_end, want_jac, summary, ar, max_segments, log):
             return np.append(x, z), k, t, J, nev, False, harm, umin, umax, t_slip, dissip
         zoff = z if k == 0 else 1.0
         s = 1.0 if k == 1 else -1.0
-        _state(k, t, z0, zoff, ar, r)
+        _state(k, t, zoff, ar, r)
         for m in range(4):
             acc = 0.0j
             for i in range(4):
@@ -345,7 +346,7 @@ def _run(t0, w0, mode0, t_end, want_jac, summary, ar, max_segments, log):
             log[nseg, 2] = h
         nseg += 1
         # end state of the piece
-        _state(k, t + h, z0, zoff, ar, xn)
+        _state(k, t + h, zoff, ar, xn)
         for i in range(4):
             acc = 0.0
             for m in range(4):
