@@ -56,7 +56,8 @@ class ForcedResponse:
 
     @property
     def slip_fraction(self):
-        return float(np.sum(self.slip_time) / (self.dt * max(self.slip_time.size, 1)))
+        # the last sample ends the record: there is no interval after it
+        return float(np.sum(self.slip_time) / (self.dt * max(self.slip_time.size - 1, 1)))
 
 
 def _pieces(eps, p, xi1, xi2):
@@ -231,6 +232,18 @@ def _state(h, mode, z, c0, c1, lam, V, out, E, full):
 
 
 @_njit
+def _stick_bound(h, g0, g1, a, lam):
+    """An upper bound of |f| on [0, h] in stick: |f(0) + f'(0) t| is largest at an end, and the rest is at most
+    h^2/2 max|f''| with |f''| <= sum |a_k| |lam_k|^2 (the stuck modes decay: |exp(lam t)| <= 1)."""
+    f0, d0, m2 = g0, g1, 0.0
+    for k in range(2):
+        f0 += a[k].real
+        d0 += (a[k] * lam[k]).real
+        m2 += abs(a[k]) * abs(lam[k]) ** 2
+    return max(abs(f0), abs(f0 + d0 * h)) + 0.5 * h * h * m2
+
+
+@_njit
 def _kernel(F, dt, x0, mode0, lam, V, Vi, Ai, bF, b0, fu, f_d, f_F, u_out, du_out, y_out, slip_out):
     x = x0.copy()
     mode = mode0
@@ -282,7 +295,11 @@ def _kernel(F, dt, x0, mode0, lam, V, Vi, Ai, bF, b0, fu, f_d, f_F, u_out, du_ou
                     acc += e[j] * V[mode, j, i]
                 a[i] = acc * z[i] if i < n else 0.0
             full = tau == 0.0
-            t_ev, target = _first_event(h, g0, g1, a, lam[mode], n, mode, skip and mode != 0, E[mode], full)
+            if mode == 0 and _stick_bound(h, g0, g1, a, lam[0]) < 1.0:
+                # the friction cannot reach 1 in this piece: no search
+                t_ev, target = -1.0, 0.0
+            else:
+                t_ev, target = _first_event(h, g0, g1, a, lam[mode], n, mode, skip and mode != 0, E[mode], full)
             skip = False
             step = h if t_ev < 0.0 else t_ev
             _state(step, mode, z, c0, c1, lam, V, xs, E[mode], full and t_ev < 0.0)
