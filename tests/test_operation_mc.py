@@ -60,8 +60,33 @@ def test_lighter_dampers_slip_first_and_lose_control_first(cold):
     assert row["weight_g"] == 45.0 and row["over_bandwidth_fraction_m0.1"] >= 0
 
 
+def test_2d_closure_and_the_shared_friction(cold):
+    """2D: two independent force components of the inferred density. Stuck (the installed damper, a record it
+    made), each direction is the linear response: the 2D rms is the record's within the Monte Carlo range, as in 1D.
+    Stronger, the orthogonal component shares the friction: the damper slips more, and sooner, than in 1D."""
+    det, _ = _record(11, seconds=60)
+    s0 = force_psd(fit_mode(det, FS, 82.0), k1_n_per_m=K1, p=P, s_hz_per_m=S, rise=RISE).s0_n2_per_hz
+    kw = {"half_bandwidths_hz": {0.1: 9.1}, "realisations": 4, "seed": 5}
+    edges = np.linspace(-4 * np.std(det), 4 * np.std(det), 41)
+    two = predict_weight(cold, 120, MU_N, s0, FS, 60, dim=2, hist_edges_hz=edges, **kw)
+    assert two.dim == 2 and two.slip_fraction == 0
+    assert two.rms_lo_hz * 0.97 <= np.std(det) <= two.rms_hi_hz * 1.03
+    h = two.histogram
+    assert np.sum(np.asarray(h["density"]) * np.diff(h["edges_hz"])) == pytest.approx(1 - h["outside_fraction"])
+    assert "histogram" not in two.to_row()
+    one = predict_weight(cold, 60, _mu_n(60), 5.6e-7, FS, 20, scale=3.0, **kw)
+    two = predict_weight(cold, 60, _mu_n(60), 5.6e-7, FS, 20, scale=3.0, dim=2, **kw)
+    assert two.slip_fraction > one.slip_fraction > 0
+    assert predict_weight(cold, 60, _mu_n(60), 5.6e-7, FS, 20, scale=3.0, dim=2, **kw) == two  # seeded
+    # the Monte Carlo's looser slip tolerance (RTOL_2D) against the solver's default: the same statistics
+    tight = predict_weight(cold, 60, _mu_n(60), 5.6e-7, FS, 20, scale=3.0, dim=2, rtol_2d=1e-9, **kw)
+    assert two.rms_hz == pytest.approx(tight.rms_hz, rel=1e-4)
+    assert two.slip_fraction == pytest.approx(tight.slip_fraction, rel=1e-3)
+
+
 @pytest.mark.parametrize(("kw", "words"), [({"weight_g": 0}, "must be > 0"), ({"scale": -1.0}, "scale"),
-                                           ({"realisations": 1}, "at least 2"), ({"seconds": 0.01}, "too short")])
+                                           ({"realisations": 1}, "at least 2"), ({"seconds": 0.01}, "too short"),
+                                           ({"dim": 3}, "dim must be 1 or 2")])
 def test_bad_input(cold, kw, words):
     args = {"weight_g": 60, "mu_n_n": _mu_n(60), "s0_n2_per_hz": 5.6e-7, "fs": FS, "seconds": 5,
             "half_bandwidths_hz": {0.1: 9.1}, "realisations": 3}
@@ -85,20 +110,24 @@ def test_operate_on_a_finished_run(finished_example_run, tmp_path, capsys):
     [exc] = doc["excitation"]
     assert exc["record"] == "cav2" and exc["reliable"]
     assert exc["mode"]["f_mode_hz"] == pytest.approx(81.5, abs=0.5)  # the cold common mode of the example
-    # the safety factor's scale (2) is simulated too: the recommendation is taken there
-    assert [(r["weight_g"], r["scale"]) for r in doc["rows"]] == [(45, 1), (45, 2), (45, 10), (120, 1), (120, 2),
-                                                                  (120, 10)]
-    [c] = doc["closure"]
-    assert c["within"] and c["predicted_rms_hz"] == pytest.approx(c["measured_rms_hz"], rel=0.1)
-    rows = {(r["weight_g"], r["scale"]): r for r in doc["rows"]}
-    assert rows[(45, 10)]["slip_fraction"] > rows[(120, 10)]["slip_fraction"]  # the lighter slips more
+    # the safety factor's scale (2) is simulated too: the recommendation is taken there; 1D and 2D by default
+    assert [(r["weight_g"], r["dim"], r["scale"]) for r in doc["rows"]] == [
+        (w, d, sc) for d in (1, 2) for w in (45, 120) for sc in (1, 2, 10)]
+    assert doc["dims"] == [1, 2] and [c["dim"] for c in doc["closure"]] == [1, 2]
+    for c in doc["closure"]:
+        assert c["within"] and c["predicted_rms_hz"] == pytest.approx(c["measured_rms_hz"], rel=0.1)
+    rows = {(r["weight_g"], r["dim"], r["scale"]): r for r in doc["rows"]}
+    assert rows[(45, 1, 10)]["slip_fraction"] > rows[(120, 1, 10)]["slip_fraction"]  # the lighter slips more
+    # in 2D the orthogonal component shares the friction: the same damper slips more than in 1D
+    assert rows[(45, 2, 10)]["slip_fraction"] > rows[(45, 1, 10)]["slip_fraction"]
+    assert {h["dim"] for h in doc["histograms"]} == {1, 2} and "cav2" in doc["measured_histograms"]
     table = pd.read_csv(out)
     assert {"record", "weight_g", "dim", "scale", "rms_hz", "rms_lo_hz", "rms_hi_hz", "p99_hz", "peak_hz",
             "slip_fraction", "uncontrolled_fraction", "over_bandwidth_fraction_m0.1"} <= set(table.columns)
 
 
 @pytest.mark.parametrize(("args", "words"), [(["--scales", "0"], "--scales"), (["--weights", "-5"], "--weights"),
-                                             (["--dim", "2"], "two-dimensional"), (["nope"], "not in the run's"),
+                                             (["--dim", "3"], "--dim"), (["nope"], "not in the run's"),
                                              (["--realisations", "1"], "--realisations")])
 def test_operate_bad_input_is_one_line_and_exit_2(finished_example_run, capsys, args, words):
     from benchfit.cli import main
@@ -143,6 +172,12 @@ def test_the_example_run_writes_operation_csv_and_the_report_section(finished_ex
     assert at10[45] > at10[120]  # ten times the measured excitation: the lighter dampers slip more
     report = (d / "report.md").read_text()
     assert "Operation: closure on the installed damper" in report and "the margin each damper has" in report
+    # the predicted histograms against the records', and detuning and slipping against the scale, per weight
+    assert "figures/operation_histograms.png" in report and "figures/operation_scan.png" in report
+    assert (d / "figures" / "operation_histograms.png").is_file() and (d / "figures" / "operation_scan.png").is_file()
+    # the operation what-if replaces the single-mode force equivalent of the older damper choice
+    assert "## Damper choice (stability against detuning)" not in report and "replaces the single-mode" in report
+    assert set(table["dim"]) == {1, 2} and {c["dim"] for c in doc["closure"]} == {1, 2}
     manifest = json.loads((d / "manifest.json").read_text())
     assert manifest["stages"]["operation"]["status"] == "computed"
 
@@ -207,6 +242,9 @@ def test_the_strongly_excited_example_cavity_makes_the_lighter_dampers_slip(fini
     assert not exc["cav4"]["reliable"] and "slip" in exc["cav4"]["unreliable_because"][0]
     assert all(exc[n]["reliable"] for n in ("cav1", "cav2", "cav3"))
     t = pd.read_csv(d / "operation.csv")
-    at1 = t[(t.record == "cav4") & (t.scale == 1)].set_index("weight_g")
-    assert at1.loc[45, "slip_fraction"] > at1.loc[85, "slip_fraction"] > at1.loc[120, "slip_fraction"]
-    assert at1.loc[45, "over_bandwidth_fraction_m0.1"] > 10 * max(at1.loc[120, "over_bandwidth_fraction_m0.1"], 1e-4)
+    assert set(t["dim"]) == {1, 2}
+    for dim in (1, 2):
+        at1 = t[(t.record == "cav4") & (t.scale == 1) & (t.dim == dim)].set_index("weight_g")
+        assert at1.loc[45, "slip_fraction"] > at1.loc[85, "slip_fraction"] > at1.loc[120, "slip_fraction"]
+        assert at1.loc[45, "over_bandwidth_fraction_m0.1"] > 10 * max(at1.loc[120, "over_bandwidth_fraction_m0.1"],
+                                                                      1e-4)

@@ -1,4 +1,4 @@
-"""``benchfit operate``: each candidate damper under the excitation an online record shows (1D Monte Carlo)."""
+"""``benchfit operate``: each candidate damper under the excitation an online record shows (1D and 2D Monte Carlo)."""
 
 import sys
 from pathlib import Path
@@ -10,7 +10,7 @@ from benchfit.ranges import WEIGHT_RANGE_G
 
 def register(sub):
     p = sub.add_parser("operate", help="what each candidate damper does under the excitation measured online "
-                                       "(exact 1D stick-slip Monte Carlo, from a finished run)")
+                                       "(stick-slip Monte Carlo in 1D and 2D, from a finished run)")
     p.add_argument("run_dir", metavar="RUN_DIR")
     p.add_argument("records", nargs="*", metavar="RECORD", help="record names of the run's config (default: all)")
     p.add_argument("--weights", type=bounded_float(*WEIGHT_RANGE_G), nargs="+", default=None,
@@ -18,7 +18,8 @@ def register(sub):
     p.add_argument("--scales", type=bounded_float(0.0, 1000.0, low_inclusive=False), nargs="+",
                    default=[1.0, 3.0, 10.0, 30.0], help="excitation scales (default 1 3 10 30); the "
                    "configured safety factor is always added: the recommendation is taken there")
-    p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1])
+    p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1, 2],
+                   help="1: the back-and-forth motion; 2: two independent orthogonal force components (default both)")
     p.add_argument("--realisations", type=bounded_int(2, 10000), default=20)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", help="also write the rows as this CSV file (operation.csv)")
@@ -57,15 +58,13 @@ def operate(args):
     from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
 
-    if 2 in args.dim:
-        raise ParameterError("--dim 2: the two-dimensional random case is not computed yet (1D only)")
     run = load_finished_run(args.run_dir)
     if not run.determined:
         raise ParameterError(f"{args.run_dir}: {run.caveat()}; no operation prediction from it")
     recs = _records(run, args.records)
     weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
     doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
-                  args.scales, realisations=args.realisations, seed=args.seed,
+                  args.scales, realisations=args.realisations, seed=args.seed, dims=args.dim,
                   progress=progress_callback("operation", args.quiet))
     if args.out:
         import pandas as pd
@@ -91,16 +90,18 @@ def _print(doc):
               f"{m['zeta']:.3g} +/- {m['zeta_stderr']:.2g}; tip force {f['s0_n2_per_hz']:.3g} +/- "
               f"{f['s0_stderr']:.2g} N^2/Hz; measured rms {e['measured_rms_hz']:.3g} Hz")
     margins = sorted({k for r in doc["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
-    head = f"{'record':<10} {'g':>5} {'scale':>5} {'rms Hz':>8} {'95% range':>15} {'99% Hz':>7} {'peak Hz':>8} " \
-           f"{'slip %':>6} {'uncontr %':>9} " + " ".join(f"{'>bw ' + m.split('_m')[1]:>8}" for m in margins)
+    head = f"{'record':<10} {'g':>5} {'dim':>3} {'scale':>5} {'rms Hz':>8} {'95% range':>15} {'99% Hz':>7} " \
+           f"{'peak Hz':>8} {'slip %':>6} {'uncontr %':>9} " \
+           + " ".join(f"{'>bw ' + m.split('_m')[1]:>8}" for m in margins)
     print(head)
     for r in doc["rows"]:
-        print(f"{r['record']:<10} {r['weight_g']:>5g} {r['scale']:>5g} {r['rms_hz']:>8.3f} "
+        print(f"{r['record']:<10} {r['weight_g']:>5g} {r['dim']:>3d} {r['scale']:>5g} {r['rms_hz']:>8.3f} "
               f"{r['rms_lo_hz']:>7.3f}..{r['rms_hi_hz']:<7.3f} {r['p99_hz']:>7.3f} {r['peak_hz']:>8.3f} "
               f"{100 * r['slip_fraction']:>6.2f} {100 * r['uncontrolled_fraction']:>9.2f} "
               + " ".join(f"{100 * r[m]:>7.2f}%" for m in margins))
     for c in doc["closure"]:
-        print(f"closure {c['record']}: installed {c['weight_g']:g} g predicts {c['predicted_rms_hz']:.3g} Hz rms "
+        print(f"closure {c['record']} ({c['dim']}D): installed {c['weight_g']:g} g predicts "
+              f"{c['predicted_rms_hz']:.3g} Hz rms "
               f"({c['predicted_lo_hz']:.3g}..{c['predicted_hi_hz']:.3g}), measured {c['measured_rms_hz']:.3g} Hz: "
               f"{'consistent' if c['within'] else 'OUTSIDE the range'}")
     for name, per in doc["margins"].items():

@@ -227,7 +227,10 @@ CAMPAIGN = Section("a bench campaign", {
                                                "the analysis", default=1, minimum=1, maximum=1000)}),
     }),
     "operation": Section("the operation what-if: each candidate damper under the excitation the online records show "
-                         "(exact 1D stick-slip Monte Carlo; needs microphonics.records)", {
+                         "(stick-slip Monte Carlo, 1D and 2D; needs microphonics.records)", {
+        "dims": Field("list[choice]", "dimensions to simulate: 1 (the paper's back-and-forth motion), 2 (two "
+                      "independent orthogonal force components of the inferred density, vector Coulomb friction)",
+                      default=[1, 2], choices=(1, 2)),
         "realisations": Field("integer", "Monte Carlo realisations per weight and scale", default=20, minimum=2,
                               maximum=10000),
         "seed": Field("integer", "seed of the force realisations (the results are reproducible from it)", default=1,

@@ -1,17 +1,21 @@
-"""Each candidate damper under the excitation measured online: a seeded Monte Carlo of the exact 1D simulator.
+"""Each candidate damper under the excitation measured online: a seeded Monte Carlo of the exact simulators, 1D and 2D.
 
 For a damper of weight w the cold system has the bench-fitted shape (eps, p, xi1, xi2), its own
 friction scale mu N_w, and so in Eq. (1)'s units the force q = F / (phi_d mu N_w) and the
 detuning df = D_w,cold u with D_w,cold = S phi_d mu N_w / k1_cold (:mod:`benchfit.operation.excitation`
 for the cold scaling). Each realisation draws a white tip force of the inferred one-sided density
-S0 (N^2/Hz; sample variance S0 fs / 2) for the record's length, seeded by (seed, realisation),
-and runs :func:`benchfit.simulate.forced.simulate_forced`.
+S0 (N^2/Hz; sample variance S0 fs / 2) for the record's length, seeded by (seed, realisation), and runs
+:func:`benchfit.simulate.forced.simulate_forced` (1D) or, with two independent components of that density
+(an isotropic excitation), :func:`benchfit.simulate.forced2d.simulate_forced_2d` (2D, vector Coulomb
+friction: the orthogonal motion shares the damper's friction, so it slips earlier). The detuning is the
+displacement along the sensitive direction u (the orthogonal one enters the frequency only at second order).
 
 Per weight and excitation scale (the force multiplied by ``scale``): the detuning rms, 99th
 percentile of |df| and peak; the fraction of time slipping; the fraction of time |df| exceeds the
-loaded half-bandwidth at each margin (lock-loss risk); and the fraction of time |u| exceeds 1.25
-times the plateau amplitude (the motion well past the plateau, where the damper no longer limits
-it: "uncontrolled"). Each is the median over the realisations with the 2.5-97.5 % range.
+loaded half-bandwidth at each margin (lock-loss risk); and the fraction of time the motion's amplitude
+(|u|, or the radius in 2D) exceeds 1.25 times the plateau amplitude (well past the plateau, where the damper
+no longer limits it: "uncontrolled"). Each is the median over the realisations with the 2.5-97.5 % range.
+With ``hist_edges_hz``, the detuning histogram pooled over the realisations (a density) as well.
 """
 
 import math
@@ -21,9 +25,13 @@ import numpy as np
 
 from benchfit.errors import InputError
 from benchfit.simulate.forced import simulate_forced
+from benchfit.simulate.forced2d import simulate_forced_2d
 
 #: |u| beyond this multiple of the plateau amplitude counts as motion the damper no longer controls
 UNCONTROLLED_OVER_PLATEAU = 1.25
+#: the 2D solver's slip tolerance for the statistics (trajectories within ~1e-4 of the tight solution over a 140 s
+#: record, the rms within ~1e-6; twice as fast as the solver's default 1e-9; tests/test_operation_mc.py checks it)
+RTOL_2D = 1e-7
 
 
 @dataclass(frozen=True)
@@ -58,44 +66,62 @@ class Prediction:
     slip_fraction_hi: float
     uncontrolled_fraction: float
     over_bandwidth_fraction: dict = field(default_factory=dict)  # margin -> fraction
+    histogram: dict | None = None  # {"edges_hz", "density", "outside_fraction"}: pooled over the realisations
 
     def to_row(self):
         d = asdict(self)
+        d.pop("histogram")
         for m, v in d.pop("over_bandwidth_fraction").items():
             d[f"over_bandwidth_fraction_m{m:g}"] = v
         return d
 
 
 def white_force(s0_n2_per_hz, fs, n, rng):
-    """A white tip force of one-sided density s0 sampled at fs (N)."""
+    """A white tip force of one-sided density s0 sampled at fs (N); ``n`` samples, or a shape such as (n, 2) for
+    independent components of that density each."""
     return rng.standard_normal(n) * math.sqrt(s0_n2_per_hz * fs / 2.0)
 
 
 def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, seconds, *, half_bandwidths_hz,
-                   scale=1.0, realisations=20, seed=1, background_hz2_per_hz=0.0):
+                   scale=1.0, realisations=20, seed=1, background_hz2_per_hz=0.0, dim=1, hist_edges_hz=None,
+                   rtol_2d=RTOL_2D):
     """The Monte Carlo for one weight (see the module docstring). ``half_bandwidths_hz``: margin -> the loaded
     half-bandwidth f_r / (2 Q_L) the detuning must stay within. ``background_hz2_per_hz``: the record's
     broadband detuning beside the mode (the mode fit's flat background), which no damper changes: added to
-    every realisation as white noise of that one-sided density, unscaled."""
+    every realisation as white noise of that one-sided density, unscaled. ``dim``: 1, or 2 (two independent force
+    components of density s0 each)."""
     if not (weight_g > 0 and mu_n_n > 0):
         raise InputError(f"weight and mu N must be > 0, got {weight_g} g, {mu_n_n} N")
     if not (scale > 0 and math.isfinite(scale)):
         raise InputError(f"the excitation scale must be > 0, got {scale}")
     if realisations < 2:
         raise InputError("at least 2 realisations are needed for an interval")
+    if dim not in (1, 2):
+        raise InputError(f"dim must be 1 or 2, got {dim}")
     n = int(round(seconds * fs))
     if n < 100:
         raise InputError(f"a record of {seconds:g} s at {fs:g} Hz is too short to simulate")
     pmu = system.phi_d * mu_n_n
     d_cold = system.s_hz_per_m * pmu / system.k1_cold_n_per_m  # Hz per unit u
     dt = 2 * math.pi * system.f1_cold_hz / fs
+    shape = (system.eps, system.p, system.xi1, system.xi2)
     rms, p99, peak, slip, unc = [], [], [], [], []
     over = {m: [] for m in half_bandwidths_hz}
+    edges = None if hist_edges_hz is None else np.asarray(hist_edges_hz, float)
+    counts = None if edges is None else np.zeros(edges.size - 1)
+    outside = 0
     for k in range(realisations):
-        rng = np.random.default_rng([int(seed), k])
-        force = scale * white_force(s0_n2_per_hz, fs, n, rng)
-        r = simulate_forced(system.eps, system.p, system.xi1, system.xi2, force / pmu, dt)
-        det = d_cold * (r.u - r.u.mean())
+        if dim == 1:
+            rng = np.random.default_rng([int(seed), k])
+            r = simulate_forced(*shape, scale * white_force(s0_n2_per_hz, fs, n, rng) / pmu, dt)
+            u = r.u - r.u.mean()
+            amplitude = np.abs(u)
+        else:
+            rng = np.random.default_rng([int(seed), k, 2])
+            r = simulate_forced_2d(*shape, scale * white_force(s0_n2_per_hz, fs, (n, 2), rng) / pmu, dt, rtol=rtol_2d)
+            u = r.u - r.u.mean()
+            amplitude = np.hypot(u, r.v - r.v.mean())
+        det = d_cold * u
         if background_hz2_per_hz > 0:
             det = det + rng.standard_normal(n) * math.sqrt(background_hz2_per_hz * fs / 2.0)
         a = np.abs(det)
@@ -103,21 +129,33 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
         p99.append(float(np.percentile(a, 99)))
         peak.append(float(a.max()))
         slip.append(r.slip_fraction)
-        unc.append(float(np.mean(np.abs(r.u - r.u.mean()) > UNCONTROLLED_OVER_PLATEAU * system.plateau_amplitude)))
+        unc.append(float(np.mean(amplitude > UNCONTROLLED_OVER_PLATEAU * system.plateau_amplitude)))
         for m, hb in half_bandwidths_hz.items():
             over[m].append(float(np.mean(a > hb)))
-    return Prediction(weight_g=float(weight_g), scale=float(scale), dim=1, n_realisations=realisations,
+        if edges is not None:
+            c, _ = np.histogram(det, edges)
+            counts += c
+            outside += det.size - int(c.sum())
+    hist = None
+    if edges is not None:
+        total = realisations * n
+        hist = {"edges_hz": edges.tolist(), "density": (counts / (total * np.diff(edges))).tolist(),
+                "outside_fraction": outside / total}
+    return Prediction(weight_g=float(weight_g), scale=float(scale), dim=dim, n_realisations=realisations,
                       rms_hz=float(np.median(rms)), rms_lo_hz=float(np.percentile(rms, 2.5)),
                       rms_hi_hz=float(np.percentile(rms, 97.5)), p99_hz=float(np.median(p99)),
                       peak_hz=float(np.median(peak)), slip_fraction=float(np.median(slip)),
                       slip_fraction_hi=float(np.percentile(slip, 97.5)), uncontrolled_fraction=float(np.median(unc)),
-                      over_bandwidth_fraction={m: float(np.median(v)) for m, v in over.items()})
+                      over_bandwidth_fraction={m: float(np.median(v)) for m, v in over.items()}, histogram=hist)
 
 
 def excitation_margins(predictions, threshold=0.01):
-    """Per weight, the smallest scale at which it slips (slip fraction above ``threshold``) and at which it stops
-    controlling the motion (uncontrolled fraction above it); None where the scan never gets there."""
+    """Per weight (of predictions in one dimension), the smallest scale at which it slips (slip fraction above
+    ``threshold``) and at which it stops controlling the motion (uncontrolled fraction above it); None where the scan
+    never gets there."""
     out = {}
+    if len({p.dim for p in predictions}) > 1:
+        raise ValueError("excitation_margins takes the predictions of one dimension at a time")
     for p in sorted(predictions, key=lambda p: (p.weight_g, p.scale)):
         d = out.setdefault(p.weight_g, {"slips_from_scale": None, "uncontrolled_from_scale": None})
         if d["slips_from_scale"] is None and p.slip_fraction > threshold:

@@ -1,4 +1,4 @@
-"""The operation what-if of a finished run: each online record's excitation, and every candidate under it (1D).
+"""The operation what-if of a finished run: each online record's excitation, and every candidate under it (1D, 2D).
 
 :func:`operate` reads the run's fit, constants and projection, infers each record's tip-force
 spectral density (:mod:`benchfit.operation.excitation`), and runs the Monte Carlo of
@@ -7,8 +7,9 @@ half-bandwidth a weight must stay within at a margin is the one the projection c
 (from the bench plateau, the conservative side of the cold one). The installed weight at scale 1
 is the closure check: its predicted rms against the record's.
 
-Only the 1D Monte Carlo exists so far: the two-dimensional random case (vector Coulomb friction
-under two independent force components) is not computed, and asking for it is refused.
+In 2D the excitation is taken isotropic: two independent tip-force components, each of the density inferred
+from the record (which sees one direction); the detuning is the displacement along the record's direction.
+The recommendation takes the worst record and the worst dimension computed.
 """
 
 import dataclasses
@@ -24,6 +25,8 @@ from benchfit.projection.weights import mu_n_per_kg
 
 #: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
 NEAR_SLIP = 0.5
+#: bins of the detuning histograms under the measured excitation
+HIST_BINS = 60
 
 
 def cold_system(cfg, dfit, const, damper_off, rise):
@@ -39,12 +42,16 @@ def cold_system(cfg, dfit, const, damper_off, rise):
                       plateau_amplitude=dfit.free.value("a1"))
 
 
-def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, progress=None,
-            workers=None):
-    """Predictions for every (record, weight, scale); ``records``: (name, detuning Hz, fs, analysis or None).
+def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, dims=(1,),
+            progress=None, workers=None):
+    """Predictions for every (record, weight, scale, dim); ``records``: (name, detuning Hz, fs, analysis or None).
 
-    Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "assumptions": ...}``.
+    Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "histograms": [...],
+    "measured_histograms": {...}, "recommendation": {...}, "assumptions": ...}``.
     """
+    dims = sorted({int(d) for d in dims})
+    if not dims or any(d not in (1, 2) for d in dims):
+        raise InputError(f"dims must be 1 and/or 2, got {dims}")
     from benchfit.stages import analysis
 
     s = cfg.settings
@@ -63,7 +70,8 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
     plateau_cold_installed = d_cold_installed * cold.plateau_amplitude
     excitation, rows, closure = [], [], []
-    tasks = [(rec, w, sc) for rec in records for w in weights for sc in scales]
+    tasks = [(rec, w, sc, dim) for rec in records for dim in dims for w in weights for sc in scales]
+    edges = {}
     inferred = {}
     zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
     for name, det, fs, ra in records:
@@ -88,40 +96,59 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
         system = dataclasses.replace(cold, xi1=min(cold.xi1 * k, 0.5), xi2=min(cold.xi2 * k, 0.99))
         inferred[name] = (fp.s0_n2_per_hz, det.size / fs, system, mode.background_hz2_per_hz,
                           fp.s0_stderr / fp.s0_n2_per_hz)
+        # the histograms under the measured excitation share the record's bins (1.5 times its largest detuning)
+        edges[name] = np.linspace(-1.5 * peak, 1.5 * peak, HIST_BINS + 1) if peak > 0 else None
     jobs = []
-    for (name, _det, fs, _), w, sc in tasks:
+    for (name, _det, fs, _), w, sc, dim in tasks:
         s0, seconds, system, bg, _ = inferred[name]
         jobs.append((system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
-                     realisations, seed, bg))
-    by_record = {name: [] for name, *_ in records}
-    for ((name, det, _fs, _), w, sc), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
+                     realisations, seed, bg, dim, edges[name] if sc == 1.0 else None))
+    by_record = {(name, dim): [] for name, *_ in records for dim in dims}
+    histograms = []
+    for ((name, det, _fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
         rows.append({"record": name, **pr.to_row()})
-        by_record[name].append(pr)
+        by_record[(name, dim)].append(pr)
+        if pr.histogram is not None:
+            histograms.append({"record": name, "weight_g": w, "dim": dim, **pr.histogram})
         if w == float(installed) and sc == 1.0:
             # the Monte Carlo range, widened by the force inference's own uncertainty (rms ~ sqrt(S0): a relative
             # error e of S0 is e/2 on the rms, so +-e is about two standard errors)
             rms = float(np.std(det))
             e = inferred[name][4]
             lo, hi = pr.rms_lo_hz * (1 - e), pr.rms_hi_hz * (1 + e)
-            closure.append({"record": name, "weight_g": w, "measured_rms_hz": rms, "predicted_rms_hz": pr.rms_hz,
+            closure.append({"record": name, "weight_g": w, "dim": dim, "measured_rms_hz": rms,
+                            "predicted_rms_hz": pr.rms_hz,
                             "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
-    margins_by_record = {name: {f"{w:g}": v for w, v in excitation_margins(preds).items()}
-                         for name, preds in by_record.items()}
+    margins_by_record = {}
+    for (name, dim), preds in by_record.items():
+        for w, v in excitation_margins(preds).items():
+            margins_by_record.setdefault(name, {})[f"{w:g}" if dim == 1 else f"{w:g} (2D)"] = v
+    measured = {}
+    for name, det, _fs, _ in records:
+        if edges[name] is not None:
+            c, _ = np.histogram(det - np.mean(det), edges[name])
+            measured[name] = {"edges_hz": edges[name].tolist(),
+                              "density": (c / (det.size * np.diff(edges[name]))).tolist()}
     decision = recommend(rows, rows_p, float(installed), safety)
+    what = " and ".join({1: "1D exact stick-slip", 2: "2D vector-Coulomb stick-slip"}[d] for d in dims)
     return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
-            "installed_weight_g": float(installed), "dim": 1, "recommendation": decision,
-            "assumptions": ("1D exact stick-slip Monte Carlo (the 2D random case is not computed); white tip force "
-                            "of the inferred density; the cold cavity: detuning per force and plateau / (1 + rise), "
+            "histograms": histograms, "measured_histograms": measured,
+            "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,
+            "assumptions": (f"{what} Monte Carlo; white tip force of the inferred density"
+                            + ("; in 2D two independent components of that density (an isotropic excitation), the "
+                               "detuning from the displacement along the record's direction" if 2 in dims else "")
+                            + "; the cold cavity: detuning per force and plateau / (1 + rise), "
                             "frequencies x sqrt(1 + rise); the viscous damping scaled so that the stuck mode has the "
                             "record's damping ratio; the record's broadband background added unchanged; each weight's "
-                            "loaded bandwidth from the projection "
-                            "(bench plateau)")}
+                            "loaded bandwidth from the projection (bench plateau); the decision takes the worst "
+                            "record and dimension")}
 
 
 def _job(args):
-    system, w, mu_n, s0, fs, seconds, half, sc, realisations, seed, bg = args
+    system, w, mu_n, s0, fs, seconds, half, sc, realisations, seed, bg, dim, edges = args
     return predict_weight(system, w, mu_n, s0, fs, seconds, half_bandwidths_hz=half, scale=sc,
-                          realisations=realisations, seed=seed, background_hz2_per_hz=bg)
+                          realisations=realisations, seed=seed, background_hz2_per_hz=bg, dim=dim,
+                          hist_edges_hz=edges)
 
 
 def _run_jobs(jobs, workers, progress):
@@ -140,12 +167,15 @@ def _run_jobs(jobs, workers, progress):
         return out
     from concurrent.futures import ProcessPoolExecutor
 
-    out = []
+    # the costliest first (2D, strong excitation: the damper slips most), one job at a time, so that the two ends
+    # of the queue balance the workers
+    order = sorted(range(len(jobs)), key=lambda k: (-jobs[k][11], -jobs[k][7]))
+    out = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for k, pr in enumerate(pool.map(_job, jobs, chunksize=max(1, len(jobs) // (4 * workers)))):
-            out.append(pr)
+        for done, (k, pr) in enumerate(zip(order, pool.map(_job, [jobs[k] for k in order]), strict=True)):
+            out[k] = pr
             if progress:
-                progress(k + 1, len(jobs))
+                progress(done + 1, len(jobs))
     return out
 
 
@@ -169,10 +199,11 @@ def recommend(rows, projection_rows, installed_g, safety):
             mine = [r for r in at if r["weight_g"] == w]
             over = max(r[key] for r in mine)
             unc = max(r["uncontrolled_fraction"] for r in mine)
-            worst = max(mine, key=lambda r: r[key])
+            worst = max(mine, key=lambda r: (r[key], r["uncontrolled_fraction"]))
             ok = over <= LOCK_LOSS_MAX and unc <= LOCK_LOSS_MAX
             verdicts.append({"weight_g": w, "passes": ok, "over_bandwidth_fraction": over,
                              "uncontrolled_fraction": unc, "worst_record": worst["record"],
+                             "worst_dim": worst.get("dim", 1),
                              "p99_hz": max(r["p99_hz"] for r in mine),
                              "forward_power_w": power[(w, m)]["forward_power_w"],
                              "loaded_bandwidth_hz": power[(w, m)]["loaded_bandwidth_hz"]})
@@ -185,7 +216,8 @@ def recommend(rows, projection_rows, installed_g, safety):
                 v["why"] = (f"loses lock: beyond its half-bandwidth {100 * v['over_bandwidth_fraction']:.2g} % of the "
                             f"time (at most {100 * LOCK_LOSS_MAX:g} %)" if v["over_bandwidth_fraction"] > LOCK_LOSS_MAX
                             else f"not controlled {100 * v['uncontrolled_fraction']:.2g} % of the time")
-                v["why"] += f" in {v['worst_record']} at {safety:g} times the measured excitation"
+                v["why"] += (f" in {v['worst_record']} ({v['worst_dim']}D) at {safety:g} times the measured "
+                             "excitation")
             else:
                 v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
                             f"{best['forward_power_w']:.4g} W")

@@ -97,7 +97,7 @@ def compute_operation(result, log=None):
     recs = record_series(cfg, result.tables, result.fit, result.damper_off, analysed=analyses_of(result.microphonics))
     weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
     doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
-                  realisations=op["realisations"], seed=op["seed"],
+                  realisations=op["realisations"], seed=op["seed"], dims=op["dims"],
                   progress=progress_callback("operation", result.quiet), workers=result.workers)
     result.operation = doc
     bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
