@@ -121,7 +121,7 @@ microphonics:                  # online records from the LLRF tuner loop (synthe
 
 truth: example_106mhz/truth.json
 
-operation:                     # each candidate under the excitation the online records show (1D Monte Carlo)
+operation:                     # each candidate under the excitation the online records show (1D and 2D Monte Carlo)
   realisations: 4              # few, to keep the example quick; 20 is the default
   scales: [1, 10]
   seed: 1

@@ -27,7 +27,8 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
     cfg = tmp_path / "bench_configs" / "example_106mhz.yaml"
     cfg.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text()
                    .replace("simulate_master_curve: true", "simulate_master_curve: false")
-                   .replace("  contact: auto", "  contact: rigid"))  # the comparison is tested elsewhere
+                   .replace("  contact: auto", "  contact: rigid")  # the comparison is tested elsewhere
+                   .replace("\noperation:", "\noperation:\n  dims: [1]"))  # the 2D Monte Carlo too
     dry = _snakemake(tmp_path, "-n")
     assert dry.returncode == 0, dry.stderr
     assert "analysis" in dry.stdout + dry.stderr and not (tmp_path / "workflow_runs").exists()

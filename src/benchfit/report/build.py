@@ -131,7 +131,25 @@ def build_report(d: Path, res, log):
         job("online", "microphonics", microphonics, (9.0, 3.2 * len(recs)), cost=0.5 + 0.4 * len(recs), layout=None)
         if any("gaussianity" in r for r in online["records"]):  # survey pages (runs made before them have none)
             jobs.extend(survey_jobs(online["records"], f_cold))
-        job("choice", "damper_choice", lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]))
+        if not res.operation:  # the operation what-if supersedes the single-mode force equivalent
+            job("choice", "damper_choice",
+                lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]))
+    op = res.operation
+    if op and op.get("histograms") is not None:
+        names = [e["record"] for e in op["excitation"]][:4]
+
+        def op_hist(fig):
+            for i, name in enumerate(names):
+                figures.operation_histogram(fig.add_subplot((len(names) + 1) // 2, 2, i + 1), op, name)
+
+        def op_scan(fig):
+            for i, name in enumerate(names):
+                figures.operation_scan(fig.add_subplot(len(names), 2, 2 * i + 1),
+                                       fig.add_subplot(len(names), 2, 2 * i + 2), op, name)
+
+        job("op_hist", "operation_histograms", op_hist, (9.0, 3.4 * ((len(names) + 1) // 2)),
+            cost=0.5 + 0.3 * len(names))
+        job("op_scan", "operation_scan", op_scan, (9.0, 3.0 * len(names)), cost=0.5 + 0.3 * len(names))
 
     figs = render(jobs, d)
     doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse, res.operation)
@@ -284,7 +302,7 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
             ("exact minus analytic along u", f"{du:+.4g} ({du / ellipse.da:+.2f} dA)"),
         ]))
     if online:
-        sections += _online_sections(online, figs)
+        sections += _online_sections(online, figs, superseded=bool(operation))
     if operation:
         sections += _operation_sections(operation)
     if truth is not None:
@@ -331,14 +349,16 @@ def _decision_section(op, fitjson):
         rows.append((f"margin {key}", rec["summary"]))
     closure = op["closure"]
     sure = [f"{op['rows'][0]['n_realisations'] if op['rows'] else 0} Monte Carlo realisations per weight and scale",
-            f"closure on the installed damper holds for {sum(c['within'] for c in closure)} of {len(closure)} records",
+            f"closure on the installed damper holds for {sum(c['within'] for c in closure)} of {len(closure)} "
+            + ("(record, dimension) checks" if len(op.get("dims") or [1]) > 1 else "records"),
             "the bench fit is " + ("determined by its data" if fitjson["converged"] else "NOT determined by its data")]
     bad = [e["record"] for e in op["excitation"] if not e["reliable"]]
     if bad:
         sure.append("the excitation inference is unreliable for " + ", ".join(bad))
     rows.append(("how sure", "; ".join(sure)))
     rows.append(("model", op["assumptions"]))
-    return ("Decision: the damper to machine (1D operation what-if)", None, rows)
+    dims = " and ".join(f"{d}D" for d in op.get("dims") or [1])
+    return (f"Decision: the damper to machine ({dims} operation what-if)", None, rows)
 
 
 def _operation_sections(op):
@@ -352,21 +372,23 @@ def _operation_sections(op):
                        _pm({"value": f["s0_n2_per_hz"], "stderr": f["s0_stderr"]}, 3), _fmt(e["measured_rms_hz"]),
                        "reliable" if e["reliable"] else "UNRELIABLE: " + "; ".join(e["unreliable_because"])))
     out.append(("Operation: the excitation each online record shows (damper stuck, Eq. 3 at 4.2 K)", None, e_rows))
-    c_rows = [("record", "installed (g)", "measured rms (Hz)", "predicted rms (Hz)", "range", "closure")]
-    c_rows += [(c["record"], f"{c['weight_g']:g}", _fmt(c["measured_rms_hz"]), _fmt(c["predicted_rms_hz"]),
+    c_rows = [("record", "installed (g)", "dim", "measured rms (Hz)", "predicted rms (Hz)", "range", "closure")]
+    c_rows += [(c["record"], f"{c['weight_g']:g}", f"{c.get('dim', 1)}D", _fmt(c["measured_rms_hz"]),
+                _fmt(c["predicted_rms_hz"]),
                 f"{_fmt(c['predicted_lo_hz'], 3)} .. {_fmt(c['predicted_hi_hz'], 3)}",
                 "holds" if c["within"] else "FAILS") for c in op["closure"]]
-    out.append(("Operation: closure on the installed damper", None, c_rows))
+    out.append(("Operation: closure on the installed damper", "op_hist" if op.get("histograms") else None, c_rows))
     margins = sorted({k for r in op["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
-    p_rows = [("record", "weight (g)", "scale", "rms (Hz)", "99 % (Hz)", "peak (Hz)", "slipping", "uncontrolled")
-              + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)]
+    p_rows = [("record", "weight (g)", "dim", "scale", "rms (Hz)", "99 % (Hz)", "peak (Hz)", "slipping",
+               "uncontrolled") + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)]
     for r in op["rows"]:
-        p_rows.append((r["record"], f"{r['weight_g']:g}", f"{r['scale']:g}",
+        p_rows.append((r["record"], f"{r['weight_g']:g}", f"{r.get('dim', 1)}D", f"{r['scale']:g}",
                        f"{_fmt(r['rms_hz'], 3)} ({_fmt(r['rms_lo_hz'], 3)}..{_fmt(r['rms_hi_hz'], 3)})",
                        _fmt(r["p99_hz"], 3), _fmt(r["peak_hz"], 3), f"{100 * r['slip_fraction']:.2g} %",
                        f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins))
     out.append((f"Operation: every weight under the excitation, scaled ({op['rows'][0]['n_realisations']} "
-                "realisations each)" if op["rows"] else "Operation: predictions", None, p_rows))
+                "realisations each)" if op["rows"] else "Operation: predictions",
+                "op_scan" if op.get("histograms") is not None else None, p_rows))
     m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")]
     for name, per in op["margins"].items():
         m_rows += [(name, w, _fmt(v["slips_from_scale"]) if v["slips_from_scale"] else "beyond the scan",
@@ -384,7 +406,8 @@ def _operation_sections(op):
     return out
 
 
-def _online_sections(online, figs=None):
+def _online_sections(online, figs=None, superseded=False):
+    """The online records; the single-mode damper choice only where no operation what-if replaces it."""
     head = ("record", "duration (s)", "rms (Hz)", "Gaussian sigma (Hz)", "peak (Hz)", "99.9 % (Hz)",
             "small-angle error at peak (%)", "main peak (Hz)", "regime", "margin to slip onset")
     rows = [head]
@@ -415,8 +438,13 @@ def _online_sections(online, figs=None):
     verdict = (f"lightest safe damper: {ch['lightest_safe_g']:g} g (minimum {ch['minimum_weight_g']:.3g} g), "
                f"forward power {_fmt(ch.get('forward_power_w'))} W" if ch["lightest_safe_g"] is not None
                else f"no candidate is safe: at least {ch['minimum_weight_g']:.3g} g needed")
-    out = [("Online microphonics records", "online", rows), ("Online summary", None, summary),
-           ("Damper choice (stability against detuning)", "choice", cand + [(verdict, "", "", "", "", "")])]
+    out = [("Online microphonics records", "online", rows), ("Online summary", None, summary)]
+    if superseded:
+        summary.append(("damper choice", "from the operation what-if (the Decision above): each candidate simulated "
+                                         "under the excitation the records show, which replaces the single-mode "
+                                         "force equivalent of the stability boundary"))
+    else:
+        out.append(("Damper choice (stability against detuning)", "choice", cand + [(verdict, "", "", "", "", "")]))
     if figs is not None and any(k.startswith("cavity:") for k in figs):
         from benchfit.report.survey import survey_sections
 
@@ -476,7 +504,8 @@ def _md(text):
 
 _FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",
              "weights": "max_detuning_vs_weight", "master": "master_curve", "online": "microphonics",
-             "choice": "damper_choice", "ellipse": "elliptical_path", "frequency_sweeps": "frequency_sweeps"}
+             "choice": "damper_choice", "ellipse": "elliptical_path", "frequency_sweeps": "frequency_sweeps",
+             "op_hist": "operation_histograms", "op_scan": "operation_scan"}
 
 
 def _figname(key):

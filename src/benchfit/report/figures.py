@@ -235,6 +235,54 @@ def damper_choice(ax, choice):
     return ax
 
 
+def operation_histogram(ax, op, record):
+    """The record's detuning histogram against each weight's predicted one under the measured excitation (2D where
+    computed, else 1D)."""
+    meas = op["measured_histograms"].get(record)
+    if meas:
+        ax.stairs(meas["density"], meas["edges_hz"], fill=True, alpha=0.35, color="gray", label="record")
+    dim = max(op.get("dims") or [1])
+    for i, h in enumerate(sorted((h for h in op["histograms"] if h["record"] == record and h["dim"] == dim),
+                                 key=lambda h: h["weight_g"])):
+        ax.stairs(h["density"], h["edges_hz"], color=f"C{i}", lw=1.2,
+                  label=f"{h['weight_g']:g} g" + (f" ({100 * h['outside_fraction']:.2g} % beyond)"
+                                                  if h["outside_fraction"] > 1e-3 else ""))
+    ax.set_yscale("log")
+    ax.set_xlabel("detuning (Hz)")
+    ax.set_ylabel("probability density (1/Hz)")
+    ax.set_title(f"{record}: predicted ({dim}D) against the record")
+    ax.legend(fontsize=7)
+    return ax
+
+
+def operation_scan(ax_rms, ax_slip, op, record):
+    """Detuning rms and slip fraction against the excitation scale, per weight (solid 2D, dashed 1D)."""
+    rows = [r for r in op["rows"] if r["record"] == record]
+    weights = sorted({r["weight_g"] for r in rows})
+    for i, w in enumerate(weights):
+        for dim, ls in ((1, "--"), (2, "-")):
+            mine = sorted((r for r in rows if r["weight_g"] == w and r["dim"] == dim), key=lambda r: r["scale"])
+            if not mine:
+                continue
+            sc = [r["scale"] for r in mine]
+            label = f"{w:g} g" if dim == max(r["dim"] for r in rows) else None
+            ax_rms.plot(sc, [r["rms_hz"] for r in mine], ls, marker="o", ms=3, color=f"C{i}", label=label)
+            ax_slip.plot(sc, [100 * r["slip_fraction"] for r in mine], ls, marker="o", ms=3, color=f"C{i}",
+                         label=label)
+    for ax in (ax_rms, ax_slip):
+        ax.set_xscale("log")
+        ax.set_xlabel("excitation scale (x measured)")
+    ax_rms.set_yscale("log")
+    ax_rms.set_ylabel("detuning rms (Hz)")
+    ax_slip.set_ylabel("time slipping (%)")
+    dims = sorted({r["dim"] for r in rows})
+    key = " (solid 2D, dashed 1D)" if dims == [1, 2] else f" ({dims[0]}D)" if dims else ""
+    ax_rms.set_title(f"{record}: detuning{key}")
+    ax_slip.set_title(f"{record}: slipping{key}")
+    ax_slip.legend(fontsize=7, ncol=2)
+    return ax_rms, ax_slip
+
+
 def elliptical_path(ax, path):
     """Inner-conductor path under unequal drives: exact simulation against Eqs. 16 and 22 (Fig. 8 style)."""
     ax.plot(path.v, path.u, "-", label="exact 2D simulation (last period)")
