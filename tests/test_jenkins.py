@@ -135,3 +135,85 @@ def test_circular_orbit_with_an_elastic_contact_balances_power_and_tends_to_the_
     rigid = circular_steady_state(*SHAPE, q, omega)
     stiff = circular_steady_state(*SHAPE, q, omega, kappa_contact=1e8)
     assert stiff.regime == rigid.regime and stiff.amplitude == pytest.approx(rigid.amplitude, rel=1e-6)
+
+
+# --- the elastic contact in two dimensions under a sampled force (simulate/jenkins2d.py) ---
+
+
+@pytest.mark.parametrize(("q", "omega", "regime"), [(0.05, 1.0, "stick"), (1.2, 1.0, "partial slip")])
+def test_2d_elastic_contact_along_one_line_gives_the_1d_steady_state(q, omega, regime):
+    """q cos(Omega t) along u, sampled 400 times a period, from the 1D Jenkins orbit's section: the motion stays on
+    the line, its first harmonic over the fourth period is the shooting solution's within 1e-4 (the hold's error
+    ~2e-5), the time slipping its slip fraction, and the slider dissipates what the 1D orbit's slider does."""
+    from benchfit.simulate.jenkins2d import simulate_elastic_2d
+    from benchfit.simulate.jenkins_steady import steady_state as elastic_steady_state
+
+    kappa = 3.0
+    ss = elastic_steady_state(*SHAPE, q, omega, kappa)
+    assert ss.converged and ss.regime == regime
+    n = 400
+    dt = 2 * math.pi / omega / n
+    t = ss.t_section + dt * np.arange(4 * n + 1)
+    u, du, y, dy, zs = ss.state0
+    x0 = np.array([u, 0, y, 0, du, 0, dy, 0, kappa * (u - y - zs), 0])
+    r = simulate_elastic_2d(*SHAPE, kappa, np.c_[q * np.cos(omega * t), np.zeros_like(t)], dt, x0=x0)
+    c = 2 * np.sum(r.u[-n - 1:-1] * np.exp(-1j * omega * t[-n - 1:-1])) / n
+    assert abs(c) == pytest.approx(ss.amplitude, rel=1e-4)
+    assert np.max(np.abs(r.v)) == 0.0
+    assert r.slip_fraction == pytest.approx(ss.slip_fraction, abs=1e-3)
+    period = ElasticSystem(SystemParams(*SHAPE, q, omega), kappa).propagate(ss.t_section, np.array(ss.state0),
+                                                                            ss.t_section + 2 * math.pi / omega,
+                                                                            summary=True)
+    assert r.slider_work / 4 == pytest.approx(period.dissipated, rel=1e-4, abs=1e-9)
+
+
+@pytest.mark.parametrize("q", [0.02, 1.5])
+def test_2d_elastic_circular_drive_keeps_the_closed_form_circle(q):
+    """Equal drives in quadrature from the closed-form elastic circle (twod.circular_steady_state with kappa): the
+    radius stays within 1e-4 over four periods; in full slip the slider circles at radius |Z| and dissipates
+    2 pi |Z| per period (w = f (1/kappa - i|Z|))."""
+    from benchfit.simulate.jenkins2d import simulate_elastic_2d
+    from benchfit.simulate.twod import circular_initial_state, circular_steady_state
+
+    kappa, omega, n = 3.0, 1.0, 400
+    circ = circular_steady_state(*SHAPE, q, omega, kappa_contact=kappa)
+    dt = 2 * math.pi / omega / n
+    t = dt * np.arange(4 * n + 1)
+    z = circular_initial_state(circ)[[1, 0, 3, 2, 5, 4, 7, 6]]
+    x0 = np.r_[z, circ.friction.real, circ.friction.imag]
+    r = simulate_elastic_2d(*SHAPE, kappa, np.c_[q * np.cos(omega * t), q * np.sin(omega * t)], dt, x0=x0)
+    np.testing.assert_allclose(np.hypot(r.u, r.v), circ.amplitude, rtol=1e-4)
+    if circ.regime == "stick":
+        assert r.slip_fraction == 0 and r.slider_work == 0
+    else:
+        radius = -((circ.a - circ.b) / circ.friction - 1 / kappa).imag
+        assert r.slip_fraction == pytest.approx(1.0, abs=1e-9)
+        assert r.slider_work == pytest.approx(4 * 2 * math.pi * radius, rel=1e-4)
+
+
+def test_2d_elastic_contact_tends_to_the_rigid_one():
+    """A random force in both directions: the stiffer the contact, the closer the motion to the rigid 2D solver's
+    (the difference falls like 1/kappa: measured 3.4e-2, 4.4e-3 at kappa 100, 1000)."""
+    from benchfit.simulate.forced2d import simulate_forced_2d
+    from benchfit.simulate.jenkins2d import simulate_elastic_2d
+
+    rng = np.random.default_rng(1)
+    F = 0.6 * rng.standard_normal((4000, 2))
+    dt = 2 * math.pi * 82 / 2000
+    rigid = simulate_forced_2d(*SHAPE, F, dt)
+    scale = np.max(np.abs(rigid.u))
+    diffs = [np.max(np.abs(simulate_elastic_2d(*SHAPE, k, F, dt).u - rigid.u)) / scale for k in (100.0, 1000.0)]
+    assert diffs[1] < 0.2 * diffs[0] and diffs[1] < 0.01
+
+
+@pytest.mark.parametrize(("kw", "words"), [({"kappa_contact": 0.0}, "kappa_contact"),
+                                           ({"force": np.zeros(3)}, r"\(n, 2\)"),
+                                           ({"x0": np.r_[np.zeros(8), 2.0, 0.0]}, "within 1")])
+def test_2d_elastic_bad_input(kw, words):
+    from benchfit.errors import InputError
+    from benchfit.simulate.jenkins2d import simulate_elastic_2d
+
+    args = {"kappa_contact": 3.0, "force": np.zeros((5, 2)), "dt": 0.1}
+    args.update(kw)
+    with pytest.raises(InputError, match=words):
+        simulate_elastic_2d(*SHAPE, **args)
