@@ -298,6 +298,8 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
     vmax = math.hypot(z[4], z[5])
     n_events = 0
     n_steps = 0
+    # k_st[0] already holds the derivative at z (first-same-as-last after an accepted free step, or a refused one)
+    have_k0 = False
     h_try = dt
     for k in range(nS):
         u_out[k] = z[0]
@@ -361,7 +363,9 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
                 elif gn > 0.0:
                     sr = _align(z, eu, ev, eps)
                 ru, rv = z[4] - z[6], z[5] - z[7]
-            _rhs(0.0, z, F0, Fs, xi1, c2, p, eps, slaved, k_st[0])
+            if slaved or not have_k0:
+                _rhs(0.0, z, F0, Fs, xi1, c2, p, eps, slaved, k_st[0])
+            have_k0 = False
             if slaved:
                 ds = kf * (gn * math.cos(theta) - 1.0)
             else:
@@ -408,6 +412,11 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
                 n_steps += 1
                 if slaved:
                     counts[3] += 1
+                else:
+                    # the last stage is the derivative at the new state (the force is continuous across samples)
+                    for i in range(8):
+                        k_st[0, i] = k_st[6, i]
+                    have_k0 = True
                 fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
                 h_try = max(hs * fac, 1e-14 * dt)
             elif crossed and hs <= 1e-12 * dt:
@@ -419,6 +428,7 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
                 n_steps += 1
             else:
                 counts[2] += 1
+                have_k0 = not slaved
                 h_try = hs * (0.5 if crossed else max(0.1, 0.9 * err ** -0.2))
         if not slipping:
             h_try = dt
