@@ -116,14 +116,21 @@ def test_2d_circular_drive_full_slip_with_unit_friction():
 
 
 def test_2d_from_rest_reaches_the_closed_form_circle():
+    """Equal drives in quadrature from rest: the damper starts stuck, breaks loose, and after 600 periods the path is
+    the closed-form circle. Run with the vector-Coulomb solver of simulate/forced2d.py (the drive sampled 200 times a
+    period); simulate/twod.py's DOP853 reference, the same from the circle, is tested by the elliptical path."""
+    from benchfit.simulate.forced2d import simulate_forced_2d
+
     q = 0.1
-    system = System2D(**PAPER, q=q, omega=OM1)
     period = 2 * math.pi / OM1
-    tr, _ = system.simulate(600 * period)
+    n = 200
+    t = period / n * np.arange(600 * n + 1)
+    r = simulate_forced_2d(PAPER["eps"], PAPER["p"], PAPER["xi1"], PAPER["xi2"],
+                           np.c_[q * np.cos(OM1 * t), q * np.sin(OM1 * t)], period / n)
     sol = circular_steady_state(**PAPER, q=q, omega=OM1)
-    late = np.hypot(tr.u, tr.v)[tr.t > 550 * period]
+    late = np.hypot(r.u, r.v)[t > 550 * period]
     assert late.mean() == pytest.approx(sol.amplitude, rel=2e-3)
-    assert tr.n_events >= 1  # it started stuck and broke loose
+    assert r.n_events >= 1  # it started stuck and broke loose
 
 
 def test_2d_lower_boundary_offset_against_1d():
