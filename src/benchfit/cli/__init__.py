@@ -106,9 +106,10 @@ def _compile_note(args):
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
         return
-    from benchfit.simulate import fast, forced
+    from benchfit.simulate import fast, forced, forced2d
 
-    kernels = [name for name, mod in (("steady-state", fast), ("forced-response", forced))
+    kernels = [name for name, mod in (("steady-state", fast), ("forced-response", forced), ("2D forced-response",
+                                                                                            forced2d))
                if mod.needs_compiling() and (name == "steady-state" or args.command in ("run", "stage", "operate"))]
     if kernels:
         what = " and ".join(kernels) + (" kernels" if len(kernels) > 1 else " kernel")
