@@ -84,6 +84,29 @@ def test_2d_closure_and_the_shared_friction(cold):
     assert two.slip_fraction == pytest.approx(tight.slip_fraction, rel=1e-3)
 
 
+def test_a_record_the_2d_physics_made_is_reproduced_by_the_2d_prediction_not_the_1d_one(cold):
+    """Truth from the other physics: a 60 s record made by the 2D solver with the installed 120 g damper under an
+    isotropic force six times the example's density per direction, so that it slips a fifth of the time. Given that
+    force density, the 2D Monte Carlo reproduces the record's rms (within its range) and slip fraction (within 0.05);
+    the 1D one, which gives the damper all of its friction against one direction, slips half as often and
+    overestimates the rms beyond its range (measured: record 8.26 Hz, 2D 8.20, 1D 9.20)."""
+    from benchfit.simulate.forced2d import simulate_forced_2d
+    from tests.test_excitation import S0
+
+    scale, n = 6.0, int(60 * FS)
+    rng = np.random.default_rng(77)
+    F = rng.standard_normal((n, 2)) * math.sqrt(S0 * FS / 2) * scale
+    r = simulate_forced_2d(EPS, P, XI1, XI2, F / (PHI_D * MU_N), 2 * math.pi * cold.f1_cold_hz / FS)
+    det = S * (r.u - r.u.mean()) * PHI_D * MU_N / cold.k1_cold_n_per_m
+    assert 0.1 < r.slip_fraction < 0.4
+    kw = {"half_bandwidths_hz": {0.1: 9.1}, "realisations": 4, "seed": 3, "scale": scale}
+    two = predict_weight(cold, 120, MU_N, S0, FS, 60, dim=2, **kw)
+    one = predict_weight(cold, 120, MU_N, S0, FS, 60, dim=1, **kw)
+    assert two.rms_lo_hz * 0.99 <= np.std(det) <= two.rms_hi_hz * 1.01
+    assert two.slip_fraction == pytest.approx(r.slip_fraction, abs=0.05)
+    assert one.rms_lo_hz > 1.05 * np.std(det) and one.slip_fraction < 0.7 * r.slip_fraction
+
+
 @pytest.mark.parametrize(("kw", "words"), [({"weight_g": 0}, "must be > 0"), ({"scale": -1.0}, "scale"),
                                            ({"realisations": 1}, "at least 2"), ({"seconds": 0.01}, "too short"),
                                            ({"dim": 3}, "dim must be 1 or 2")])
