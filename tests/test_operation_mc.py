@@ -107,6 +107,36 @@ def test_a_record_the_2d_physics_made_is_reproduced_by_the_2d_prediction_not_the
     assert one.rms_lo_hz > 1.05 * np.std(det) and one.slip_fraction < 0.7 * r.slip_fraction
 
 
+def test_with_the_elastic_contact_the_record_it_made_is_reproduced(cold):
+    """When the bench fit chose the elastic contact (kappa 3), the what-if runs the elastic simulator: a 140 s record
+    (1 kHz) that simulator made with the installed damper stuck gives back its force density (within 10 %: the lower
+    stuck mode read as one resonance, static stiffness k1 (1 + p kappa/(p + kappa))), and the prediction under it
+    the record's rms within 6 % (measured 2-4 % high; a record's own rms scatters by a few % at this length)."""
+    import dataclasses
+
+    from benchfit.model.elastic import stuck_common_mode, stuck_common_mode_damping
+    from benchfit.simulate.jenkins2d import simulate_elastic_2d
+    from tests.test_excitation import S0
+
+    kappa, fs, seconds = 3.0, 1000.0, 140
+    n = int(seconds * fs)
+    assert stuck_common_mode_damping(EPS, P, XI1, XI2, 1e9) == pytest.approx(
+        stuck_common_mode_damping(EPS, P, XI1, XI2, math.inf), rel=1e-6)
+    elastic = dataclasses.replace(cold, kappa_contact=kappa)
+    f = np.random.default_rng(11).standard_normal(n) * math.sqrt(S0 * fs / 2)
+    r = simulate_elastic_2d(EPS, P, XI1, XI2, kappa, np.c_[f / (PHI_D * MU_N), np.zeros(n)],
+                            2 * math.pi * cold.f1_cold_hz / fs)
+    assert r.slip_fraction == 0
+    det = S * r.u * PHI_D * MU_N / cold.k1_cold_n_per_m
+    mode = fit_mode(det, fs, stuck_common_mode(EPS, P, kappa) * cold.f1_cold_hz)
+    fp = force_psd(mode, k1_n_per_m=K1, p=P, s_hz_per_m=S, rise=RISE, kappa_contact=kappa)
+    assert fp.s0_n2_per_hz == pytest.approx(S0, rel=0.10)
+    pr = predict_weight(elastic, 120, MU_N, fp.s0_n2_per_hz, fs, seconds, half_bandwidths_hz={0.1: 9.1},
+                        realisations=4, seed=5)
+    assert pr.slip_fraction == 0
+    assert pr.rms_hz == pytest.approx(np.std(det), rel=0.06)
+
+
 @pytest.mark.parametrize(("kw", "words"), [({"weight_g": 0}, "must be > 0"), ({"scale": -1.0}, "scale"),
                                            ({"realisations": 1}, "at least 2"), ({"seconds": 0.01}, "too short"),
                                            ({"dim": 3}, "dim must be 1 or 2")])

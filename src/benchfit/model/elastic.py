@@ -49,6 +49,20 @@ def stuck_common_mode(eps, p, kappa):
     return stuck_modes(eps, p, kappa)[0]
 
 
+def stuck_common_mode_damping(eps, p, xi1, xi2, kappa):
+    """Damping ratio of the lower (common) stuck mode: -Re(lambda)/|lambda| of the lower pair of eigenvalues of
+    the damped 2-DOF system M x'' + C x' + K x = 0 (K, M as :func:`stuck_modes`, C = diag(2 xi1,
+    2 xi2 sqrt(eps p))); (xi1 + xi2 sqrt(eps p)) / sqrt((1+eps)(1+p)) (Eq. 3) as kappa -> infinity."""
+    if math.isinf(kappa):
+        return (xi1 + xi2 * math.sqrt(eps * p)) / math.sqrt((1.0 + eps) * (1.0 + p))
+    K, M, C = _matrices(eps, p, xi1, xi2, kappa)
+    Mi = np.linalg.inv(M)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ K, -Mi @ C]])
+    lam = np.linalg.eigvals(A)
+    low = lam[np.argmin(np.abs(lam))]
+    return float(-low.real / abs(low))
+
+
 def p_for_common_mode(omega_c, eps, kappa):
     """The p that puts the elastic stuck common mode at ``omega_c`` (the inverse of
     :func:`stuck_common_mode` in p; the rigid value (1 + eps) omega_c^2 - 1 when kappa is infinite).

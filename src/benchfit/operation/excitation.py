@@ -157,14 +157,22 @@ class ForceSpectrum:
                 "k1_cold_n_per_m": self.k1_cold_n_per_m, "assumptions": self.assumptions}
 
 
-def force_psd(mode: ModeFit, *, k1_n_per_m, p, s_hz_per_m, rise):
-    """S_F = L (k1_cold (1 + p) / S)^2 from a mode fit and the bench-fitted model (see the module docstring)."""
+def force_psd(mode: ModeFit, *, k1_n_per_m, p, s_hz_per_m, rise, kappa_contact=None):
+    """S_F = L (k1_cold (1 + p) / S)^2 from a mode fit and the bench-fitted model (see the module docstring).
+
+    With an elastic contact (``kappa_contact`` = kt / k1) the stuck tube's spring p k1 acts through the contact's
+    kt in series: the static stiffness at the tip is k1 (1 + p kappa / (p + kappa)) in place of k1 (1 + p)."""
     if not (k1_n_per_m > 0 and s_hz_per_m > 0 and p > 0):
         raise InputError("k1, S and p must be > 0 for the force inference")
+    if kappa_contact is not None and not (kappa_contact > 0):
+        raise InputError(f"kappa_contact must be > 0, got {kappa_contact}")
     k1c = k1_n_per_m / cold_detuning_factor(rise)
-    scale = (k1c * (1 + p) / s_hz_per_m) ** 2
+    p_static = p if kappa_contact is None else p * kappa_contact / (p + kappa_contact)
+    scale = (k1c * (1 + p_static) / s_hz_per_m) ** 2
     s0 = mode.level_hz2_per_hz * scale
-    text = (f"damper stuck (the linear stuck transfer, Eq. 3); k1 and k2 raised by the Young's modulus rise "
+    text = (("damper stuck (the linear stuck transfer, Eq. 3" if kappa_contact is None else
+             f"damper stuck behind the elastic contact (kappa_contact {kappa_contact:.3g}: the lower stuck mode as one "
+             "resonance") + f"); k1 and k2 raised by the Young's modulus rise "
             f"{rise:g} (k1 at 4.2 K {k1c:.4g} N/m), masses, S and p unchanged; the online mode frequency "
             f"{mode.f_mode_hz:.4g} Hz and damping ratio {mode.zeta:.3g} from the record's spectrum; a white tip force "
             f"near the mode")

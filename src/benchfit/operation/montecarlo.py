@@ -9,6 +9,8 @@ S0 (N^2/Hz; sample variance S0 fs / 2) for the record's length, seeded by (seed,
 (an isotropic excitation), :func:`benchfit.simulate.forced2d.simulate_forced_2d` (2D, vector Coulomb
 friction: the orthogonal motion shares the damper's friction, so it slips earlier). The detuning is the
 displacement along the sensitive direction u (the orthogonal one enters the frequency only at second order).
+When the bench fit chose the elastic (Jenkins) contact, both run
+:func:`benchfit.simulate.jenkins2d.simulate_elastic_2d` with its kappa (1D: the force along u only).
 
 Per weight and excitation scale (the force multiplied by ``scale``): the detuning rms, 99th
 percentile of |df| and peak; the fraction of time slipping; the fraction of time |df| exceeds the
@@ -26,6 +28,7 @@ import numpy as np
 from benchfit.errors import InputError
 from benchfit.simulate.forced import simulate_forced
 from benchfit.simulate.forced2d import simulate_forced_2d
+from benchfit.simulate.jenkins2d import simulate_elastic_2d
 
 #: |u| beyond this multiple of the plateau amplitude counts as motion the damper no longer controls
 UNCONTROLLED_OVER_PLATEAU = 1.25
@@ -47,6 +50,7 @@ class ColdSystem:
     s_hz_per_m: float
     phi_d: float
     plateau_amplitude: float  # nondimensional plateau (exact A at the centre of the damping-effective range)
+    kappa_contact: float | None = None  # the fitted elastic contact (kt / k1), or None for the rigid slider
 
 
 @dataclass
@@ -110,15 +114,24 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
     edges = None if hist_edges_hz is None else np.asarray(hist_edges_hz, float)
     counts = None if edges is None else np.zeros(edges.size - 1)
     outside = 0
+    kappa = system.kappa_contact
     for k in range(realisations):
         if dim == 1:
             rng = np.random.default_rng([int(seed), k])
-            r = simulate_forced(*shape, scale * white_force(s0_n2_per_hz, fs, n, rng) / pmu, dt)
+            force = scale * white_force(s0_n2_per_hz, fs, n, rng) / pmu
+            if kappa is None:
+                r = simulate_forced(*shape, force, dt)
+            else:
+                r = simulate_elastic_2d(*shape, kappa, np.c_[force, np.zeros(n)], dt, rtol=rtol_2d)
             u = r.u - r.u.mean()
             amplitude = np.abs(u)
         else:
             rng = np.random.default_rng([int(seed), k, 2])
-            r = simulate_forced_2d(*shape, scale * white_force(s0_n2_per_hz, fs, (n, 2), rng) / pmu, dt, rtol=rtol_2d)
+            force = scale * white_force(s0_n2_per_hz, fs, (n, 2), rng) / pmu
+            if kappa is None:
+                r = simulate_forced_2d(*shape, force, dt, rtol=rtol_2d)
+            else:
+                r = simulate_elastic_2d(*shape, kappa, force, dt, rtol=rtol_2d)
             u = r.u - r.u.mean()
             amplitude = np.hypot(u, r.v - r.v.mean())
         det = d_cold * u

@@ -35,11 +35,16 @@ def cold_system(cfg, dfit, const, damper_off, rise):
         raise InputError("the run has no damper-off results (f0): rerun the campaign")
     eps = cfg.settings["constants"]["eps"]["value"]
     shape = exact_shape_parameters(dfit.free, eps)
+    kappa = (dfit.free.extra.get("shape") or {}).get("kappa_contact")
+    if kappa is not None:  # the elastic contact's own shape (p and xi2 follow from its common mode)
+        sh = dfit.free.extra["shape"]
+        shape = (sh["eps"], sh["p"], sh["xi1"], sh["xi2"])
     f0 = damper_off.resonance.value("f0_hz")
     return ColdSystem(*shape, f1_cold_hz=f0 * cold_frequency_factor(rise),
                       k1_cold_n_per_m=const.k1_n_per_m.value / cold_detuning_factor(rise),
                       s_hz_per_m=const.s_hz_per_m.value, phi_d=const.phi_d.value,
-                      plateau_amplitude=dfit.free.value("a1"))
+                      plateau_amplitude=dfit.free.value("a1"),
+                      kappa_contact=None if kappa is None else float(kappa))
 
 
 def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, dims=(1,),
@@ -66,17 +71,24 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     rows_p = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), weights, margins, two_d=False)
     half = {(r["weight_g"], r["margin"]): r["loaded_bandwidth_hz"] / 2 for r in rows_p}
     per_kg = mu_n_per_kg(dfit, const)
-    f_guess = cold.f1_cold_hz * math.sqrt((1 + cold.p) / (1 + cold.eps))
+    if cold.kappa_contact is None:
+        f_guess = cold.f1_cold_hz * math.sqrt((1 + cold.p) / (1 + cold.eps))
+        zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
+    else:  # the elastic contact's stuck common mode (lower than Eq. 3's) and its damping
+        from benchfit.model.elastic import stuck_common_mode, stuck_common_mode_damping
+
+        f_guess = cold.f1_cold_hz * stuck_common_mode(cold.eps, cold.p, cold.kappa_contact)
+        zeta_bench = stuck_common_mode_damping(cold.eps, cold.p, cold.xi1, cold.xi2, cold.kappa_contact)
     d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
     plateau_cold_installed = d_cold_installed * cold.plateau_amplitude
     excitation, rows, closure = [], [], []
     tasks = [(rec, w, sc, dim) for rec in records for dim in dims for w in weights for sc in scales]
     edges = {}
     inferred = {}
-    zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
     for name, det, fs, ra in records:
         mode = fit_mode(det, fs, f_guess)
-        fp = force_psd(mode, k1_n_per_m=const.k1_n_per_m.value, p=cold.p, s_hz_per_m=cold.s_hz_per_m, rise=rise)
+        fp = force_psd(mode, k1_n_per_m=const.k1_n_per_m.value, p=cold.p, s_hz_per_m=cold.s_hz_per_m, rise=rise,
+                       kappa_contact=cold.kappa_contact)
         peak = float(np.max(np.abs(det - np.mean(det))))
         reasons = []
         if ra is not None and ra.non_gaussian:
@@ -130,10 +142,15 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
             measured[name] = {"edges_hz": edges[name].tolist(),
                               "density": (c / (det.size * np.diff(edges[name]))).tolist()}
     decision = recommend(rows, rows_p, float(installed), safety)
-    what = " and ".join({1: "1D exact stick-slip", 2: "2D vector-Coulomb stick-slip"}[d] for d in dims)
+    if cold.kappa_contact is None:
+        what = " and ".join({1: "1D exact stick-slip", 2: "2D vector-Coulomb stick-slip"}[d] for d in dims)
+    else:
+        what = (" and ".join(f"{d}D" for d in dims) + " stick-slip with the fitted elastic (Jenkins) contact, "
+                f"kappa_contact = {cold.kappa_contact:.3g}")
     return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,
+            "contact": "rigid" if cold.kappa_contact is None else "elastic", "kappa_contact": cold.kappa_contact,
             "assumptions": (f"{what} Monte Carlo; white tip force of the inferred density"
                             + ("; in 2D two independent components of that density (an isotropic excitation), the "
                                "detuning from the displacement along the record's direction" if 2 in dims else "")
