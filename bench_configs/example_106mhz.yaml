@@ -123,5 +123,5 @@ truth: example_106mhz/truth.json
 
 operation:                     # each candidate under the excitation the online records show (1D and 2D Monte Carlo)
   realisations: 4              # few, to keep the example quick; 20 is the default
-  scales: [1, 10]
+  scales: [1, 5]
   seed: 1

@@ -217,12 +217,12 @@ def test_the_example_run_writes_operation_csv_and_the_report_section(finished_ex
 
     d = finished_example_run
     table = pd.read_csv(d / "operation.csv")
-    assert set(table["record"]) == {"cav1", "cav2", "cav3", "cav4"} and set(table["scale"]) == {1, 2, 10}
+    assert set(table["record"]) == {"cav1", "cav2", "cav3", "cav4"} and set(table["scale"]) == {1, 2, 5}
     assert set(table["weight_g"]) == {45, 60, 85, 120}
     doc = json.loads((d / "operation.json").read_text())
     assert all(c["within"] for c in doc["closure"])
-    at10 = table[table.scale == 10].groupby("weight_g")["slip_fraction"].median()
-    assert at10[45] > at10[120]  # ten times the measured excitation: the lighter dampers slip more
+    at5 = table[table.scale == 5].groupby("weight_g")["slip_fraction"].median()
+    assert at5[45] > at5[120]  # five times the measured excitation: the lighter dampers slip more
     report = (d / "report.md").read_text()
     assert "Operation: closure on the installed damper" in report and "the margin each damper has" in report
     # the predicted histograms against the records', and detuning and slipping against the scale, per weight
@@ -278,7 +278,7 @@ def test_the_example_report_opens_with_the_decision(finished_example_run):
     assert rec["safety_factor"] == 2.0 and rec["recommended_g"] is None
     assert rec["summary"].startswith("no candidate keeps the loop locked")
     assert all(v["worst_record"] == "cav4" for v in rec["candidates"] if not v["passes"])
-    assert {r["scale"] for r in doc["rows"]} == {1.0, 2.0, 10.0}  # the safety factor's scale is simulated too
+    assert {r["scale"] for r in doc["rows"]} == {1.0, 2.0, 5.0}  # the safety factor's scale is simulated too
     first = next(ln for ln in (finished_example_run / "report.md").read_text().splitlines() if ln.startswith("## "))
     assert first.startswith("## Decision: the damper to machine")
 
