@@ -208,6 +208,10 @@ def test_elliptical_drive_path_against_eqs_16_22_23():
     # the path stays close to a circle (Fig. 8); the analytic linear part misses the u extent by less than dA
     assert abs(path.u_extent - path.u_extent_analytic) < path.da
     assert path.u_extent < path.v_extent  # the weaker drive gives the shorter axis
+    # the fast sampled solver (the default) against the DOP853 reference on the continuous drive
+    ref = elliptical_path(**PAPER, q=q, dq=dq, periods=60, method="dop853")
+    assert path.u_extent == pytest.approx(ref.u_extent, rel=1e-4)
+    assert path.v_extent == pytest.approx(ref.v_extent, rel=1e-4)
 
 
 @pytest.mark.parametrize("level", [24, 34])

@@ -257,8 +257,13 @@ class EllipticalPath:
     friction_law: str = FRICTION_LAW_2D
 
 
-def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60, rtol=1e-8):
+def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60, rtol=1e-8, method="sampled"):
     """Integrate the elliptical drive from the circular orbit and measure the path's extents.
+
+    ``method``: "sampled" (default) runs :func:`benchfit.simulate.forced2d.simulate_forced_2d` on the drive sampled
+    400 times a period (the hold's interpolation error ~2e-5; ~70 times faster); "dop853" integrates the continuous
+    drive with :class:`System2D` (the reference; ``rtol`` is its tolerance). Both read the extents from 400 points a
+    period (64 would read them 1e-3 short).
 
     The analytic path is the circle of Eq. (16) (here its exact radius from the co-rotating
     solution) plus the linear motion of Eqs. (22)-(23): u-extent |A - dA e^{i theta}|, v-extent A
@@ -266,19 +271,35 @@ def elliptical_path(eps, p, xi1, xi2, q, dq, omega=None, periods=60, rtol=1e-8):
     """
     from benchfit.model import ellipse_amplitude, ellipse_phase, stuck_resonance
 
+    if method not in ("sampled", "dop853"):
+        raise ValueError(f"method must be 'sampled' or 'dop853', got {method!r}")
     omega = stuck_resonance(eps, p) if omega is None else omega
     circ = circular_steady_state(eps, p, xi1, xi2, q, omega)
     if circ is None:
         raise ComputationError(f"no circular orbit at q = {q}, omega = {omega}")
-    system = System2D(eps, p, xi1, xi2, q, omega, dq=dq)
     period = 2 * math.pi / omega
-    tr, _ = system.simulate(periods * period, z0=circular_initial_state(circ), rtol=rtol, atol=1e-3 * rtol)
-    last = tr.t >= (periods - 1) * period
-    u, v = tr.u[last], tr.v[last]
+    z0 = circular_initial_state(circ)
+    if method == "dop853":
+        system = System2D(eps, p, xi1, xi2, q, omega, dq=dq)
+        tr, _ = system.simulate(periods * period, z0=z0, points_per_period=400, rtol=rtol, atol=1e-3 * rtol)
+        t, u, v = tr.t, tr.u, tr.v
+        law = FRICTION_LAW_2D
+    else:
+        from benchfit.simulate.forced2d import FRICTION_LAW, simulate_forced_2d
+
+        n = 400
+        t = period / n * np.arange(periods * n + 1)
+        # this module's state is (v, u, x, y, ...) with the drive (q sin, (q - dq) cos) on (v, u)
+        r = simulate_forced_2d(eps, p, xi1, xi2, np.c_[(q - dq) * np.cos(omega * t), q * np.sin(omega * t)],
+                               period / n, x0=z0[[1, 0, 3, 2, 5, 4, 7, 6]])
+        u, v = r.u, r.v
+        law = FRICTION_LAW
+    last = t >= (periods - 1) * period - 1e-9 * period
+    u, v = u[last], v[last]
     da = float(ellipse_amplitude(dq, eps, p, xi1, xi2))
     theta = float(ellipse_phase(eps, p, xi1, xi2))
     a = circ.amplitude
     return EllipticalPath(q=q, dq=dq, omega=omega, u_extent=0.5 * float(u.max() - u.min()),
                           v_extent=0.5 * float(v.max() - v.min()),
                           u_extent_analytic=abs(a - da * complex(math.cos(theta), math.sin(theta))),
-                          v_extent_analytic=a, da=da, t=tr.t[last], u=u, v=v, periods=periods)
+                          v_extent_analytic=a, da=da, t=t[last], u=u, v=v, periods=periods, friction_law=law)
