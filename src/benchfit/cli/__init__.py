@@ -102,6 +102,8 @@ def _compile_note(args):
     """One line the first time the simulator's kernel must be compiled, so a slow first run is explained."""
     if args.command not in ("run", "synth", "stage", "operate") or getattr(args, "quiet", False):  # these simulate
         return
+    if args.command == "stage" and args.stage in ("project", "record", "microphonics"):  # these do not
+        return
     import os
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
