@@ -14,6 +14,7 @@ The recommendation takes the worst record and the worst dimension computed.
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -113,8 +114,8 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     jobs = []
     for (name, _det, fs, _), w, sc, dim in tasks:
         s0, seconds, system, bg, _ = inferred[name]
-        jobs.append((system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
-                     realisations, seed, bg, dim, edges[name] if sc == 1.0 else None))
+        jobs.append(_Job(system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
+                         realisations, seed, bg, dim, edges[name] if sc == 1.0 else None))
     by_record = {(name, dim): [] for name, *_ in records for dim in dims}
     histograms = []
     for ((name, det, _fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
@@ -161,11 +162,28 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                             "record and dimension")}
 
 
-def _job(args):
-    system, w, mu_n, s0, fs, seconds, half, sc, realisations, seed, bg, dim, edges = args
-    return predict_weight(system, w, mu_n, s0, fs, seconds, half_bandwidths_hz=half, scale=sc,
-                          realisations=realisations, seed=seed, background_hz2_per_hz=bg, dim=dim,
-                          hist_edges_hz=edges)
+class _Job(NamedTuple):
+    """One (record, weight, scale, dim) Monte Carlo: the arguments of :func:`predict_weight`."""
+
+    system: ColdSystem
+    weight_g: float
+    mu_n: float
+    s0: float
+    fs: float
+    seconds: float
+    half: dict
+    scale: float
+    realisations: int
+    seed: int
+    background: float
+    dim: int
+    edges: object
+
+
+def _job(j):
+    return predict_weight(j.system, j.weight_g, j.mu_n, j.s0, j.fs, j.seconds, half_bandwidths_hz=j.half,
+                          scale=j.scale, realisations=j.realisations, seed=j.seed,
+                          background_hz2_per_hz=j.background, dim=j.dim, hist_edges_hz=j.edges)
 
 
 def _run_jobs(jobs, workers, progress):
@@ -186,7 +204,7 @@ def _run_jobs(jobs, workers, progress):
 
     # the costliest first (2D, strong excitation: the damper slips most), one job at a time, so that the two ends
     # of the queue balance the workers
-    order = sorted(range(len(jobs)), key=lambda k: (-jobs[k][11], -jobs[k][7]))
+    order = sorted(range(len(jobs)), key=lambda k: (-jobs[k].dim, -jobs[k].scale))
     out = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for done, (k, pr) in enumerate(zip(order, pool.map(_job, [jobs[k] for k in order]), strict=True)):
