@@ -8,7 +8,8 @@ two neighbours, and walks the vertex of the parabola through the three (successi
 interpolation) until it moves less than the frequency tolerance, each steady state seeded by the
 nearest one. A level whose three points are not a clean interior maximum (a fold: the branch
 drops by more than 10 % beside the peak; a point that does not converge; a vertex that keeps
-running away) is handed back to the search, and :func:`track_master_curve` says how each level
+running away) is handed back to the search, and so is every level near or past 4/pi (where the
+large-motion peak, near Omega = 1, can overtake the tracked one), and :func:`track_master_curve` says how each level
 was found. The search stays the reference that tests the tracker (``benchmarks/bench_simulate.py``).
 """
 
@@ -16,12 +17,16 @@ import math
 
 import numpy as np
 
-from benchfit.model import slip_onset_drive
+from benchfit.model import FOUR_OVER_PI, slip_onset_drive
 from benchfit.simulate.steady import steady_state
 
 #: a neighbour of the peak more than this far below it means a fold or a jump: the level is searched
 DROP = 0.9
 MAX_STEPS = 8
+#: levels from this fraction of 4/pi up are searched: past 4/pi the large-motion branch (Eq. 9), which peaks
+#: near Omega = 1, far from the tracked partial-slip peak, can overtake it (with an elastic contact the tracker
+#: otherwise stays on the lower peak, up to 70 % low)
+LARGE_MOTION_FROM = 0.95
 
 
 def _solve(seed, shape, q, omega, counter, tol, kappa_contact=None):
@@ -108,7 +113,11 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
     for k in order:
         q = qs[k]
         res = None
-        if prev is not None and q > q1:
+        if q >= LARGE_MOTION_FROM * FOUR_OVER_PI:
+            searched = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol, **kc)
+            res = PeakResponse(**{**searched.to_dict(), "message": "searched (near or past 4/pi, where the "
+                                  f"large-motion peak can overtake the tracked one); {searched.message}"})
+        elif prev is not None and q > q1:
             seed, om_prev, lq_prev, slope = prev
             guess = om_prev + slope * (math.log(q) - lq_prev)
             best, n, h_new = track_peak(shape, q, seed, guess, h, omega_tol, tol, kappa_contact)
@@ -127,6 +136,9 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
             res = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol, **kc)
         if not res.message.startswith("tracked"):
             prev = None
+            if q >= LARGE_MOTION_FROM * FOUR_OVER_PI:  # every level above is searched: no orbit to track from
+                out[k] = res
+                continue
             if res.converged and res.regime != "stick":
                 orbit = steady_state(*shape, q, res.omega, tol=tol, **kc)
                 if orbit.converged:
