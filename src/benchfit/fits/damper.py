@@ -582,7 +582,6 @@ def _choose_contact(data, analytic: DamperFit, rigid: DamperFit, workers, contac
                          "kappa_contact": None, "model_comparison": [_comparison_row(rigid.free, "rigid", "exact")]}
         return rigid
     from benchfit.fits import contact as contacts
-    from benchfit.model import elastic
 
     try:
         choice = contacts.fit_contact(data, rigid.free, workers=workers, contact=contact)
@@ -607,13 +606,10 @@ def _choose_contact(data, analytic: DamperFit, rigid: DamperFit, workers, contac
                                         "note": "the comparison's best elastic fit (peak-tracked points)"}
         rigid.contact = doc
         return rigid
-    k = choice["kappa_contact"]
-    kappa = k["value"]
-    shape = contacts.shape_at(kappa, data.eps.value, rigid.free.value("omega1"), rigid.free.value("xi1"),
-                              rigid.free.value("c"))
-    out = _refit_exact(data, analytic, workers, contact={
-        "kappa": kappa, "shape": shape, "a1_stderr": contacts.plateau_stderr(choice, rigid.free),
-        "slip_onset_q": elastic.slip_onset(*shape, kappa)["q1"]})
+    kappa = choice["kappa_contact"]["value"]
+    out = _refit_exact(data, analytic, workers, start=rigid.free, contact={
+        "kappa": kappa, "theta": choice["fits"]["elastic"].theta,
+        "a1_kappa_stderr": contacts.plateau_stderr(choice, rigid.free)})
     out.comparison["rigid_free"] = rigid.free.to_dict()
     doc["models"]["elastic"] = {"d_per_kg_hz": _d_per_kg(out), "a1": out.free.value("a1"), "kappa_contact": kappa}
     out.contact = doc
@@ -936,151 +932,11 @@ def exact_shape_parameters(fit: FitResult, eps):
     return eps, p, xi1, min(max(xi2, 1e-9), 0.99)
 
 
-def _refit_exact(data: DamperData, fit: DamperFit, workers, contact=None):
-    """g, D_w (and the repeats' gains) against the exact master curve at the analytic fit's shape.
+def _refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=None):
+    """The full-shape exact fit (:func:`benchfit.fits.exact_fit.refit_exact`)."""
+    from benchfit.fits.exact_fit import refit_exact
 
-    ``contact``: None for the rigid slider, or ``{"kappa": kappa_contact, "shape": (eps, p, xi1, xi2),
-    "a1_stderr": ..., "slip_onset_q": ...}`` for an elastic contact (:mod:`benchfit.fits.contact` chose it
-    and its shape)."""
-    from scipy.interpolate import PchipInterpolator
-
-    from benchfit.fits import exact_sweeps
-    from benchfit.simulate import master_curve
-    from benchfit.simulate.cache import cached
-
-    base = fit.free
-    kappa = contact["kappa"] if contact else None
-    shape = tuple(contact["shape"]) if contact else exact_shape_parameters(base, data.eps.value)
-    eps, p, xi1, xi2 = shape
-    g0 = base.value("g")
-    d0 = base.extra["d_w_hz"]
-    gains0 = [base.value(f"gain{j}") for j in range(data.n_gains)]
-    qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float)[w.kinds() == "peak"] / dw
-                              for w, dw in zip(data.weights, d0, strict=True)])
-    if qs_data.size == 0:  # every drive sweep held at one frequency: the master curve only for the report
-        qs_data = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(data.weights, d0,
-                                                                                      strict=True)])
-    q_grid = np.geomspace(qs_data.min() / 3, qs_data.max() * 3, 48)
-
-    def solve():
-        curve = master_curve(eps, p, xi1, xi2, q_grid, workers=workers, kappa_contact=kappa)
-        return {"amplitude": [r.amplitude for r in curve], "omega": [r.omega for r in curve],
-                "converged": [bool(r.converged) for r in curve]}
-
-    key = {"shape": shape, "q": q_grid}
-    curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
-    ok = curve["converged"].astype(bool) & np.isfinite(curve["amplitude"])
-    if ok.sum() < 10:
-        if data.needs_exact:
-            raise ComputationError("exact master curve: too few converged points for the exact fit")
-        base.warnings.append("exact master curve: too few converged points; the analytic fit is kept")
-        return fit
-    lq = np.log(q_grid[ok])
-    la = np.log(np.asarray(curve["amplitude"])[ok])
-    interp = PchipInterpolator(lq, la, extrapolate=True)
-
-    def amp(q):
-        return np.exp(interp(np.log(q)))
-
-    amps, tables = exact_sweeps.weight_models(data, shape, amp, g0, d0, kappa_contact=kappa)
-    prep = _Prepared.of(data)
-    model_label = "exact stick-slip" if kappa is None else "exact stick-slip, elastic contact"
-    f_scale = base.extra.get("data_noise_scale") or 1.0  # the robust loss's scale: the analytic fit's noise
-
-    def once(proportional, noise, start):
-        """Data residuals divided by the noise level (as in the analytic fit), so that the gain priors weigh
-        in their own units; the covariance unscaled."""
-        pp = lmfit.Parameters()
-        pp.add("g", value=start[0], min=g0 / 10, max=g0 * 10)
-        pp.add("xi1", value=xi1, vary=False)
-        pp.add("c", value=base.value("c"), vary=False)
-        pp.add("omega1", value=base.value("omega1"), vary=False)
-        prep.add_friction_scales(pp, start[1], proportional, 10.0)
-        for k in range(len(start[1])):  # the bounds stay about the analytic start
-            if not proportional:
-                pp[_dkey(k)].set(min=d0[k] / 10, max=d0[k] * 10)
-        prep.add_gains(pp, start[2])
-
-        def residual(par):
-            parts = prep.data_residual(par["g"].value, xi1, prep.friction_scales(par, proportional), amps,
-                                       noise=noise, gains=prep.gains(par))
-            parts = [robust(r, data.loss) for r in parts]
-            parts.append(prep.gain_priors(par, data.gain_prior_rel))
-            return np.concatenate(parts)
-
-        return _minimize(residual, pp, scale_covar=False)
-
-    def run(proportional):
-        # first pass at the analytic fit's noise level, second at the exact residuals' own
-        res = once(proportional, f_scale, (g0, d0, gains0))
-        g1, d1 = res.params["g"].value, prep.friction_scales(res.params, proportional)
-        raw = _standardised(prep, prep.log_residuals(g1, xi1, d1, amps, gains=prep.gains(res.params)))
-        noise = _noise_scale(raw, res.nvarys, data.loss)
-        res = once(proportional, noise, (g1, d1, prep.gains(res.params)))
-        res.benchfit_noise = noise
-        g_fit, d_fit = res.params["g"].value, prep.friction_scales(res.params, proportional)
-        lr = prep.log_residuals(g_fit, xi1, d_fit, amps, gains=prep.gains(res.params))
-        out = _to_result(data, res, d_fit, proportional, False, False, prep.n_gains, fit.identifiability["regimes"],
-                         log_residuals=lr, model_name=model_label)
-        out.name += (" (exact stick-slip master curve)" if kappa is None
-                     else f" (exact stick-slip master curve, elastic contact kappa_contact = {kappa:.3g})")
-        out.model = ("exact stick-slip steady states (event-driven simulator"
-                     + (", rigid Coulomb contact" if kappa is None else
-                        f", elastic contact kt / k1 = {kappa:.4g} in series with the slider")
-                     + "): peak over frequency for peak-tracked sweeps, the fixed-frequency branch for the others; "
-                     "interpolated in log-log; log residuals")
-        a1m = float(model_a1(base.value("omega1"), base.value("c")))
-        q_mid = math.sqrt(2 * (xi1 + base.value("c")) * base.value("omega1") * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
-        out.params["a1"] = Parameter(float(amp(np.array([q_mid]))[0]), None, fixed=True,
-                                     note=f"exact plateau: the response at q = {q_mid:.3g}, the geometric centre "
-                                          "of the damping-effective range (q1, q3)")
-        for k in ("xi1", "c", "omega1"):
-            out.params[k] = Parameter(base.value(k), base.stderr(k), fixed=True,
-                                      note="shape fixed at the analytic fit" if kappa is None else
-                                      "shape fixed at the analytic fit; with the elastic contact Omega1 is its "
-                                      "stuck common mode and p, xi2 follow from it and the stuck peak")
-        if kappa is not None:
-            _add_contact_uncertainty(out, contact)
-        out.extra["exact_curve"] = {"q": q_grid[ok].tolist(), "amplitude": np.exp(la).tolist(),
-                                    "omega": np.asarray(curve["omega"])[ok].tolist()}
-        out.extra["shape"] = {"eps": eps, "p": p, "xi1": xi1, "xi2": xi2,
-                              "kappa_contact": None if kappa is None else float(kappa)}
-        out.extra["frequency_sweeps"] = _frequency_sweep_curves(data, g_fit, d_fit, amps, prep.gains(res.params))
-        for label in exact_sweeps.outside_grid(data, tables, g_fit, d_fit):
-            out.warnings.append(f"{label}: the fitted drive left the tabulated exact response (extrapolated); "
-                                f"the analytic start was far off")
-        return out
-
-    exact_free = run(False)
-    exact_prop = run(True) if fit.proportional is not None else None
-    comparison = _compare(exact_free, exact_prop, data) if exact_prop is not None else {}
-    ident = dict(fit.identifiability)
-    ident["model"] = ("exact: friction scales refitted against the simulated steady states (shape fixed at the "
-                      "analytic fit); the analytic fit is kept as 'analytic_free' for comparison"
-                      + ("; it reads fixed-frequency drive sweeps as if peak-tracked and leaves out frequency "
-                         "sweeps, so it serves only as the start" if data.needs_exact else ""))
-    out = DamperFit(free=exact_free, proportional=exact_prop, a1_free=fit.a1_free, identifiability=ident,
-                    weights_g=fit.weights_g, comparison=comparison)
-    out.comparison["analytic_free"] = fit.free.to_dict()
-    return out
-
-
-def _add_contact_uncertainty(out: FitResult, contact):
-    """The elastic plateau's uncertainty from kappa_contact's interval, as an extra sampled parameter (taken
-    independent of the others: kappa is fixed in this refit), and the elastic slip onset for the projection."""
-    sigma = contact.get("a1_stderr")
-    a1 = out.params["a1"].value
-    out.params["a1"] = Parameter(a1, sigma, fixed=sigma is None,
-                                 note=out.params["a1"].note + "; its error from kappa_contact's 95 % interval")
-    names = list(out.extra.get("var_names") or [])
-    cov = out.extra.get("covar")
-    if sigma is not None and cov is not None:
-        c = np.zeros((len(names) + 1, len(names) + 1))
-        c[:-1, :-1] = np.asarray(cov)
-        c[-1, -1] = sigma**2
-        out.extra["var_names"] = names + ["a1"]
-        out.extra["covar"] = c.tolist()
-    out.extra["slip_onset_q"] = contact.get("slip_onset_q")
+    return refit_exact(data, fit, workers, contact=contact, start=start)
 
 
 def _frequency_sweep_curves(data, g, d_w, amps, gains):

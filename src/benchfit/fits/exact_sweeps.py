@@ -117,22 +117,21 @@ def weight_models(data, shape, peak_amp, g0, d0, kappa_contact=None):
     sweeps get their own tabulated exact responses, keyed in the returned list by
     ``(weight index, sweep index)``.
     """
-    functions, tables = [], []
+    tables = sweep_tables(data, shape, g0, d0, kappa_contact=kappa_contact)
+    return assemble(data, peak_amp, tables), tables
+
+
+def sweep_tables(data, shape, g0, d0, kappa_contact=None):
+    """The tabulated exact response of every sweep that is not peak-tracked, as ``[((weight index, sweep index),
+    Tabulated)]``; their drive grids follow from the start values g0, D_w only, so every shape has the same."""
+    tables = []
     for k, (w, dw) in enumerate(zip(data.weights, d0, strict=True)):
-        sweeps = w.sweep_list()
-        if all(s.kind == "peak" for s in sweeps):
-            functions.append(peak_amp)
-            continue
         of_point = w.sweep_of_point()
         v = np.asarray(w.drive_v, float)
         om = np.asarray(w.omega, float) if w.omega is not None else np.full(v.size, np.nan)
-        pieces = []
-        for s_idx, s in enumerate(sweeps):
+        for s_idx, s in enumerate(w.sweep_list()):
             idx = np.flatnonzero(of_point == s_idx)
-            if idx.size == 0:
-                continue
-            if s.kind == "peak":
-                pieces.append((idx, peak_amp))
+            if idx.size == 0 or s.kind == "peak":
                 continue
             label = f"{s.table or w.table} ({w.weight_g:g} g)"
             q = g0 * v[idx] / dw
@@ -143,9 +142,26 @@ def weight_models(data, shape, peak_amp, g0, d0, kappa_contact=None):
                 tab = frequency_sweep_table(shape, float(q[0]), om[idx], s.direction, label,
                                             kappa_contact=kappa_contact)
             tables.append(((k, s_idx), tab))
-            pieces.append((idx, tab))
+    return tables
 
-        def amplitude(q, pieces=pieces, size=v.size):
+
+def assemble(data, peak_amp, tables):
+    """One amplitude function per weight from the master curve ``peak_amp`` and the sweeps' ``tables``."""
+    by_key = dict(tables)
+    functions = []
+    for k, w in enumerate(data.weights):
+        sweeps = w.sweep_list()
+        if all(s.kind == "peak" for s in sweeps):
+            functions.append(peak_amp)
+            continue
+        of_point = w.sweep_of_point()
+        pieces = []
+        for s_idx, s in enumerate(sweeps):
+            idx = np.flatnonzero(of_point == s_idx)
+            if idx.size:
+                pieces.append((idx, peak_amp if s.kind == "peak" else by_key[(k, s_idx)]))
+
+        def amplitude(q, pieces=pieces, size=of_point.size):
             q = np.asarray(q, float)
             out = np.empty(size)
             for idx, f in pieces:
@@ -153,7 +169,7 @@ def weight_models(data, shape, peak_amp, g0, d0, kappa_contact=None):
             return out
 
         functions.append(amplitude)
-    return functions, tables
+    return functions
 
 
 def outside_grid(data, tables, g, d_w):

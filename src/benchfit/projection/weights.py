@@ -67,7 +67,18 @@ def sample_fit(fit: FitResult, n=N_SAMPLES, seed=0):
         draws = rng.multivariate_normal(mean, np.asarray(cov), size=n, method="eigh", check_valid="ignore")
         for i, k in enumerate(names):
             out[k] = draws[:, i]
+        # derived parameters (the exact plateau A1): linear in the draws through their gradient
+        for k, d in (fit.extra.get("derived") or {}).items():
+            grad = d.get("gradient") or {}
+            out[k] = best[k] + sum(grad[n] * (draws[:, i] - mean[i]) for i, n in enumerate(names) if n in grad)
+    for k, d in (fit.extra.get("derived") or {}).items():
+        if d.get("independent_stderr"):  # an error the covariance does not hold (the elastic plateau's kappa)
+            out[k] = out[k] + d["independent_stderr"] * rng.standard_normal(n)
     return out
+
+
+def _sampled(fit, name):
+    return name in (fit.extra.get("var_names") or []) or name in (fit.extra.get("derived") or {})
 
 
 def _summ(best, samples, note=""):
@@ -88,8 +99,7 @@ def _shape(fit, s):
     """Per-sample zeta, Omega1, xi1, A1 (plateau) and A1 (model, for the corners)."""
     xi1, c, om = s["xi1"], s["c"], s["omega1"]
     a1_model = model_a1(om, c)
-    a1_plateau = s["a1"] if "a1" in (fit.extra.get("var_names") or []) else (
-        a1_model if not fit.params["a1"].fixed else s["a1"])
+    a1_plateau = s["a1"] if _sampled(fit, "a1") else (a1_model if not fit.params["a1"].fixed else s["a1"])
     return xi1 + c, om, xi1, a1_plateau, a1_model
 
 

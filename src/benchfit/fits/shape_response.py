@@ -1,0 +1,203 @@
+"""The exact response as a function of the shape: the full-shape exact fit's model.
+
+Eq. 2's steady states depend on the drive q and the nondimensional shape only: (eps, p, xi1, xi2), and
+kappa_contact for an elastic contact. The fit's shape parameters are theta = (xi1, c, Omega1[, log
+kappa_contact]) with eps from the configuration (:func:`shape_of`: p = Omega1^2 (1 + eps) - 1 and xi2 = c /
+sqrt(eps p) for the rigid slider; for an elastic contact Omega1 is its stuck common mode and p, xi2 follow
+from it and the stuck peak, :func:`benchfit.fits.contact.shape_at`).
+
+A :class:`Tables` is every response the fit needs at one shape, solved by the event-driven simulator: the
+master curve (peak over frequency) on a grid of q and each other sweep's tabulated response
+(:mod:`benchfit.fits.exact_sweeps`). Every shape shares the same grids (they follow from the start g, D_w),
+so log A is a vector per shape. :class:`LinearResponse` is log A linear in theta about a centre, its slopes
+by forward differences (one :class:`Tables` per shape parameter, steps :data:`STEPS`): a function
+evaluation of the fit costs an interpolation, not a master curve. The fit re-centres it at the fitted shape
+until the direct solve there agrees with it within :data:`CHECK_TOL` in log A over the data's drives
+(:func:`benchfit.fits.exact_fit.refit_exact`), so the reported model is the simulator's, and the covariance
+is that of the linearised model at the optimum (Gauss-Newton).
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from benchfit.errors import ComputationError
+from benchfit.fits import exact_sweeps
+from benchfit.simulate.cache import cached
+
+#: forward-difference steps: relative for xi1 and c, on (Omega1 - 1) for Omega1, absolute for log kappa
+STEPS = {"xi1": 0.05, "c": 0.05, "omega1": 0.02, "log_kappa": 0.05}
+#: the largest |log A| difference between the linear response and the direct solve at the fitted shape that
+#: is accepted (the bench's noise is about 2e-2 in log A)
+CHECK_TOL = 2e-3
+#: the slopes are recomputed when the centre has moved by more than this many steps in any parameter
+SLOPE_REUSE_STEPS = 3.0
+
+
+def shape_of(theta, eps):
+    """(eps, p, xi1, xi2) and kappa_contact (None: rigid) of the shape parameters ``theta`` (a dict)."""
+    xi1, c, om = theta["xi1"], theta["c"], theta["omega1"]
+    if "log_kappa" in theta:
+        from benchfit.fits.contact import shape_at
+
+        kappa = math.exp(theta["log_kappa"])
+        return tuple(float(x) for x in shape_at(kappa, eps, om, xi1, c)), kappa
+    p = om**2 * (1 + eps) - 1
+    if p <= eps:
+        raise ComputationError(f"Omega1 = {om:.5g} with eps = {eps:g} gives p = {p:.4g} <= eps")
+    xi2 = min(max(c / math.sqrt(eps * p), 1e-9), 0.99)
+    return (float(eps), float(p), float(xi1), float(xi2)), None
+
+
+def step_of(name, theta):
+    """The forward-difference step of one shape parameter at ``theta``."""
+    if name == "omega1":
+        return STEPS[name] * (theta["omega1"] - 1.0)
+    if name == "log_kappa":
+        return STEPS[name]
+    scale = theta[name] if name == "xi1" else max(theta["c"], 0.2 * theta["xi1"])
+    return STEPS[name] * scale
+
+
+@dataclass
+class Tables:
+    """The exact responses at one shape: the master curve's log A on the q grid (NaN where a level did not
+    converge) and peak frequency, and each other sweep's log A table."""
+
+    theta: dict
+    shape: tuple
+    kappa: float | None
+    log_q: np.ndarray
+    master_la: np.ndarray
+    master_omega: np.ndarray
+    sweeps: list  # [((weight index, sweep index), Tabulated)]
+
+
+@dataclass
+class ShapeModel:
+    """Solves :class:`Tables` at any shape for one campaign (kept in memory; each solve is cached on disk)."""
+
+    data: object
+    eps: float
+    q_grid: np.ndarray
+    g0: float
+    d0: list
+    workers: int | None = None
+    solved: dict = field(default_factory=dict)
+
+    def tables(self, theta) -> Tables:
+        key = tuple(sorted((k, round(float(v), 12)) for k, v in theta.items()))
+        if key not in self.solved:
+            self.solved[key] = self._solve(dict(theta))
+        return self.solved[key]
+
+    def _solve(self, theta):
+        from benchfit.simulate import master_curve
+
+        shape, kappa = shape_of(theta, self.eps)
+        q_grid = self.q_grid
+
+        def solve():
+            curve = master_curve(*shape, q_grid, workers=self.workers, method="track", kappa_contact=kappa)
+            return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve],
+                    "omega": [r.omega for r in curve]}
+
+        key = {"shape": shape, "q": q_grid, "method": "track"}
+        curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
+        amp = np.asarray(curve["amplitude"], float)
+        la = np.where(np.isfinite(amp) & (amp > 0), np.log(np.where(amp > 0, amp, 1.0)), np.nan)
+        sweeps = exact_sweeps.sweep_tables(self.data, shape, self.g0, self.d0, kappa_contact=kappa)
+        return Tables(theta=theta, shape=shape, kappa=kappa, log_q=np.log(q_grid), master_la=la,
+                      master_omega=np.asarray(curve["omega"], float), sweeps=sweeps)
+
+
+class LinearResponse:
+    """log A linear in the shape parameters about ``centre`` (slopes from ``slopes``: {name: (step, Tables at
+    centre + step)}); :meth:`at` gives the amplitude functions the fit's residual takes."""
+
+    def __init__(self, centre: Tables, slopes: dict, names):
+        self.centre = centre
+        self.names = list(names)
+        self.slope_tables = slopes
+        ok = np.isfinite(centre.master_la)
+        self.d_master = {}
+        self.d_sweeps = {}
+        for n in self.names:
+            h, tab = slopes[n]
+            ok &= np.isfinite(tab.master_la)
+            self.d_master[n] = (tab.master_la - centre.master_la) / h
+            self.d_sweeps[n] = [(b.log_a - a.log_a) / h for (_, a), (_, b) in
+                                zip(centre.sweeps, tab.sweeps, strict=True)]
+        if ok.sum() < 10:
+            raise ComputationError("exact master curve: too few converged levels for the full-shape fit "
+                                   f"({int(ok.sum())} of {ok.size})")
+        self.ok = ok
+        self._last = None
+
+    @classmethod
+    def about(cls, model: ShapeModel, theta, names, reuse=None):
+        """The linear response centred at ``theta``: its slopes solved there, or those of ``reuse`` (a
+        LinearResponse) when its centre is within SLOPE_REUSE_STEPS steps of ``theta`` (a chord update)."""
+        centre = model.tables(theta)
+        if reuse is not None and all(abs(theta[n] - reuse.centre.theta[n]) <= SLOPE_REUSE_STEPS
+                                     * abs(step_of(n, reuse.centre.theta)) for n in names):
+            out = cls.__new__(cls)
+            out.centre, out.names, out.slope_tables = centre, list(names), reuse.slope_tables
+            out.d_master, out.d_sweeps = reuse.d_master, reuse.d_sweeps
+            out.ok = reuse.ok & np.isfinite(centre.master_la)
+            out._last = None
+            return out
+        slopes = {}
+        for n in names:
+            h = step_of(n, theta)
+            slopes[n] = (h, model.tables({**theta, n: theta[n] + h}))
+        return cls(centre, slopes, names)
+
+    def offsets(self, theta):
+        return {n: theta[n] - self.centre.theta[n] for n in self.names}
+
+    def master_log_a(self, theta):
+        """log A of the master curve on the converged grid levels at ``theta``."""
+        dt = self.offsets(theta)
+        la = self.centre.master_la + sum(self.d_master[n] * dt[n] for n in self.names)
+        return la[self.ok]
+
+    def peak_amplitude(self, theta):
+        """The master curve A(q) at ``theta`` (monotone cubic in log-log, extrapolated)."""
+        lq = self.centre.log_q[self.ok]
+        interp = PchipInterpolator(lq, self.master_log_a(theta), extrapolate=True)
+        return lambda q: np.exp(interp(np.log(q)))
+
+    def sweep_tables(self, theta):
+        dt = self.offsets(theta)
+        out = []
+        for j, (key, tab) in enumerate(self.centre.sweeps):
+            la = tab.log_a + sum(self.d_sweeps[n][j] * dt[n] for n in self.names)
+            out.append((key, exact_sweeps.Tabulated(tab.log_q, la, tab.kind, tab.label)))
+        return out
+
+    def at(self, data, theta):
+        """(per-weight amplitude functions, master curve function, sweep tables) at ``theta``; the last
+        shape asked for is kept (the fit's finite differences in g, D_w ask for it many times)."""
+        key = tuple(round(float(theta[n]), 15) for n in self.names)
+        if self._last is None or self._last[0] != key:
+            peak = self.peak_amplitude(theta)
+            tables = self.sweep_tables(theta)
+            self._last = (key, (exact_sweeps.assemble(data, peak, tables), peak, tables))
+        return self._last[1]
+
+    def error_against(self, direct: Tables, theta, q_lo, q_hi):
+        """The largest |log A| difference between this response at ``theta`` and the direct solve ``direct``
+        there: the master curve on the grid levels within the data's drives [q_lo, q_hi], every sweep table
+        on its whole grid."""
+        lq = self.centre.log_q
+        ok = self.ok & np.isfinite(direct.master_la)
+        inside = ok & (lq >= math.log(q_lo) - 0.25) & (lq <= math.log(q_hi) + 0.25)
+        dt = self.offsets(theta)
+        la = self.centre.master_la + sum(self.d_master[n] * dt[n] for n in self.names)
+        err = float(np.max(np.abs(la[inside] - direct.master_la[inside]))) if inside.any() else 0.0
+        for (_, a), (_, b) in zip(self.sweep_tables(theta), direct.sweeps, strict=True):
+            err = max(err, float(np.max(np.abs(a.log_a - b.log_a))))
+        return err
