@@ -5,6 +5,9 @@ kappa_contact = kt / k1 = 3, the compliant contact of the paper's observation (S
 study (kappa 2, 3, 5, 10, four seeds each) is benchmarks/bench_contact.py.
 """
 
+import math
+
+import numpy as np
 import pytest
 
 from benchfit.fits.contact import fit_contact
@@ -27,14 +30,55 @@ def test_auto_picks_the_elastic_contact_and_recovers_kappa_and_mu_n(elastic_resu
     data, _, out = elastic_result
     assert out["contact"]["model"] == "elastic", out["contact"]["reason"]
     k = out["kappa_contact"]
-    # the interval holds the shape (xi1, c, Omega1) at the analytic fit, so it can be too narrow: its coverage
-    # over kappa 2-10 and four seeds is measured by benchmarks/bench_contact.py (12 of 16), not asserted here
-    assert k["determined"] and k["lo95"] <= k["value"] <= k["hi95"], k
+    # a profile likelihood with the shape refitted at every contact; this campaign's interval missed the truth
+    # (3.08-3.12) while the shape was held and the profile was ragged. Its coverage over kappa 2-10 and four
+    # seeds is measured by benchmarks/bench_contact.py
+    assert k["determined"] and k["lo95"] <= 3.0 <= k["hi95"], k
     assert k["value"] == pytest.approx(3.0, rel=0.05)
     errors = _d_w_errors(data, out["fits"]["elastic"].d_w)
     assert max(abs(e) for e in errors) < 0.05, errors  # mu N is D_w times known factors
     comparison = {row["contact"]: row for row in out["model_comparison"]}
     assert comparison["elastic"]["bic"] < comparison["rigid"]["bic"] - 10
+
+
+def test_the_kappa_profile_is_smooth_about_its_minimum(elastic_result):
+    """Within 10 % of the fitted kappa the profile rises smoothly: before the curves resolved the jump of the
+    master curve (an internal resonance near q ~ 0.1) and the large-motion peak past 4/pi, contacts 2 % apart
+    differed by 66 in chi-square."""
+    _, _, out = elastic_result
+    k0 = out["kappa_contact"]["value"]
+    rows = sorted((r["kappa_contact"], r["chi2"]) for r in out["profile"]
+                  if r["kappa_contact"] and abs(r["kappa_contact"] / k0 - 1) < 0.1)
+    best = min(x for _, x in rows)
+    assert len(rows) >= 5
+    for k, x in rows:  # under a parabola about the minimum (before: 66 above it at 2 % off)
+        assert x - best < 4 + 4000 * math.log(k / k0) ** 2, (k, x, best)
+    # the shape is refitted at every contact, with the common mode's prior
+    el = out["fits"]["elastic"]
+    assert set(el.theta) == {"omega1", "xi1", "c"} and el.n_params == out["fits"]["rigid"].n_params + 1
+
+
+def test_the_contact_curves_locate_the_jump_and_the_large_motion_peak():
+    """The tabulated elastic curve (kappa 3) against the peak search at drives across its partial-slip jump
+    and past 4/pi, where the tracker alone stayed on the partial-slip peak (up to 70 % low)."""
+    import math as m
+
+    from benchfit.fits.contact import Curves, shape_at
+    from benchfit.model import elastic
+    from benchfit.simulate import peak_over_frequency
+
+    om_c = elastic.stuck_common_mode(TRUTH.eps, TRUTH.p, 3.0)
+    c = TRUTH.xi2 * m.sqrt(TRUTH.eps * TRUTH.p)
+    curves = Curves(TRUTH.eps, om_c, TRUTH.xi1, c, 3e-4, 6.0, workers=2)
+    shape = shape_at(3.0, TRUTH.eps, om_c, TRUTH.xi1, c)
+    q = np.array([0.0965, 0.1000, 0.1023, 0.1084, 0.115, 1.2546, 1.3299, 1.5])
+    direct = np.array([peak_over_frequency(*shape, qq, kappa_contact=3.0).amplitude for qq in q])
+    tab = curves.amplitude(q, 1 / 3.0)
+    assert direct[3] / direct[2] > 1.03  # the jump is there
+    err = tab / direct - 1
+    assert np.max(np.abs(err[:7])) < 0.005, err  # across the jump and about 4/pi
+    # far up the large-motion branch the tabulated levels are sparse: log-log interpolation is ~1.4 % low there
+    assert abs(err[7]) < 0.02, err
 
 
 def test_the_rigid_model_cannot_represent_the_elastic_data(elastic_result):
@@ -130,8 +174,15 @@ def test_benchfit_run_on_an_elastic_campaign_picks_it_and_projects_with_it(tmp_p
 
 
 def test_the_residual_structure_warning_names_the_fitted_model(elastic_result):
-    _, exact, _ = elastic_result  # the rigid exact fit of elastic data
-    assert any("the exact stick-slip model misses" in w for w in exact.free.warnings), exact.free.warnings
+    """The rigid exact fit of elastic data with the shape held at the analytic fit's leaves structure (runs test
+    z = -3.7 on this campaign); the full-shape fit absorbs part of it (z = -2.9, under the warning's -3)."""
+    from benchfit.fits.damper import _analytic_view, _fit_analytic
+    from benchfit.fits.exact_fit import refit_exact
+
+    data, exact, _ = elastic_result
+    held = refit_exact(data, _fit_analytic(_analytic_view(data), True), workers=2, shape="held")
+    assert any("the exact stick-slip model misses" in w for w in held.free.warnings), held.free.warnings
+    assert exact.free.extra["runs_z"] > held.free.extra["runs_z"]
 
 
 def test_the_example_report_shows_the_contact_comparison(finished_example_run):

@@ -5,12 +5,15 @@ climb faster in partial slip than the rigid model allows (paper Sec. IV, Fig. 11
 plateau for it: the model is the exact master curve A(q; kappa) (:mod:`benchfit.simulate.jenkins`), simulated
 at every contact u = 1 / kappa the fit evaluates (u = 0 is the rigid contact; :class:`Curves`).
 
-At every u the stuck common mode is held at the measured one (the elastic lower mode, not
+At every u the curves are solved at the rigid exact fit's stuck common mode (the elastic lower mode, not
 sqrt((1 + p)/(1 + eps))): p follows from it (:func:`benchfit.model.elastic.p_for_common_mode`), and xi2 from
-the stuck peak's height; xi1 is the exact fit's.
+the stuck peak's height, with the rigid fit's xi1. The smooth shape (omega_c, xi1, c) is refitted at every u
+through its slopes (:class:`Slopes`, forward differences taken at the rigid contact and at the best contact of
+a first pass with the shape held), with the ringdown's prior on xi1 and the common mode's on omega_c.
 
-The fit: at each u, g, D_w per weight and the repeats' gains by least squares on the peak-tracked points (and
-the damper-off sweep) with the campaign's loss; u minimises that profile chi-square. The rigid model is the
+The fit: at each u, g, D_w per weight, the repeats' gains and the smooth shape by least squares on the
+peak-tracked points (and the damper-off sweep) with the campaign's loss; u minimises that profile chi-square,
+a profile likelihood in kappa with every other parameter refitted. The rigid model is the
 profile at u = 0, so the two are nested and compared by chi-square, AIC, BIC and the likelihood ratio (the
 boundary case: half a chi-square with one degree of freedom). kappa's interval is where the profile rises by
 3.84; where it does not rise that much towards the rigid contact, the data cannot tell the contact from rigid
@@ -69,7 +72,8 @@ class Curves:
     disk): each on its own drives (:func:`_row_drives`), monotone cubic in log q between them and the stuck
     line below the slip onset. No interpolation across kappa: the curve's features (a steep rise where the
     slip pattern changes, near q ~ 0.1 for kappa ~ 3) move with kappa, so every kappa the fit evaluates is
-    simulated."""
+    simulated. ``smooth`` (omega_c, xi1, c) solves a curve at another smooth shape than the reference one (for
+    the slopes of :class:`Slopes`)."""
 
     def __init__(self, eps, omega_c, xi1, c, q_lo, q_hi, workers=None):
         self.args = (eps, omega_c, xi1, c)
@@ -79,43 +83,47 @@ class Curves:
         self._funcs = {}
         self.solved = 0
 
-    def _key(self, u):
-        return round(float(u), 10)
+    def _key(self, u, smooth=None):
+        return (round(float(u), 10), None if smooth is None else tuple(round(float(x), 14) for x in smooth))
 
-    def prefetch(self, us):
-        """Solve the curves of several contacts at once (in parallel processes)."""
+    def prefetch(self, us, smooth=None):
+        """Solve the curves of several contacts at once (in parallel processes); ``us`` may hold (u, smooth)
+        pairs."""
         from benchfit.simulate.cache import cached, lookup
 
         todo = []
-        for u in us:
-            k = self._key(u)
-            if k in self._rows:
+        for item in us:
+            u, sm = item if isinstance(item, tuple) else (item, smooth)
+            k = self._key(u, sm)
+            if k in self._rows or any(t[0] == k for t in todo):
                 continue
-            shape, kc, q, key = self._job(u)
+            shape, kc, q, key = self._job(u, sm)
             got = lookup("master_curve_contact", key)
             if got is None:
                 todo.append((k, shape, kc, q, key))
             else:
-                self._rows[k] = (q, got)
-        for (k, _shape, _kc, q, key), curve in zip(todo, _solve_rows([(t[1], t[2], t[3]) for t in todo],
+                self._rows[k] = (np.asarray(got["q"], float) if "q" in got else q, got)
+        for (k, _shape, _kc, _q, key), curve in zip(todo, _solve_rows([(t[1], t[2], t[3]) for t in todo],
                                                                    self.workers), strict=True):
-            self._rows[k] = (q, cached("master_curve_contact", key, lambda curve=curve: curve))
+            got = cached("master_curve_contact", key, lambda curve=curve: curve)
+            self._rows[k] = (np.asarray(got["q"], float), got)
             self.solved += 1
 
-    def _job(self, u):
+    def _job(self, u, smooth=None):
         kappa = math.inf if u <= 0 else 1.0 / u
-        shape = shape_at(kappa, *self.args)
+        eps = self.args[0]
+        shape = shape_at(kappa, eps, *(self.args[1:] if smooth is None else smooth))
         kc = None if math.isinf(kappa) else kappa
         q = _row_drives(shape, kc, self.q_lo, self.q_hi)
-        return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": "track"}
+        return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": "track", "jumps": "bisected"}
 
-    def row(self, u):
+    def row(self, u, smooth=None):
         """log A as a function of log q for the contact u (built once per contact)."""
-        k = self._key(u)
+        k = self._key(u, smooth)
         if k in self._funcs:
             return self._funcs[k]
         if k not in self._rows:
-            self.prefetch([u])
+            self.prefetch([(u, smooth)])
         q, got = self._rows[k]
         amp = np.asarray(got["amplitude"], float)
         if not np.all(np.isfinite(amp)):
@@ -137,6 +145,40 @@ class Curves:
         return np.exp(self.row(u)(np.log(np.asarray(q, float))))
 
 
+#: the smooth shape parameters the profile refits at every contact (kappa's correlations with them reach its
+#: interval)
+SMOOTH = ("omega1", "xi1", "c")
+
+
+class Slopes:
+    """d log A / d theta of the smooth shape parameters (omega_c, xi1, c) at the contact ``u_ref``, by forward
+    differences (:data:`benchfit.fits.shape_response.STEPS`) about the curves' reference shape, as functions of
+    log q; the profile borrows them at the contacts near ``u_ref``."""
+
+    def __init__(self, curves: Curves, u_ref):
+        from benchfit.fits.shape_response import step_of
+
+        eps, om, xi1, c = curves.args
+        self.ref = {"omega1": om, "xi1": xi1, "c": c}
+        self.u_ref = float(u_ref)
+        self.steps = {n: step_of(n, self.ref) for n in SMOOTH}
+        self.smooths = {n: tuple(self.ref[m] + (self.steps[n] if m == n else 0.0) for m in SMOOTH) for n in SMOOTH}
+        self.curves = curves
+
+    def jobs(self):
+        return [(self.u_ref, sm) for sm in self.smooths.values()]
+
+    def offset(self, log_q, theta):
+        """log A(theta) - log A(reference) at log q, to first order."""
+        base = self.curves.row(self.u_ref)(log_q)
+        out = 0.0
+        for n in SMOOTH:
+            d = theta[n] - self.ref[n]
+            if d != 0.0:
+                out = out + (self.curves.row(self.u_ref, self.smooths[n])(log_q) - base) / self.steps[n] * d
+        return out
+
+
 def _row_drives(shape, kappa, q_lo, q_hi):
     """Drives of one tabulated curve: its slip onset q1 (below it the stuck response is a straight line in
     log-log, used exactly), Q_LEVELS levels from q1 to q_hi, and more about the stability boundary q3, where
@@ -152,14 +194,60 @@ def _row_drives(shape, kappa, q_lo, q_hi):
     return np.unique(q)
 
 
+#: a step of log A between two levels beyond this, and steeper than three times both neighbouring steps, is a
+#: jump of the curve: it is located by bisection
+JUMP_LOG_A = 0.01
+JUMP_BISECTIONS = 7
+
+
+def _jumps(q, amp):
+    """Indices i where A jumps between levels i - 1 and i in partial slip (below 0.95 * 4/pi): log A rises by
+    more than JUMP_LOG_A and its slope in log q is over three times both neighbouring steps'."""
+    from benchfit.model import FOUR_OVER_PI
+
+    lq, la = np.log(q), np.log(amp)
+    slope = np.diff(la) / np.diff(lq)
+    out = []
+    for i in range(1, slope.size - 1):
+        if q[i + 1] >= 0.95 * FOUR_OVER_PI or not np.all(np.isfinite(slope[i - 1:i + 2])):
+            continue
+        if la[i + 1] - la[i] > JUMP_LOG_A and slope[i] > 3 * max(slope[i - 1], slope[i + 1], 0.0):
+            out.append(i + 1)
+    return out
+
+
 def _solve_row(job):
     """One tabulated contact: the peak over frequency tracked along q (:mod:`benchfit.simulate.tracking`, which
-    searches where it cannot track; equal to the search within 6e-5 on these curves)."""
+    searches where it cannot track; equal to the search within 6e-5 on these curves).
+
+    An elastic contact's curve can jump in partial slip (about 5 % near q ~ 0.1 at kappa 3: the slip pattern
+    changes at the same frequency). Interpolated across one grid step, such a jump puts an error of a few % on
+    the points inside it, which moves with kappa and made the profile ragged (contacts 2 % apart 66 apart in
+    chi-square); so each jump (:func:`_jumps`) is located by bisection with the peak search (JUMP_BISECTIONS
+    levels: to 1/128 of the step) and its sides are tabulated."""
     from benchfit.simulate import master_curve
+    from benchfit.simulate.sweep import peak_over_frequency
 
     shape, kappa, q = job
     curve = master_curve(*shape, q, method="track", kappa_contact=kappa)
-    return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve], "omega": [r.omega for r in curve]}
+    rows = [(float(qq), r.amplitude if r.converged else math.nan, r.omega) for qq, r in zip(q, curve, strict=True)]
+    extra = []
+    for i in _jumps(np.asarray(q, float), np.array([t[1] for t in rows])):
+        lo, hi = rows[i - 1], rows[i]
+        for _ in range(JUMP_BISECTIONS):
+            m = math.sqrt(lo[0] * hi[0])
+            r = peak_over_frequency(*shape, m, kappa_contact=kappa)
+            if not r.converged:
+                break
+            mid = (m, r.amplitude, r.omega)
+            extra.append(mid)
+            # the jump is on the side whose log A differs more from the midpoint's
+            if abs(math.log(r.amplitude / lo[1])) < abs(math.log(hi[1] / r.amplitude)):
+                lo = mid
+            else:
+                hi = mid
+    rows = sorted(rows + extra)
+    return {"q": [t[0] for t in rows], "amplitude": [t[1] for t in rows], "omega": [t[2] for t in rows]}
 
 
 def _solve_rows(jobs, workers):
@@ -189,47 +277,78 @@ class ContactFit:
     xi1: float
     result: object = None
     chi2: float = math.nan  # at the common noise level (set by the comparison)
+    theta: dict | None = None  # the smooth shape (omega1, xi1, c) when refitted
+    slopes: object = None
 
     @property
     def kappa(self):
         return math.inf if self.u <= 0 else 1.0 / self.u
 
 
-def _fit(prep, curves, data, start, u):
-    """g, D_w per weight and the repeats' gains at the contact u (least squares, the campaign's loss)."""
+def _amplitude(curves, u, slopes, theta):
+    """A(q) at the contact u and the smooth shape theta (the reference shape when ``slopes`` is None)."""
+    row = curves.row(u)
+    if slopes is None:
+        return lambda q: np.exp(row(np.log(q)))
+    return lambda q: np.exp(row(np.log(q)) + slopes.offset(np.log(q), theta))
+
+
+def _shape_priors(data, theta):
+    om_prior = data.omega1 or data.omega1_config
+    return np.array([(theta["xi1"] - data.xi1.value) / data.xi1.stderr,
+                     (theta["omega1"] - om_prior.value) / om_prior.stderr])
+
+
+def _fit(prep, curves, data, start, u, slopes=None):
+    """g, D_w per weight and the repeats' gains at the contact u (least squares, the campaign's loss); with
+    ``slopes`` the smooth shape (omega_c, xi1, c) too, with the ringdown's and the common mode's priors."""
+    from benchfit.fits.exact_fit import TRUST_STEPS
+
     pp = lmfit.Parameters()
     pp.add("g", value=start["g"], min=start["g"] / 10, max=start["g"] * 10)
     for k, dw in enumerate(start["d_w"]):
         pp.add(f"d{k}", value=dw, min=dw / 10, max=dw * 10)
     prep.add_gains(pp, start.get("gains"))
-    xi1 = start["xi1"]
-    row = curves.row(u)
+    if slopes is not None:
+        th0 = start.get("theta") or slopes.ref
+        for n in SMOOTH:
+            h = abs(slopes.steps[n]) * TRUST_STEPS
+            lo, hi = slopes.ref[n] - h, slopes.ref[n] + h
+            pp.add(n, value=min(max(th0[n], lo), hi), min=max(lo, 1e-9), max=hi)
 
-    def amp(q):
-        return np.exp(row(np.log(q)))
+    def theta_of(par):
+        return {n: par[n].value for n in SMOOTH} if slopes is not None else None
 
     def residual(par):
         d_w = [par[f"d{k}"].value for k in range(len(start["d_w"]))]
-        parts = prep.data_residual(par["g"].value, xi1, d_w, amp, gains=prep.gains(par))
+        theta = theta_of(par)
+        xi1 = theta["xi1"] if theta else start["xi1"]
+        parts = prep.data_residual(par["g"].value, xi1, d_w, _amplitude(curves, u, slopes, theta),
+                                   gains=prep.gains(par))
         parts = [robust(r, data.loss) for r in parts]
         if prep.n_gains:
             parts.append(prep.gain_priors(par, data.gain_prior_rel))
+        if theta:
+            parts.append(_shape_priors(data, theta))
         return np.concatenate(parts)
 
     res = _minimize(residual, pp)
     d_w = [res.params[f"d{k}"].value for k in range(len(start["d_w"]))]
+    theta = theta_of(res.params)
     n = int(sum(c[0].size for c in prep.curves) + prep.off_v.size)
     return ContactFit(contact="rigid" if u == 0.0 else "elastic", u=float(u), g=res.params["g"].value, d_w=d_w,
                       gains=list(prep.gains(res.params)), n_params=res.nvarys + (0 if u == 0.0 else 1), n_points=n,
-                      xi1=xi1, result=res)
+                      xi1=theta["xi1"] if theta else start["xi1"], result=res, theta=theta, slopes=slopes)
 
 
 class _Profile:
     """chi-square against u, each point the fit at that contact (fits, curves and costs kept); ``noise`` is the
-    common noise level the costs are in."""
+    common noise level the costs are in. With ``slopes`` ({u_ref: Slopes}) the smooth shape is refitted at every
+    contact, through the slopes of the nearest reference contact."""
 
-    def __init__(self, prep, curves, data, start, noise):
+    def __init__(self, prep, curves, data, start, noise, slopes=None):
         self.prep, self.curves, self.data, self.start, self.noise = prep, curves, data, start, noise
+        self.slopes = slopes or {}
         self.fits = {}
         self._costs = {}
 
@@ -237,7 +356,8 @@ class _Profile:
         u = float(min(max(u, 0.0), U_GRID[-1]))
         key = round(u, 10)
         if key not in self.fits:
-            self.fits[key] = _fit(self.prep, self.curves, self.data, self.start, u)
+            sl = self.slopes[min(self.slopes, key=lambda r: abs(r - u))] if self.slopes else None
+            self.fits[key] = _fit(self.prep, self.curves, self.data, self.start, u, sl)
         return self.fits[key]
 
     def chi2(self, u):
@@ -276,14 +396,27 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     start = {"g": g0, "d_w": d0, "xi1": xi1,
              "gains": [base.value(f"gain{j}") for j in range(view.n_gains)] if view.n_gains else None}
     if contact == "rigid":
-        curves.prefetch([0.0])
+        curves.prefetch([0.0, *Slopes(curves, 0.0).jobs()])
     else:
         curves.prefetch(U_GRID)
-    rigid = _fit(prep, curves, view, start, 0.0)
+    held = _fit(prep, curves, view, start, 0.0)
+    # where the shape's slopes are taken: the rigid contact, and (elastic, auto) the best contact of the coarse
+    # grid with the shape held; every contact borrows the nearest one's
+    refs = [0.0]
+    if contact != "rigid":
+        held_prof = _Profile(prep, curves, view, {**start, "g": held.g, "d_w": held.d_w},
+                             _noise_scale(_raw(prep, curves, held), held.n_params, view.loss))
+        held_prof.fits[0.0] = held
+        best = min(U_GRID, key=held_prof.chi2)
+        if best > 0:
+            refs.append(best)
+    slopes = {u: Slopes(curves, u) for u in refs}
+    curves.prefetch([job for sl in slopes.values() for job in sl.jobs()])
+    rigid = _fit(prep, curves, view, {**start, "g": held.g, "d_w": held.d_w}, 0.0, slopes[0.0])
     # chi-squares in the units of the rigid fit's own noise while searching; the comparison then uses the
     # richer model's
-    prof = _Profile(prep, curves, view, {**start, "g": rigid.g, "d_w": rigid.d_w},
-                    _noise_scale(_raw(prep, curves, rigid), rigid.n_params, view.loss))
+    prof = _Profile(prep, curves, view, {**start, "g": rigid.g, "d_w": rigid.d_w, "theta": rigid.theta},
+                    _noise_scale(_raw(prep, curves, rigid), rigid.n_params, view.loss), slopes)
     prof.fits[0.0] = rigid
     fits = {"rigid": rigid}
     if contact != "rigid":
@@ -337,15 +470,17 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
 
 def _raw(prep, curves, f):
     """Data residuals of a fit at unit noise (before the robust transform)."""
-    return np.concatenate(prep.data_residual(f.g, f.xi1, f.d_w, lambda q: curves.amplitude(q, f.u),
+    return np.concatenate(prep.data_residual(f.g, f.xi1, f.d_w, _amplitude(curves, f.u, f.slopes, f.theta),
                                              gains=np.array(f.gains)))
 
 
 def _chi2(prep, curves, data, f, noise):
-    """The fit's cost at the common noise level: squared (robust) residuals plus the gain priors."""
+    """The fit's cost at the common noise level: squared (robust) residuals plus the gain and shape priors."""
     cost = float(np.sum(robust(_raw(prep, curves, f) / noise, data.loss) ** 2))
     if prep.n_gains:
         cost += float(np.sum(((np.array(f.gains) - 1.0) / data.gain_prior_rel) ** 2))
+    if f.theta:
+        cost += float(np.sum(_shape_priors(data, f.theta) ** 2))
     return cost
 
 
