@@ -69,13 +69,19 @@ def main():
     print(f"  first run after installation (kernel compiled, no caches): {first:.2f} s wall")
     b = statistics.median(base)
     print(f"  baseline (interpreter + imports only): {b:.2f} s; campaign / baseline = {wall / b:.1f}x")
+    # the full-shape exact fit of the example alone (rigid contact, one core, cold): benchmarks/bench_fit.py
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_fit import time_example
+
+    fit = time_example(args.repeat)
+    print(f"  full-shape exact fit (rigid contact, one core, cold): {fit['full_fit_s']:.2f} s "
+          f"(held-shape fit {fit['held_fit_s']:.2f} s)")
     if args.json:
         print(json.dumps({"campaign_cold_s": wall, "campaign_warm_s": statistics.median(warm),
                           "report_s": statistics.median(stages.get("report", [float("nan")])),
                           "analysis_s": statistics.median(stages.get("analysis", [float("nan")])),
                           "first_run_s": first, "baseline_s": b,
-                          # the exact fit still holds the shape at the analytic fit's: no full-shape fit yet
-                          "full_fit_s": None, "repeats": args.repeat}))
+                          "full_fit_s": fit["full_fit_s"], "held_fit_s": fit["held_fit_s"], "repeats": args.repeat}))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ amplitude). One CPU core: the master curve runs with workers=1.
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -78,10 +80,18 @@ def main():
           f"({n_tracked}/40 levels tracked, the rest searched or closed form); against the search: "
           f"{min(dev):+.1e} .. {max(dev):+.1e} (positive: the tracker found a higher maximum); "
           f"speed-up {t_curve / t_track:.1f}x")
+    # the full-shape exact fit of the example campaign (one core, cold), as benchmarks/bench_fit.py times it
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_fit import time_example
+
+    fit = time_example(1)
+    print(f"  full-shape exact fit of the example (one core, cold): {fit['full_fit_s']:.2f} s "
+          f"(held-shape fit {fit['held_fit_s']:.2f} s; target 10 s)")
     if args.json:
         import json
 
-        print(json.dumps({"steady_point_ms": t_exact * 1e3, "baseline_point_ms": t_base * 1e3,
+        print(json.dumps({"full_fit_s": fit["full_fit_s"], "held_fit_s": fit["held_fit_s"],
+                          "steady_point_ms": t_exact * 1e3, "baseline_point_ms": t_base * 1e3,
                           "ratio_baseline_over_exact": t_base / t_exact, "master_curve_s": t_curve,
                           "solves_per_level": pts / len(qs), "master_curve_converged": ok, "levels": len(qs),
                           "master_curve_tracked_s": t_track, "solves_per_level_tracked": pts_t / len(qs),
