@@ -79,6 +79,14 @@ def test_the_contact_curves_locate_the_jump_and_the_large_motion_peak():
     assert np.max(np.abs(err[:7])) < 0.005, err  # across the jump and about 4/pi
     # far up the large-motion branch the tabulated levels are sparse: log-log interpolation is ~1.4 % low there
     assert abs(err[7]) < 0.02, err
+    # the tracker itself: searched from 0.95 to 1.25 times 4/pi, tracking the large-motion peak above
+    from benchfit.simulate import master_curve
+
+    qs = [1.0, 1.2546, 1.3299, 1.7, 2.5, 4.0]
+    tracked = master_curve(*shape, qs, method="track", kappa_contact=3.0)
+    for qq, r in zip(qs, tracked, strict=True):
+        ref = peak_over_frequency(*shape, qq, kappa_contact=3.0).amplitude
+        assert r.amplitude == pytest.approx(ref, rel=1e-3), (qq, r.amplitude, ref, r.message)
 
 
 def test_the_rigid_model_cannot_represent_the_elastic_data(elastic_result):

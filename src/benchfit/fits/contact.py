@@ -488,10 +488,14 @@ def _chi2(prep, curves, data, f, noise):
 INTERVAL_STEPS = (0.02, 0.05, 0.1, 0.2, 0.35, 0.6)
 
 
+#: parabolic steps of the minimum's refinement between the best grid contact's neighbours
+MINIMUM_STEPS = 4
+
+
 def _minimum(prof, curves):
-    """u at the profile's minimum: the coarse grid, then 8 contacts between the best point's neighbours (solved
-    in parallel); the profile is not smooth enough for a derivative-based search (a steep rise of A(q) moves
-    with kappa across the data points). The interval's scan then refines it (:func:`_kappa_interval`)."""
+    """u at the profile's minimum: the coarse grid, then MINIMUM_STEPS steps of successive parabolic
+    interpolation between the best point's neighbours (the profile is smooth once the curves resolve their
+    jumps, :func:`_solve_row`). The interval's scan then refines it (:func:`_kappa_interval`)."""
     best = min(U_GRID, key=prof.chi2)
     if best == 0.0:
         # the rigid contact is the best of the grid: the stiff contacts between it and the grid's stiffest are
@@ -499,14 +503,32 @@ def _minimum(prof, curves):
         return 0.0
     i = U_GRID.index(best)
     lo, hi = U_GRID[max(i - 1, 0)], U_GRID[min(i + 1, len(U_GRID) - 1)]
-    pts = [u for u in np.linspace(lo, hi, 10)[1:-1] if u > 0]
-    curves.prefetch(pts)
-    return min([best, *pts], key=prof.chi2)
+    for _ in range(MINIMUM_STEPS):
+        pts = sorted(u for u, _ in prof.table() if lo <= u <= hi)
+        x0 = min(pts, key=prof.chi2)
+        j = pts.index(x0)
+        if j == 0 or j == len(pts) - 1:  # at an end of the bracket: halve towards it
+            u = 0.5 * (x0 + pts[1 if j == 0 else -2])
+        else:
+            a, b = pts[j - 1], pts[j + 1]
+            ya, y0, yb = prof.chi2(a), prof.chi2(x0), prof.chi2(b)
+            den = (x0 - a) * (y0 - yb) - (x0 - b) * (y0 - ya)
+            u = x0 - 0.5 * ((x0 - a) ** 2 * (y0 - yb) - (x0 - b) ** 2 * (y0 - ya)) / den if den else 0.5 * (a + x0)
+            tiny = 0.02 * (b - a)
+            if not (a + tiny < u < b - tiny) or min(abs(u - p) for p in pts) < tiny:
+                # off the bracket or on a point already solved: bisect the wider side
+                u = 0.5 * (x0 + (a if x0 - a > b - x0 else b))
+        if u <= 0:
+            break
+        curves.prefetch([u])
+        prof.chi2(u)
+    return min((u for u, _ in prof.table() if lo <= u <= hi), key=prof.chi2)
 
 
 def _kappa_interval(prof, el):
     """kappa's value, a curvature error and its 95 % interval: the outermost contacts about the minimum where
-    the profile has risen by less than 3.84 (read on INTERVAL_STEPS, solved in parallel, linearly interpolated
+    the profile has risen by less than 3.84 (read on INTERVAL_STEPS, walked outwards on both sides together
+    until it has risen past 3.84 on each, solved in parallel, linearly interpolated
     to the crossing); where it does not rise that much towards the rigid contact, a lower bound on kappa (the
     one-sided 95 % point, a rise of 2.71)."""
     u0 = el.u
@@ -515,9 +537,16 @@ def _kappa_interval(prof, el):
     ups = sorted({*(u0 * (1 + steps) if u0 > 0 else []), *(u for u in U_GRID if u > u0 * (1 + steps[-1]))})
     downs = sorted({*(u0 * (1 - steps) if u0 > 0 else []), *(u for u in U_GRID if u < u0 * (1 - steps[-1]))},
                    reverse=True)
-    prof.curves.prefetch([*ups, *downs])
-    for u in [*ups, *downs]:
-        prof.chi2(u)
+    # outwards on both sides together (in parallel), each side until the profile has risen past 3.84 there
+    up, down = list(ups), list(downs)
+    while up or down:
+        batch = [(side, side.pop(0)) for side in (up, down) if side]
+        prof.curves.prefetch([u for _, u in batch])
+        values = [(side, prof.chi2(u)) for side, u in batch]
+        best_now = min(x for _, x in prof.table())
+        for side, x in values:
+            if x - best_now > 3.84:
+                side.clear()
     table = prof.table()  # every contact evaluated so far, by u; the minimum may have moved
     u0, best = min(table, key=lambda t: t[1])
     us = np.array([t[0] for t in table])
@@ -551,10 +580,10 @@ def _kappa_interval(prof, el):
            "determined": bool(closes_at_rigid)}
     if not closes_at_rigid:  # only a one-sided statement: kappa above this at 95 %
         one = edge(2.71, +1)
-        if one is not None:  # read the crossing on four more contacts between its grid neighbours
+        if one is not None:  # read the crossing on two more contacts between its grid neighbours
             right = min((u for u in us if u > one), default=one)
             left = max((u for u in us if u < one), default=0.0)
-            extra = list(np.linspace(left, right, 6)[1:-1])
+            extra = list(np.linspace(left, right, 4)[1:-1])
             prof.curves.prefetch(extra)
             for u in extra:
                 prof.chi2(u)

@@ -23,7 +23,7 @@ import numpy as np
 #: bump when the simulator's results change (a new event finder, a different steady-state criterion)
 #: 2: the peak search also refines below every drop of the branch (maxima a coarse step straddled)
 #: 3: the peak finder's scan starts below Omega = 1 (elastic contacts)
-#: 4: the tracker searches every level from 0.95 * 4/pi up (the large-motion peak overtakes the tracked one)
+#: 4: the tracker searches the levels from 0.95 to 1.25 * 4/pi (the large-motion peak overtakes the tracked one)
 SOLVER_REVISION = 4
 
 

@@ -8,8 +8,8 @@ two neighbours, and walks the vertex of the parabola through the three (successi
 interpolation) until it moves less than the frequency tolerance, each steady state seeded by the
 nearest one. A level whose three points are not a clean interior maximum (a fold: the branch
 drops by more than 10 % beside the peak; a point that does not converge; a vertex that keeps
-running away) is handed back to the search, and so is every level near or past 4/pi (where the
-large-motion peak, near Omega = 1, can overtake the tracked one), and :func:`track_master_curve` says how each level
+running away) is handed back to the search, and so is every level from 0.95 to 1.25 times 4/pi
+(where the large-motion peak, near Omega = 1, overtakes the tracked one), and :func:`track_master_curve` says how each level
 was found. The search stays the reference that tests the tracker (``benchmarks/bench_simulate.py``).
 """
 
@@ -23,10 +23,12 @@ from benchfit.simulate.steady import steady_state
 #: a neighbour of the peak more than this far below it means a fold or a jump: the level is searched
 DROP = 0.9
 MAX_STEPS = 8
-#: levels from this fraction of 4/pi up are searched: past 4/pi the large-motion branch (Eq. 9), which peaks
-#: near Omega = 1, far from the tracked partial-slip peak, can overtake it (with an elastic contact the tracker
-#: otherwise stays on the lower peak, up to 70 % low)
+#: levels from LARGE_MOTION_FROM to LARGE_MOTION_TO times 4/pi are searched: past 4/pi the large-motion branch
+#: (Eq. 9), which peaks near Omega = 1, far from the tracked partial-slip peak, overtakes it (with an elastic
+#: contact the tracker otherwise stayed on the lower peak, up to 70 % low); above, the tracker follows the
+#: large-motion peak from the last searched level
 LARGE_MOTION_FROM = 0.95
+LARGE_MOTION_TO = 1.25
 
 
 def _solve(seed, shape, q, omega, counter, tol, kappa_contact=None):
@@ -113,7 +115,7 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
     for k in order:
         q = qs[k]
         res = None
-        if q >= LARGE_MOTION_FROM * FOUR_OVER_PI:
+        if LARGE_MOTION_FROM * FOUR_OVER_PI <= q < LARGE_MOTION_TO * FOUR_OVER_PI:
             searched = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol, **kc)
             res = PeakResponse(**{**searched.to_dict(), "message": "searched (near or past 4/pi, where the "
                                   f"large-motion peak can overtake the tracked one); {searched.message}"})
@@ -136,9 +138,6 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
             res = peak_over_frequency(*shape, q, omega_tol=omega_tol, tol=tol, **kc)
         if not res.message.startswith("tracked"):
             prev = None
-            if q >= LARGE_MOTION_FROM * FOUR_OVER_PI:  # every level above is searched: no orbit to track from
-                out[k] = res
-                continue
             if res.converged and res.regime != "stick":
                 orbit = steady_state(*shape, q, res.omega, tol=tol, **kc)
                 if orbit.converged:
