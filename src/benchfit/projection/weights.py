@@ -324,6 +324,7 @@ def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
         "determination": dfit.gate,
         "warnings": list(fit.warnings) + (list(dfit.proportional.warnings) if dfit.proportional else []),
         "identifiability": dfit.identifiability,
+        "full_shape": fit.extra.get("full_shape"),
         "loss": fit.extra.get("loss", "linear"),
         "outliers": list(fit.extra.get("outliers") or []),
         "repeats": _repeats_json(fit, dfit.gate),

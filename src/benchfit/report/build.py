@@ -260,6 +260,13 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
               for k, v in ident.items() if k != "regimes"]
     i_rows += [(f"{r['weight_g']:g} g points", f"stick {r['stick']}, plateau {r['plateau']}, large motion "
                 f"{r['large_motion']}") for r in ident["regimes"]]
+    full = fitjson.get("full_shape")
+    if full:
+        i_rows.append(("shape against the exact model",
+                       f"{', '.join(full['parameters']) or 'none (held)'} fitted with the friction scales through the "
+                       f"response linear in the shape; at the fitted shape it differs from the simulator by "
+                       f"{full['check_max_log_error']:.2g} in log A (tolerance {full['check_tol']:g}; "
+                       f"{full['centres']} centre(s), {full['tables_solved']} response tables)"))
     cmpd = fitjson.get("comparison") or {}
     if cmpd:
         i_rows.append(("plateau against weight (Fig. 12)", f"{cmpd['verdict']} (AIC free {cmpd['aic_free']:.1f}, "

@@ -9,8 +9,9 @@ interpolation) until it moves less than the frequency tolerance, each steady sta
 nearest one. A level whose three points are not a clean interior maximum (a fold: the branch
 drops by more than 10 % beside the peak; a point that does not converge; a vertex that keeps
 running away) is handed back to the search, and so is every level from 0.95 to 1.25 times 4/pi
-(where the large-motion peak, near Omega = 1, overtakes the tracked one), and :func:`track_master_curve` says how each level
-was found. The search stays the reference that tests the tracker (``benchmarks/bench_simulate.py``).
+(where the large-motion peak, near Omega = 1, overtakes the tracked one), and
+:func:`track_master_curve` says how each level was found. The search stays the reference that tests
+the tracker (``benchmarks/bench_simulate.py``).
 """
 
 import math
