@@ -87,30 +87,53 @@ class ShapeModel:
     workers: int | None = None
     solved: dict = field(default_factory=dict)
 
+    @staticmethod
+    def _key(theta):
+        return tuple(sorted((k, round(float(v), 12)) for k, v in theta.items()))
+
     def tables(self, theta) -> Tables:
-        key = tuple(sorted((k, round(float(v), 12)) for k, v in theta.items()))
+        key = self._key(theta)
         if key not in self.solved:
-            self.solved[key] = self._solve(dict(theta))
+            self.solved[key] = _solve((self.data, self.eps, self.q_grid, self.g0, self.d0, dict(theta)))
         return self.solved[key]
 
-    def _solve(self, theta):
-        from benchfit.simulate import master_curve
+    def tables_many(self, thetas):
+        """Several shapes at once: the missing ones solved in parallel processes (``workers``; every core by
+        default), each a master curve and its sweep tables."""
+        import os
+        from concurrent.futures import ProcessPoolExecutor
 
-        shape, kappa = shape_of(theta, self.eps)
-        q_grid = self.q_grid
+        todo = list({self._key(t): t for t in thetas if self._key(t) not in self.solved}.values())
+        workers = self.workers
+        if workers is None:
+            workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        if workers > 1 and len(todo) > 1:
+            jobs = [(self.data, self.eps, self.q_grid, self.g0, self.d0, dict(t)) for t in todo]
+            with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+                for t, tab in zip(todo, pool.map(_solve, jobs), strict=True):
+                    self.solved[self._key(t)] = tab
+        return [self.tables(t) for t in thetas]
 
-        def solve():
-            curve = master_curve(*shape, q_grid, workers=self.workers, method="track", kappa_contact=kappa)
-            return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve],
-                    "omega": [r.omega for r in curve]}
 
-        key = {"shape": shape, "q": q_grid, "method": "track"}
-        curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
-        amp = np.asarray(curve["amplitude"], float)
-        la = np.where(np.isfinite(amp) & (amp > 0), np.log(np.where(amp > 0, amp, 1.0)), np.nan)
-        sweeps = exact_sweeps.sweep_tables(self.data, shape, self.g0, self.d0, kappa_contact=kappa)
-        return Tables(theta=theta, shape=shape, kappa=kappa, log_q=np.log(q_grid), master_la=la,
-                      master_omega=np.asarray(curve["omega"], float), sweeps=sweeps)
+def _solve(job):
+    """:class:`Tables` at one shape (a process pool's job)."""
+    from benchfit.simulate import master_curve
+
+    data, eps, q_grid, g0, d0, theta = job
+    shape, kappa = shape_of(theta, eps)
+
+    def solve():
+        curve = master_curve(*shape, q_grid, workers=1, method="track", kappa_contact=kappa)
+        return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve],
+                "omega": [r.omega for r in curve]}
+
+    key = {"shape": shape, "q": q_grid, "method": "track"}
+    curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
+    amp = np.asarray(curve["amplitude"], float)
+    la = np.where(np.isfinite(amp) & (amp > 0), np.log(np.where(amp > 0, amp, 1.0)), np.nan)
+    sweeps = exact_sweeps.sweep_tables(data, shape, g0, d0, kappa_contact=kappa)
+    return Tables(theta=theta, shape=shape, kappa=kappa, log_q=np.log(q_grid), master_la=la,
+                  master_omega=np.asarray(curve["omega"], float), sweeps=sweeps)
 
 
 class LinearResponse:
@@ -140,6 +163,10 @@ class LinearResponse:
     def about(cls, model: ShapeModel, theta, names, reuse=None):
         """The linear response centred at ``theta``: its slopes solved there, or those of ``reuse`` (a
         LinearResponse) when its centre is within SLOPE_REUSE_STEPS steps of ``theta`` (a chord update)."""
+        if reuse is None or any(abs(theta[n] - reuse.centre.theta[n]) > SLOPE_REUSE_STEPS
+                                * abs(step_of(n, reuse.centre.theta)) for n in names):
+            # the centre and its forward steps together (in parallel)
+            model.tables_many([theta, *({**theta, n: theta[n] + step_of(n, theta)} for n in names)])
         centre = model.tables(theta)
         if reuse is not None and all(abs(theta[n] - reuse.centre.theta[n]) <= SLOPE_REUSE_STEPS
                                      * abs(step_of(n, reuse.centre.theta)) for n in names):
