@@ -293,6 +293,11 @@ def _amplitude(curves, u, slopes, theta):
     return lambda q: np.exp(row(np.log(q)) + slopes.offset(np.log(q), theta))
 
 
+def fit_amplitude(curves, fit: "ContactFit"):
+    """A(q) of a contact fit: its contact's curve at its fitted smooth shape."""
+    return _amplitude(curves, fit.u, fit.slopes, fit.theta)
+
+
 def _shape_priors(data, theta):
     om_prior = data.omega1 or data.omega1_config
     return np.array([(theta["xi1"] - data.xi1.value) / data.xi1.stderr,

@@ -600,7 +600,7 @@ def _choose_contact(data, analytic: DamperFit, rigid: DamperFit, workers, contac
         if el is not None:  # what the best elastic contact would give, beside the chosen rigid one
             view = contacts.peak_view(data)
             per_kg = float(np.median([d / (w.weight_g * 1e-3) for d, w in zip(el.d_w, view.weights, strict=True)]))
-            a1 = float(choice["curves"].amplitude(np.array([contacts.plateau_centre(rigid.free)]), el.u)[0])
+            a1 = float(contacts.fit_amplitude(choice["curves"], el)(np.array([contacts.plateau_centre(rigid.free)]))[0])
             doc["models"]["elastic"] = {"d_per_kg_hz": per_kg, "a1": a1,
                                         "kappa_contact": None if math.isinf(el.kappa) else el.kappa,
                                         "note": "the comparison's best elastic fit (peak-tracked points)"}
