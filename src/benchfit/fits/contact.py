@@ -508,8 +508,11 @@ def _minimum(prof, curves):
         return 0.0
     i = U_GRID.index(best)
     lo, hi = U_GRID[max(i - 1, 0)], U_GRID[min(i + 1, len(U_GRID) - 1)]
+    def bracketed():  # the contacts solved in [lo, hi] (the profile keys contacts rounded to 1e-10)
+        return sorted(u for u, _ in prof.table() if lo - 1e-9 <= u <= hi + 1e-9)
+
     for _ in range(MINIMUM_STEPS):
-        pts = sorted(u for u, _ in prof.table() if lo <= u <= hi)
+        pts = bracketed()
         x0 = min(pts, key=prof.chi2)
         j = pts.index(x0)
         if j == 0 or j == len(pts) - 1:  # at an end of the bracket: halve towards it
@@ -527,7 +530,7 @@ def _minimum(prof, curves):
             break
         curves.prefetch([u])
         prof.chi2(u)
-    return min((u for u, _ in prof.table() if lo <= u <= hi), key=prof.chi2)
+    return min(bracketed(), key=prof.chi2)
 
 
 def _kappa_interval(prof, el):
