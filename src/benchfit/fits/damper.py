@@ -923,7 +923,12 @@ def _compare(free: FitResult, prop: FitResult, data):
 
 
 def exact_shape_parameters(fit: FitResult, eps):
-    """(eps, p, xi1, xi2) of the nondimensional model behind a fit (eps from the configuration)."""
+    """(eps, p, xi1, xi2) of the nondimensional model behind a fit (eps from the configuration): the exact fit's
+    own shape when it has one (with an elastic contact p and xi2 follow from its stuck common mode, not the
+    rigid relation), else p = Omega1^2 (1 + eps) - 1 and xi2 = c / sqrt(eps p)."""
+    sh = fit.extra.get("shape")
+    if sh:
+        return sh["eps"], sh["p"], sh["xi1"], sh["xi2"]
     om, c, xi1 = fit.value("omega1"), fit.value("c"), fit.value("xi1")
     p = om**2 * (1 + eps) - 1
     if p <= eps:
