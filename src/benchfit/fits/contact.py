@@ -115,7 +115,8 @@ class Curves:
         shape = shape_at(kappa, eps, *(self.args[1:] if smooth is None else smooth))
         kc = None if math.isinf(kappa) else kappa
         q = _row_drives(shape, kc, self.q_lo, self.q_hi)
-        return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": "track", "jumps": "bisected"}
+        return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": _row_method(kc),
+                              "jumps": "bisected"}
 
     def row(self, u, smooth=None):
         """log A as a function of log q for the contact u (built once per contact)."""
@@ -216,9 +217,17 @@ def _jumps(q, amp):
     return out
 
 
+def _row_method(kappa):
+    """The rigid contact's curve is tracked from level to level; an elastic contact's is searched at every
+    level: in partial slip a second peak can overtake the tracked one without a fold the tracker would see
+    (kappa ~ 5: the tracked curve was 4.6 % low over q 0.28-0.44 at kappa 4.97 and right at 5.01, which made
+    the profile ragged there). The search costs about 1.7 times the tracking on these curves."""
+    return "track" if kappa is None else "search"
+
+
 def _solve_row(job):
-    """One tabulated contact: the peak over frequency tracked along q (:mod:`benchfit.simulate.tracking`, which
-    searches where it cannot track; equal to the search within 6e-5 on these curves).
+    """One tabulated contact: the peak over frequency at every level, tracked for the rigid contact
+    (:mod:`benchfit.simulate.tracking`) and searched for an elastic one (:func:`_row_method`).
 
     An elastic contact's curve can jump in partial slip (about 5 % near q ~ 0.1 at kappa 3: the slip pattern
     changes at the same frequency). Interpolated across one grid step, such a jump puts an error of a few % on
@@ -229,7 +238,7 @@ def _solve_row(job):
     from benchfit.simulate.sweep import peak_over_frequency
 
     shape, kappa, q = job
-    curve = master_curve(*shape, q, method="track", kappa_contact=kappa)
+    curve = master_curve(*shape, q, method=_row_method(kappa), workers=1, kappa_contact=kappa)
     rows = [(float(qq), r.amplitude if r.converged else math.nan, r.omega) for qq, r in zip(q, curve, strict=True)]
     extra = []
     for i in _jumps(np.asarray(q, float), np.array([t[1] for t in rows])):
