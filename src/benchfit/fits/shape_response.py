@@ -122,12 +122,16 @@ def _solve(job):
     data, eps, q_grid, g0, d0, theta = job
     shape, kappa = shape_of(theta, eps)
 
+    # tracked for the rigid contact; searched at every level for an elastic one, where a second peak can
+    # overtake the tracked one in partial slip (benchfit.fits.contact._row_method)
+    method = "track" if kappa is None else "search"
+
     def solve():
-        curve = master_curve(*shape, q_grid, workers=1, method="track", kappa_contact=kappa)
+        curve = master_curve(*shape, q_grid, workers=1, method=method, kappa_contact=kappa)
         return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve],
                 "omega": [r.omega for r in curve]}
 
-    key = {"shape": shape, "q": q_grid, "method": "track"}
+    key = {"shape": shape, "q": q_grid, "method": method}
     curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
     amp = np.asarray(curve["amplitude"], float)
     la = np.where(np.isfinite(amp) & (amp > 0), np.log(np.where(amp > 0, amp, 1.0)), np.nan)
