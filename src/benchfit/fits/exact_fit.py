@@ -137,7 +137,7 @@ def refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=N
     def run(proportional, lin):
         start = {"g": g0, "d": d0, "gains": gains0, "theta": theta0}
         checks = []
-        for _ in range(MAX_CENTRES):
+        for attempt in range(MAX_CENTRES):
             res = minimise(lin, proportional, f_scale, start)
             v = values(res, proportional)
             amps = lin.at(data, v["theta"])[0]
@@ -150,8 +150,8 @@ def refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=N
                                  for w, dw in zip(data.weights, v["d"], strict=True)])
             direct = model.tables(v["theta"])
             checks.append(lin.error_against(direct, v["theta"], qs.min(), qs.max()))
-            if checks[-1] <= CHECK_TOL:
-                break
+            if checks[-1] <= CHECK_TOL or attempt == MAX_CENTRES - 1:
+                break  # settled, or not within MAX_CENTRES (the result says so)
             lin = LinearResponse.about(model, v["theta"], names, reuse=lin)
             start = v
         return res, v, lin, direct, checks
