@@ -502,21 +502,39 @@ def _chi2(prep, curves, data, f, noise):
 INTERVAL_STEPS = (0.02, 0.05, 0.1, 0.2, 0.35, 0.6)
 
 
-#: parabolic steps of the minimum's refinement between the best grid contact's neighbours
+#: parabolic steps of the minimum's refinement between the best contact's neighbours
 MINIMUM_STEPS = 4
+#: grid contacts within this of the grid's best chi-square are explored too (the profile is bumpy where the
+#: partial-slip jump sweeps across the data's drives: at kappa 10, 88.7 at 10, 105 at 12, 94.7 at 16.5)
+CANDIDATE_RISE = 20.0
 
 
 def _minimum(prof, curves):
-    """u at the profile's minimum: the coarse grid, then MINIMUM_STEPS steps of successive parabolic
-    interpolation between the best point's neighbours (the profile is smooth once the curves resolve their
-    jumps, :func:`_solve_row`). The interval's scan then refines it (:func:`_kappa_interval`)."""
-    best = min(U_GRID, key=prof.chi2)
+    """u at the profile's minimum: the coarse grid; the geometric midpoints on both sides of every grid contact
+    within CANDIDATE_RISE of the best (solved together); then MINIMUM_STEPS steps of successive parabolic
+    interpolation about the best contact so far, between its grid neighbours. The interval's scan then refines
+    it (:func:`_kappa_interval`)."""
+    chi = {u: prof.chi2(u) for u in U_GRID}
+    best = min(U_GRID, key=chi.get)
     if best == 0.0:
         # the rigid contact is the best of the grid: the stiff contacts between it and the grid's stiffest are
         # the costliest curves and cannot lower chi-square by much (the comparison then reads p = 0.5)
         return 0.0
-    i = U_GRID.index(best)
-    lo, hi = U_GRID[max(i - 1, 0)], U_GRID[min(i + 1, len(U_GRID) - 1)]
+    mids = set()
+    for i, u in enumerate(U_GRID):
+        if u > 0 and chi[u] <= chi[best] + CANDIDATE_RISE:
+            for j in (i - 1, i + 1):
+                if 0 < j < len(U_GRID):
+                    mids.add(math.sqrt(u * U_GRID[j]))
+                elif j == 0:  # towards the rigid contact: halfway in u
+                    mids.add(0.5 * u)
+    curves.prefetch(sorted(mids))
+    for u in mids:
+        prof.chi2(u)
+    best = min((u for u, _ in prof.table() if u > 0), key=prof.chi2)
+    below, above = [u for u in U_GRID if u < best], [u for u in U_GRID if u > best]
+    lo, hi = (below[-1] if below else best), (above[0] if above else best)
+
     def bracketed():  # the contacts solved in [lo, hi] (the profile keys contacts rounded to 1e-10)
         return sorted(u for u, _ in prof.table() if lo - 1e-9 <= u <= hi + 1e-9)
 
@@ -524,6 +542,8 @@ def _minimum(prof, curves):
         pts = bracketed()
         x0 = min(pts, key=prof.chi2)
         j = pts.index(x0)
+        if len(pts) < 2:
+            break
         if j == 0 or j == len(pts) - 1:  # at an end of the bracket: halve towards it
             u = 0.5 * (x0 + pts[1 if j == 0 else -2])
         else:
