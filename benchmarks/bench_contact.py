@@ -37,6 +37,33 @@ def one(data, workers):
     return exact, out, t1 - t0, t2 - t1
 
 
+def _plateau_errors(out, el, data, kappa):
+    """The elastic fit's largest plateau error over the measured weights and the error of the maximum detuning
+    projected for a candidate 40 % lighter than the lightest measured (D_w per kg times the exact plateau),
+    both against the truth's elastic master curve at the plateau's drive."""
+    import math
+
+    import numpy as np
+
+    from benchfit.fits.contact import _amplitude
+    from benchfit.fits.exact_fit import plateau_q
+    from benchfit.model import elastic
+    from benchfit.simulate import peak_over_frequency
+
+    om_c = elastic.stuck_common_mode(TRUTH.eps, TRUTH.p, kappa)
+    c = TRUTH.xi2 * math.sqrt(TRUTH.eps * TRUTH.p)
+    theta = el.theta or {"omega1": om_c, "xi1": TRUTH.xi1, "c": c}
+    q_mid = plateau_q(theta)
+    a_fit = float(_amplitude(out["curves"], el.u, el.slopes, el.theta)(np.array([q_mid]))[0])
+    a_true = peak_over_frequency(TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2, q_mid, kappa_contact=kappa).amplitude
+    plateau = max(abs(d * a_fit / (TRUTH.d_w_hz(w.weight_g) * a_true) - 1)
+                  for w, d in zip(data.weights, el.d_w, strict=True))
+    per_kg = float(np.median([d / (w.weight_g * 1e-3) for w, d in zip(data.weights, el.d_w, strict=True)]))
+    light = 0.6 * min(w.weight_g for w in data.weights)
+    candidate = per_kg * light * 1e-3 * a_fit / (TRUTH.d_w_hz(light) * a_true) - 1
+    return plateau, candidate
+
+
 def example(repeat):
     import os
     import tempfile
@@ -85,18 +112,21 @@ def main(argv=None):
             el = out["fits"]["elastic"]
             k = out["kappa_contact_elastic"]
             errs = [d / TRUTH.d_w_hz(w.weight_g) - 1 for w, d in zip(data.weights, el.d_w, strict=True)]
+            plateau, candidate = _plateau_errors(out, el, data, kappa)
             rig = [d / TRUTH.d_w_hz(w) - 1 for w, d in zip(exact.weights_g, exact.free.extra["d_w_hz"], strict=True)]
             rows.append({"truth": kappa, "seed": seed, "picked": out["contact"]["model"], "kappa": k["value"],
                          "lo95": k["lo95"], "hi95": k["hi95"],
                          "covered": bool(k["lo95"] and k["lo95"] <= kappa <= (k["hi95"] or float("inf"))),
                          "max_d_w_error": max(abs(e) for e in errs),
+                         "max_plateau_error": plateau, "candidate_error": candidate,
                          "rigid_exact_max_d_w_error": max(abs(e) for e in rig),
                          "t_rigid_s": t_rigid, "t_contact_s": t_contact})
             r = rows[-1]
             if not args.json:
                 print(f"kappa {kappa:5g} seed {seed}: picked {r['picked']:7s} kappa {r['kappa'] or float('inf'):7.3f} "
                       f"[{r['lo95'] or 0:.3g}, {r['hi95'] or float('inf'):.3g}] covered {r['covered']!s:5s} "
-                      f"max |D_w err| {100 * r['max_d_w_error']:.1f} % "
+                      f"max |D_w err| {100 * r['max_d_w_error']:.1f} % plateau {100 * r['max_plateau_error']:.1f} % "
+                      f"candidate {100 * r['candidate_error']:+.1f} % "
                       f"(rigid exact {100 * r['rigid_exact_max_d_w_error']:.1f} %) "
                       f"fit {t_contact:.1f} s vs rigid exact {t_rigid:.1f} s", flush=True)
     rigid_rows = []
@@ -110,6 +140,8 @@ def main(argv=None):
         "elastic_picked": sum(r["picked"] == "elastic" for r in rows), "elastic_cases": len(rows),
         "kappa_covered": sum(r["covered"] for r in rows),
         "max_d_w_error": max((r["max_d_w_error"] for r in rows), default=None),
+        "max_plateau_error": max((r["max_plateau_error"] for r in rows), default=None),
+        "max_candidate_error": max((abs(r["candidate_error"]) for r in rows), default=None),
         "rigid_kept": sum(r["picked"] == "rigid" for r in rigid_rows), "rigid_cases": len(rigid_rows),
         "median_contact_fit_s": statistics.median([r["t_contact_s"] for r in rows + rigid_rows]),
         "median_rigid_exact_fit_s": statistics.median([r["t_rigid_s"] for r in rows]) if rows else None,

@@ -391,9 +391,9 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
 
     ``exact_fit`` is the rigid exact :class:`~benchfit.fits.damper.DamperData` fit's ``free`` result (its
     g, D_w, xi1, c, Omega1 are the start and the shape). The elastic contact's u = 1 / kappa is found by
-    minimising the profile chi-square (the other parameters refitted at each u, every u simulated), first on
-    U_GRID, then between the best point's neighbours and on a scan about the minimum (:func:`_minimum`,
-    :func:`_kappa_interval`); kappa's 95 % interval is where the profile rises by 3.84."""
+    minimising the profile chi-square (g, D_w, the gains and the smooth shape refitted at each u, every u
+    simulated), first on U_GRID, then about the best grid points and on a scan about the minimum
+    (:func:`_minimum`, :func:`_kappa_interval`); kappa's 95 % interval is where the profile rises by 3.84."""
     if contact not in ("rigid", "elastic", "auto"):
         raise ValueError(f"contact must be rigid, elastic or auto, got {contact!r}")
     view = peak_view(data)
