@@ -34,7 +34,7 @@ def test_terminated_run_leaves_no_debris(campaign, tmp_path, sig):
     assert _wait_for_tmp(base, proc), proc.communicate()
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode != 0
+    assert proc.returncode != 0, err  # the run finished despite the signal: its stderr says what it saw
     assert "Traceback" not in err
     assert list(base.iterdir()) == []
 

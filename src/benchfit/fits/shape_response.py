@@ -104,6 +104,8 @@ class ShapeModel:
         from concurrent.futures import ProcessPoolExecutor
 
         todo = list({self._key(t): t for t in thetas if self._key(t) not in self.solved}.values())
+        # shapes already on the disk cache are read here: a process pool only for what must be simulated
+        todo = [t for t in todo if not _on_disk(self.eps, self.q_grid, t)]
         workers = self.workers
         if workers is None:
             workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -115,6 +117,20 @@ class ShapeModel:
         return [self.tables(t) for t in thetas]
 
 
+def _master_key(shape, kappa, q_grid):
+    method = "track" if kappa is None else "search"
+    key = {"shape": shape, "q": q_grid, "method": method}
+    return method, (key if kappa is None else {**key, "kappa_contact": float(kappa)})
+
+
+def _on_disk(eps, q_grid, theta):
+    """Whether the master curve at ``theta`` is in the disk cache already."""
+    from benchfit.simulate.cache import lookup
+
+    shape, kappa = shape_of(theta, eps)
+    return lookup("master_curve", _master_key(shape, kappa, q_grid)[1]) is not None
+
+
 def _solve(job):
     """:class:`Tables` at one shape (a process pool's job)."""
     from benchfit.simulate import master_curve
@@ -124,15 +140,14 @@ def _solve(job):
 
     # tracked for the rigid contact; searched at every level for an elastic one, where a second peak can
     # overtake the tracked one in partial slip (benchfit.fits.contact._row_method)
-    method = "track" if kappa is None else "search"
+    method, key = _master_key(shape, kappa, q_grid)
 
     def solve():
         curve = master_curve(*shape, q_grid, workers=1, method=method, kappa_contact=kappa)
         return {"amplitude": [r.amplitude if r.converged else math.nan for r in curve],
                 "omega": [r.omega for r in curve]}
 
-    key = {"shape": shape, "q": q_grid, "method": method}
-    curve = cached("master_curve", key if kappa is None else {**key, "kappa_contact": float(kappa)}, solve)
+    curve = cached("master_curve", key, solve)
     amp = np.asarray(curve["amplitude"], float)
     la = np.where(np.isfinite(amp) & (amp > 0), np.log(np.where(amp > 0, amp, 1.0)), np.nan)
     sweeps = exact_sweeps.sweep_tables(data, shape, g0, d0, kappa_contact=kappa)
