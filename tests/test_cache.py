@@ -67,15 +67,22 @@ def test_disabled_and_unwritable_caches_compute_every_time(tmp_path, monkeypatch
 
 
 def test_exact_fit_with_and_without_the_cache_agree(tmp_cache, monkeypatch):
-    """The cached exact responses are the direct solves: the fit is the same to rounding."""
-    from benchfit.fits.damper import fit_damper
+    """The cached exact responses are the direct solves: the fit is the same to rounding (the exact fit with
+    the shape held: one master curve per fit, the same cache path as the full-shape fit's five)."""
+    from benchfit.fits.damper import _analytic_view, _fit_analytic
+    from benchfit.fits.exact_fit import refit_exact
     from tests.campaigns import campaign
 
     data = campaign(3)
-    cold = fit_damper(data, model="exact", workers=1)  # fills the cache
-    warm = fit_damper(data, model="exact", workers=1)  # reads it
+    analytic = _fit_analytic(_analytic_view(data), True)
+
+    def exact():
+        return refit_exact(data, analytic, workers=1, shape="held")
+
+    cold = exact()  # fills the cache
+    warm = exact()  # reads it
     monkeypatch.setenv("BENCHFIT_NO_CACHE", "1")
-    direct = fit_damper(data, model="exact", workers=1)
+    direct = exact()
     for f in (warm, direct):
         np.testing.assert_allclose(f.free.extra["d_w_hz"], cold.free.extra["d_w_hz"], rtol=1e-12)
     assert list(tmp_cache.glob("master_curve-*.npz"))
