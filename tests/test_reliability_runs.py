@@ -10,9 +10,15 @@ import time
 import pytest
 
 
+def _default_sigint():
+    # a suite started in the background by a non-interactive shell inherits SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt handler in the run: restore what a user's terminal gives the run
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(cfg, *extra):
     return subprocess.Popen([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--quiet", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
 
 
 def _wait_for_tmp(base, proc, timeout=60.0):
@@ -34,7 +40,7 @@ def test_terminated_run_leaves_no_debris(campaign, tmp_path, sig):
     assert _wait_for_tmp(base, proc), proc.communicate()
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode != 0, err  # the run finished despite the signal: its stderr says what it saw
+    assert proc.returncode != 0, err
     assert "Traceback" not in err
     assert list(base.iterdir()) == []
 
