@@ -648,12 +648,9 @@ def summary(out):
 
 def plateau_centre(fit):
     """q at the geometric centre of the damping-effective range (q1, q3), as the exact fit reads the plateau."""
-    from benchfit.fits.damper import model_a1
-    from benchfit.model import FOUR_OVER_PI
+    from benchfit.fits.exact_fit import plateau_q
 
-    xi1, c, om = fit.value("xi1"), fit.value("c"), fit.value("omega1")
-    a1m = float(model_a1(om, c))
-    return math.sqrt(2 * (xi1 + c) * om * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
+    return plateau_q({"xi1": fit.value("xi1"), "c": fit.value("c"), "omega1": fit.value("omega1")})
 
 
 def plateau_stderr(out, rigid_fit):

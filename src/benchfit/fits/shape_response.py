@@ -182,19 +182,18 @@ class LinearResponse:
     def about(cls, model: ShapeModel, theta, names, reuse=None):
         """The linear response centred at ``theta``: its slopes solved there, or those of ``reuse`` (a
         LinearResponse) when its centre is within SLOPE_REUSE_STEPS steps of ``theta`` (a chord update)."""
-        if reuse is None or any(abs(theta[n] - reuse.centre.theta[n]) > SLOPE_REUSE_STEPS
-                                * abs(step_of(n, reuse.centre.theta)) for n in names):
-            # the centre and its forward steps together (in parallel)
-            model.tables_many([theta, *({**theta, n: theta[n] + step_of(n, theta)} for n in names)])
-        centre = model.tables(theta)
-        if reuse is not None and all(abs(theta[n] - reuse.centre.theta[n]) <= SLOPE_REUSE_STEPS
-                                     * abs(step_of(n, reuse.centre.theta)) for n in names):
+        reusable = reuse is not None and all(abs(theta[n] - reuse.centre.theta[n]) <= SLOPE_REUSE_STEPS
+                                             * abs(step_of(n, reuse.centre.theta)) for n in names)
+        if reusable:
+            centre = model.tables(theta)
             out = cls.__new__(cls)
             out.centre, out.names, out.slope_tables = centre, list(names), reuse.slope_tables
             out.d_master, out.d_sweeps = reuse.d_master, reuse.d_sweeps
             out.ok = reuse.ok & np.isfinite(centre.master_la)
             out._last = None
             return out
+        # the centre and its forward steps together (in parallel)
+        centre = model.tables_many([theta, *({**theta, n: theta[n] + step_of(n, theta)} for n in names)])[0]
         slopes = {}
         for n in names:
             h = step_of(n, theta)
