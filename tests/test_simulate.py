@@ -179,10 +179,13 @@ def test_compiled_kernel_follows_the_reference_loop(q, omega):
     np.testing.assert_allclose(got.jacobian, ref.jacobian, rtol=1e-8, atol=1e-9)
 
 
-def test_steady_state_same_with_pure_python(monkeypatch):
-    fast_result = steady_state(**PAPER, q=0.3, omega=OM1)
+@pytest.mark.parametrize(("q", "omega"), [(0.3, OM1), (1.5, 1.0), (0.6, 1.17)])
+def test_steady_state_same_with_pure_python(monkeypatch, q, omega):
+    """The compiled Newton loop (fast.shoot) takes the reference loop's steps: same orbit, same iterations."""
+    fast_result = steady_state(**PAPER, q=q, omega=omega)
     monkeypatch.setenv("BENCHFIT_PURE_PYTHON", "1")
-    pure = steady_state(**PAPER, q=0.3, omega=OM1)
+    pure = steady_state(**PAPER, q=q, omega=omega)
+    assert pure.converged == fast_result.converged
     assert pure.amplitude == pytest.approx(fast_result.amplitude, rel=1e-9)
     assert pure.iterations == fast_result.iterations
 

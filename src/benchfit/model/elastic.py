@@ -81,15 +81,22 @@ def stuck_amplitudes(q, omega, eps, p, xi1, xi2, kappa):
     """Complex amplitudes (U, Y) of the stuck steady state under q cos(Omega t), and the contact
     force's F = kappa (U - Y): the 2-DOF linear frequency response."""
     check_params(eps, p, xi1, xi2)
-    K, M, C = _matrices(eps, p, xi1, xi2, kappa)
     omega = np.asarray(omega, dtype=float)
     out_u = np.empty(omega.shape, complex)
     out_y = np.empty(omega.shape, complex)
     for idx, w in np.ndenumerate(omega):
-        Z = K - w**2 * M + 1j * w * C
-        U, Y = np.linalg.solve(Z, np.array([q, 0.0], dtype=complex))
-        out_u[idx], out_y[idx] = U, Y
+        out_u[idx], out_y[idx] = stuck_response(q, float(w), eps, p, xi1, xi2, kappa)
     return out_u, out_y, kappa * (out_u - out_y)
+
+
+def stuck_response(q, omega, eps, p, xi1, xi2, kappa):
+    """(U, Y) at one frequency, unchecked (the simulator's inner loop): (K - Omega^2 M + i Omega C)(U, Y) =
+    (q, 0) with K, M, C of :func:`stuck_modes` and C = diag(2 xi1, 2 xi2 sqrt(eps p)), by Cramer's rule."""
+    w2 = omega * omega
+    z00 = complex(1.0 + kappa - w2, 2.0 * xi1 * omega)
+    z11 = complex(p + kappa - eps * w2, 2.0 * xi2 * math.sqrt(eps * p) * omega)
+    det = z00 * z11 - kappa * kappa
+    return q * z11 / det, q * kappa / det
 
 
 def stuck_peak(eps, p, xi1, xi2, kappa):

@@ -435,7 +435,88 @@ def _kernel(t0, x0, mode0, t_end, want_jac, k, log):
     return x, mode, t, J, nseg, nev, True
 
 
+
+@njit
+def _initial_code(x, t, k):
+    """The kernel's mode code for a state: slip by the sign of the relative velocity, else stick if the friction
+    can hold (:meth:`System1D.initial_mode`)."""
+    vrel = x[1] - x[3]
+    if vrel != 0.0:
+        return 1 if vrel > 0 else 2
+    f = k.real[5] * math.cos(k.real[0] * t)
+    for i in range(4):
+        f += k.f_state[i] * x[i]
+    if abs(f) <= 1.0:
+        return 0
+    return 1 if f > 0 else 2
+
+
+@njit
+def _shoot(x, t_section, period, tol, max_iter, k, log):
+    """Newton on the period map x -> x(T) from x at t_section, compiled: the loop of
+    :func:`benchfit.simulate.steady.steady_state` (the same steps, the same halving of a step that raised the
+    residual, at most 8 times in a row). Returns (x, residual, iterations, status, J): status 0 converged,
+    1 not converged, 2 singular Newton matrix, 3 out of segments."""
+    iterations, residual, status = 0, np.inf, 1
+    J = np.zeros((4, 4))
+    have_J = False
+    step = np.zeros(4)
+    x_prev = x.copy()
+    damping = 0
+    eye = np.eye(4)
+    while iterations < max_iter:
+        xe, _m, _t, Je, _nseg, _nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
+                                                  True, k, log)
+        if not ok:
+            return x, residual, iterations, 3, J, have_J
+        r = xe - x
+        new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(x)))
+        if new_res > residual and damping < 8 and iterations > 0:
+            step = 0.5 * step
+            x = x_prev + step
+            damping += 1
+            iterations += 1
+            continue
+        damping = 0
+        residual, J, have_J = new_res, Je, True
+        if residual <= tol:
+            status = 0
+            break
+        try:
+            step = np.linalg.solve(J - eye, -r)
+        except Exception:  # noqa: BLE001 - numba raises LinAlgError for a singular matrix
+            status = 2
+            break
+        x_prev = x
+        x = x + step
+        iterations += 1
+    return x, residual, iterations, status, J, have_J
+
+
+def shoot(system, t_section, x0, tol, max_iter):
+    """Newton on the period map of ``system`` (:func:`_shoot`): (x, residual, iterations, status, J or None)."""
+    arrays = _arrays(system)
+    log = SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
+                     z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
+    x, res, it, status, J, have_J = _shoot(np.array(x0, dtype=float), float(t_section), system.prm.period,
+                                           float(tol), int(max_iter), arrays, log)
+    if status == 3:
+        raise ComputationError(f"more than {MAX_SEGMENTS} stick-slip segments in one period from t = {t_section}")
+    return x, float(res), int(it), int(status), (J if have_J else None)
+
+
 _PACKS = {}
+
+
+def _arrays(system):
+    """The kernel's arrays of ``system``, packed once (the last system's are kept)."""
+    key = id(system)
+    pack = _PACKS.get(key)
+    if pack is None or pack[0] is not system:
+        pack = (system, _pack(system))
+        _PACKS.clear()
+        _PACKS[key] = pack
+    return pack[1]
 
 
 def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segments=MAX_SEGMENTS,
@@ -444,13 +525,7 @@ def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segment
 
     ``segments=False`` skips building the segment list (the period map needs only x and J).
     """
-    key = id(system)
-    pack = _PACKS.get(key)
-    if pack is None or pack[0] is not system:
-        pack = (system, _pack(system))
-        _PACKS.clear()
-        _PACKS[key] = pack
-    arrays = pack[1]
+    arrays = _arrays(system)
     x0 = np.array(x0, dtype=float)
     if mode is None:
         mode = system.initial_mode(x0, t0)
@@ -475,4 +550,4 @@ def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segment
     return Propagation(x=x, mode=mode_out, t=t, segments=out, jacobian=J if jacobian else None, n_events=nev)
 
 
-__all__ = ["available", "propagate_fast"]
+__all__ = ["available", "propagate_fast", "shoot"]

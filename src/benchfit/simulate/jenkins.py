@@ -132,6 +132,17 @@ class ElasticSystem:
                           harmonic=harm, u_min=umin, u_max=umax, slip_time=t_slip, dissipated=dissip)
 
 
+    def shoot(self, t_section, w, tol, max_iter):
+        """Newton on the period map from w at t_section (compiled, :func:`_shoot`): (w, residual, iterations,
+        converged, Jacobian of the last accepted period)."""
+        w, residual, iterations, converged, J, ok = _shoot(np.asarray(w, dtype=float), float(t_section),
+                                                           self.prm.period, float(tol), int(max_iter),
+                                                           self.arrays, MAX_SEGMENTS)
+        if not ok:
+            raise ComputationError(f"elastic contact: more than {MAX_SEGMENTS} stick-slip segments, or pieces of "
+                                   f"no length in a row, in one period from t = {t_section}")
+        return w, float(residual), int(iterations), bool(converged), (J if iterations else None)
+
 class ElasticRun(NamedTuple):
     """End state, mode and time; Jacobian (5x5) on request; along the way: events, the integral
     int u e^{-i Omega t} dt, the range of u, the time spent slipping and the energy the slider dissipated
@@ -400,3 +411,62 @@ def _run(t0, w0, mode0, t_end, want_jac, summary, ar, max_segments, log):
             k = 0
             z = x[0] - x[2] - s / kappa
     return np.append(x, z), k, t, J, nev, True, harm, umin, umax, t_slip, dissip
+
+
+@njit
+def _consistent(w, kappa):
+    """:meth:`ElasticSystem.consistent` compiled: (mode code, w, dw/dw0)."""
+    w = w.copy()
+    J = np.eye(5)
+    f = kappa * (w[0] - w[2] - w[4])
+    if abs(f) < 1.0:
+        return 0, w, J
+    s = 1.0 if f > 0 else -1.0
+    w[4] = w[0] - w[2] - s / kappa
+    J[4, 0], J[4, 1], J[4, 2], J[4, 3], J[4, 4] = 1.0, 0.0, -1.0, 0.0, 0.0
+    code = (1 if s > 0 else 2) if (w[1] - w[3]) * s > 0 else 0
+    return code, w, J
+
+
+#: numpy's lstsq cut-off (rcond=None: machine epsilon times the larger dimension), for the compiled Newton step
+_RCOND = 5 * 2.220446049250313e-16
+
+
+@njit
+def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
+    """Newton on the period map w -> w(T) from w at t_section, compiled (the loop of
+    :func:`benchfit.simulate.jenkins_steady.steady_state`; same steps, same halving of a step that raised the
+    residual, at most three times in a row). Returns (w, residual, iterations, converged, J, ok); ``ok`` False
+    when a propagation ran out of segments."""
+    kappa = ar.real[2]
+    log = np.zeros((0, 3))
+    iterations, residual, converged = 0, np.inf, False
+    J = np.zeros((5, 5))
+    step = np.zeros(5)
+    w_prev = w.copy()
+    halvings = 0
+    eye = np.eye(5)
+    while iterations < max_iter:
+        code, wc, J0 = _consistent(w, kappa)
+        out = _run(t_section, wc, code, t_section + period, True, False, ar, max_segments, log)
+        if not out[5]:
+            return w, residual, iterations, False, J, False
+        iterations += 1
+        r = out[0] - w
+        new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(w)))
+        if new_res <= tol:
+            residual, J, converged = new_res, out[3] @ J0, True
+            break
+        if new_res > residual and halvings < 3:
+            # the full Newton step increased the residual: go back part of the way (a few times at most; the
+            # period map is only piecewise smooth, and a worse point is often on the way)
+            step = 0.5 * step
+            w = w_prev + step
+            halvings += 1
+            continue
+        halvings = 0
+        residual, J = new_res, out[3] @ J0
+        step = np.linalg.lstsq(J - eye, -r, rcond=_RCOND)[0]
+        w_prev = w
+        w = w + step
+    return w, residual, iterations, converged, J, True

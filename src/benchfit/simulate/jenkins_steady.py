@@ -19,10 +19,16 @@ from benchfit.simulate.steady import SteadyState
 FRICTION_LAW = "elastic Coulomb contact (Jenkins element, event-driven)"
 
 
-def stuck_steady_state(prm: SystemParams, kappa):
-    """The closed-form elastically stuck steady state, or None when its contact force would exceed mu N."""
-    U, Y, F = (complex(np.asarray(v).ravel()[0]) for v in
-               elastic_model.stuck_amplitudes(prm.q, prm.omega, prm.eps, prm.p, prm.xi1, prm.xi2, kappa))
+def _stuck(prm: SystemParams, kappa):
+    """(U, Y, F) of the elastically stuck response (:func:`benchfit.model.elastic.stuck_response`)."""
+    U, Y = elastic_model.stuck_response(prm.q, prm.omega, prm.eps, prm.p, prm.xi1, prm.xi2, kappa)
+    return U, Y, kappa * (U - Y)
+
+
+def stuck_steady_state(prm: SystemParams, kappa, stuck=None):
+    """The closed-form elastically stuck steady state, or None when its contact force would exceed mu N.
+    ``stuck``: (U, Y, F) when already computed."""
+    U, Y, F = stuck or _stuck(prm, kappa)
     if abs(F) > 1.0:
         return None
     w = prm.omega
@@ -33,11 +39,9 @@ def stuck_steady_state(prm: SystemParams, kappa):
                        message=f"closed form (contact force {abs(F):.4g} of mu N)", state0=state, t_section=0.0)
 
 
-def _start(system: ElasticSystem, amplitude_guess):
+def _start(prm: SystemParams, stuck, amplitude_guess):
     """The elastic stuck state at t = 0 (slider at zero), scaled down to a guessed amplitude."""
-    prm = system.prm
-    U, Y, F = (complex(np.asarray(v).ravel()[0]) for v in
-               elastic_model.stuck_amplitudes(prm.q, prm.omega, prm.eps, prm.p, prm.xi1, prm.xi2, system.kappa))
+    U, Y, _ = stuck
     scale = min(1.0, amplitude_guess / abs(U)) if amplitude_guess else 1.0
     w = prm.omega
     return scale * np.array([U.real, (1j * w * U).real, Y.real, (1j * w * Y).real, 0.0])
@@ -53,7 +57,8 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
     check_positive("omega", omega)
     check_positive("kappa_contact", kappa_contact)
     prm = SystemParams(eps, p, xi1, xi2, q, omega)
-    closed = stuck_steady_state(prm, kappa_contact)
+    stuck = _stuck(prm, kappa_contact)
+    closed = stuck_steady_state(prm, kappa_contact, stuck)
     if closed is not None:
         return closed
     system = ElasticSystem(prm, kappa_contact)
@@ -63,7 +68,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
             from benchfit.model import max_response
 
             amplitude_guess = max_response(q, eps, p, xi1, xi2)
-        w = _start(system, amplitude_guess)
+        w = _start(prm, stuck, amplitude_guess)
         t_section = 0.0
         if settle_periods > 0:
             run = system.propagate(0.0, w, settle_periods * period)
@@ -72,28 +77,8 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
         w = np.asarray(x0, dtype=float)
         if w.size == 4:  # a rigid orbit as the seed: the slider where the offset was
             w = np.append(w, w[0] - w[2])
-    iterations, residual, converged, message = 0, math.inf, False, ""
-    J, step, w_prev, halvings = None, np.zeros(5), w, 0
-    while iterations < max_iter:
-        run = system.propagate(t_section, w, t_section + period, jacobian=True)
-        iterations += 1
-        r = run.w - w
-        new_res = float(np.max(np.abs(r))) / max(1.0, float(np.max(np.abs(w))))
-        if new_res <= tol:
-            residual, J, converged = new_res, run.jacobian, True
-            break
-        if new_res > residual and halvings < 3:
-            # the full Newton step increased the residual: go back part of the way (a few times at most;
-            # the period map is only piecewise smooth, and a worse point is often on the way)
-            step = 0.5 * step
-            w = w_prev + step
-            halvings += 1
-            continue
-        halvings = 0
-        residual, J = new_res, run.jacobian
-        step = np.linalg.lstsq(J - np.eye(5), -r, rcond=None)[0]
-        w_prev = w
-        w = w + step
+    w, residual, iterations, converged, J = system.shoot(t_section, w, tol, max_iter)
+    message = ""
     floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
     if not converged:
         message = f"Newton did not reach tol {tol:g} in {max_iter} iterations"

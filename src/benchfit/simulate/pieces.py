@@ -172,6 +172,27 @@ def first_crossing(fun, grid: SearchGrid, hmax, crossed, lead=False):
     return None
 
 
+#: eigen-decompositions by matrix: a piece's matrix depends on (eps, p, xi1, xi2) (and kappa) but not on the
+#: drive or its frequency, so a peak search over frequency decomposes each matrix once
+_EIGEN = {}
+_EIGEN_MAX = 256
+
+
+def _eigen(A):
+    """(lambda, V, V^-1) of A, read-only, computed once per distinct matrix."""
+    key = (A.shape, A.tobytes())
+    got = _EIGEN.get(key)
+    if got is None:
+        lam, V = np.linalg.eig(A)
+        got = (lam, V, np.linalg.inv(V))
+        for arr in got:
+            arr.setflags(write=False)
+        if len(_EIGEN) >= _EIGEN_MAX:
+            _EIGEN.clear()
+        _EIGEN[key] = got
+    return got
+
+
 class LinearPiece:
     """x' = A x + bc cos(Omega t) + b0, solved exactly.
 
@@ -185,10 +206,7 @@ class LinearPiece:
         self.omega = omega
         self.X = np.linalg.solve(1j * omega * np.eye(n) - self.A, np.asarray(bc, dtype=complex))
         self.xs = -np.linalg.solve(self.A, np.asarray(b0, dtype=float))
-        lam, V = np.linalg.eig(self.A)
-        self.lam = lam
-        self.V = V
-        self.Vinv = np.linalg.inv(V)
+        self.lam, self.V, self.Vinv = _eigen(self.A)
         self.bc = np.asarray(bc, dtype=float)
         self.b0 = np.asarray(b0, dtype=float)
         self.search = None  # a SearchGrid, attached by the system that owns the piece

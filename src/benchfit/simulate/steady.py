@@ -122,6 +122,45 @@ def _summarise(prm, segments, t_section, period):
     return abs(C), math.atan2(C.imag, C.real), float(peak), regime, frac
 
 
+def _shoot(system, t_section, x, tol, max_iter):
+    """Newton on the period map from x at t_section: (x, residual, iterations, status, Jacobian): status 0
+    converged, 1 not within max_iter, 2 a singular Newton matrix. The compiled backend runs the same loop in
+    one call (:func:`benchfit.simulate.fast.shoot`); this is the reference."""
+    if backend.name() == "compiled":
+        from benchfit.simulate import fast
+
+        return fast.shoot(system, t_section, x, tol, max_iter)
+    iterations, residual, status, J = 0, math.inf, 1, None
+    damping_steps = 0
+    step = np.zeros(4)
+    x_prev = x
+    while iterations < max_iter:
+        run = backend.propagate(system, t_section, x, t_section + system.prm.period, jacobian=True, segments=False)
+        r = run.x - x
+        new_res = float(np.max(np.abs(r))) / max(1.0, float(np.max(np.abs(x))))
+        if new_res > residual and damping_steps < 8 and iterations > 0:
+            # the full Newton step increased the residual: go back half-way
+            step = 0.5 * step
+            x = x_prev + step
+            damping_steps += 1
+            iterations += 1
+            continue
+        damping_steps = 0
+        residual, J = new_res, run.jacobian
+        if residual <= tol:
+            status = 0
+            break
+        try:
+            step = np.linalg.solve(J - np.eye(4), -r)
+        except np.linalg.LinAlgError:
+            status = 2
+            break
+        x_prev = x
+        x = x + step
+        iterations += 1
+    return x, residual, iterations, status, J
+
+
 def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-10,
                  max_iter=40, settle_periods=4, verify_periods=2, amplitude_guess=None, kappa_contact=None):
     """Periodic steady state of Eq. (2) at drive q and frequency omega.
@@ -168,49 +207,16 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
             x, t_section = head.x, ts
         else:
             x, t_section = probe.x, probe.t
-    iterations = 0
-    residual = math.inf
-    message = ""
-    converged = False
-    J = None
-    damping_steps = 0
-    step = np.zeros(4)
-    x_prev = x
-    run = None
-    while iterations < max_iter:
-        run = backend.propagate(system, t_section, x, t_section + period, jacobian=True)
-        r = run.x - x
-        scale = max(1.0, float(np.max(np.abs(x))))
-        new_res = float(np.max(np.abs(r))) / scale
-        if new_res > residual and damping_steps < 8 and iterations > 0:
-            # the full Newton step increased the residual: go back half-way
-            step = 0.5 * step
-            x = x_prev + step
-            damping_steps += 1
-            iterations += 1
-            continue
-        damping_steps = 0
-        residual, J = new_res, run.jacobian
-        if residual <= tol:
-            converged = True
-            break
-        try:
-            step = np.linalg.solve(J - np.eye(4), -r)
-        except np.linalg.LinAlgError:
-            message = "singular Newton matrix"
-            break
-        x_prev = x
-        x = x + step
-        iterations += 1
+    x, residual, iterations, status, J = _shoot(system, t_section, x, tol, max_iter)
+    converged = status == 0
+    message = "singular Newton matrix" if status == 2 else ""
     floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
     if not converged:
         message = message or f"Newton did not reach tol {tol:g} in {max_iter} iterations"
     elif floquet >= 1.0:
         converged = False
         message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
-    if not converged or run is None:
-        run = backend.propagate(system, t_section, x, t_section + period)
-    # on convergence the last Newton run is the orbit itself
+    run = backend.propagate(system, t_section, x, t_section + period)
     amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
     events = run.n_events
     if converged and verify_periods:
