@@ -26,7 +26,7 @@ import numpy as np
 
 from benchfit.errors import ComputationError
 from benchfit.simulate.fast import njit
-from benchfit.simulate.pieces import LinearPiece, SystemParams, slip_piece
+from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD
 
 #: geometric lead-in of every piece's event search, in units of the uniform step
@@ -60,6 +60,84 @@ class Arrays(NamedTuple):
     real: np.ndarray  # omega, period, kappa, span
 
 
+class _Pieces(NamedTuple):
+    """What the three pieces (0 elastic stick, 1 slip +1, 2 slip -1) share at every drive and frequency: their
+    matrices' eigen-decompositions, static parts and event functionals (a peak search solves hundreds of
+    frequencies with one set)."""
+
+    lam: np.ndarray  # (3, 4)
+    V: np.ndarray  # (3, 4, 4)
+    Vi: np.ndarray  # (3, 4, 4)
+    xs: np.ndarray  # (3, 4) static part (per unit z for the stick piece)
+    eV: np.ndarray  # (3, 4) event functional times V
+    exs: np.ndarray  # (3,) event functional of xs
+    rows: np.ndarray  # (3, 4) the event functionals: kappa (u - y) in stick, u' - y' in slip
+    fastest: float  # the largest modal frequency
+
+
+_PIECES = {}
+
+
+def _pieces(prm: SystemParams, kappa):
+    """The drive- and frequency-independent part of the system (:class:`_Pieces`), computed once per shape."""
+    key = (prm.eps, prm.p, prm.xi1, prm.xi2, kappa)
+    got = _PIECES.get(key)
+    if got is not None:
+        return got
+    e, k = prm.eps, kappa
+    # elastic stick (z frozen; its static part per unit z), then the rigid contact's slip pieces (f = +-1, Eq. 2)
+    stick = ([[0, 1, 0, 0], [-(1 + k), -2 * prm.xi1, k, 0], [0, 0, 0, 1], [k / e, 0, -(prm.p + k) / e, -prm.c2 / e]],
+             [0, k, 0, -k / e])
+    mats = [stick, *((pc.A, pc.b0) for pc in (slip_piece(prm, +1), slip_piece(prm, -1)))]
+    rows = np.array([[k, 0.0, -k, 0.0], [0.0, 1.0, 0.0, -1.0], [0.0, 1.0, 0.0, -1.0]])
+    lam, V, Vi, xs = (np.zeros((3, 4), complex), np.zeros((3, 4, 4), complex), np.zeros((3, 4, 4), complex),
+                      np.zeros((3, 4)))
+    for i, (A, b0) in enumerate(mats):
+        A = np.array(A, dtype=float)
+        lam[i], V[i], Vi[i] = eigen(A)
+        xs[i] = -np.linalg.solve(A, np.array(b0, dtype=float))
+    got = _Pieces(lam=lam, V=V, Vi=Vi, xs=xs, eV=np.einsum("kj,kjm->km", rows, V), exs=np.einsum("kj,kj->k", rows, xs),
+                  rows=rows, fastest=float(np.max(np.abs(lam.imag))))
+    if len(_PIECES) >= 64:
+        _PIECES.clear()
+    _PIECES[key] = got
+    return got
+
+
+@njit
+def _drive_arrays(lam, V, Vi, rows, q, omega, n_grid, lead):
+    """The drive's harmonic particular solution X (the drive q cos(Omega t) acts on u': X = (i Omega - A)^-1
+    (0, q, 0, 0) = V (i Omega - Lambda)^-1 V^-1 (0, q, 0, 0)), its event functional and the search grid's
+    exponentials, for one (q, Omega)."""
+    X = np.zeros((3, 4), np.complex128)
+    eX = np.zeros(3, np.complex128)
+    for k in range(3):
+        for i in range(4):
+            acc = 0.0j
+            for m in range(4):
+                acc += V[k, i, m] * Vi[k, m, 1] * q / (1j * omega - lam[k, m])
+            X[k, i] = acc
+        for i in range(4):
+            eX[k] += rows[k, i] * X[k, i]
+    period = 2.0 * math.pi / omega
+    dt = period / n_grid
+    h_uni = dt * np.arange(1, n_grid + 1)
+    h_lead = lead * dt
+    E_uni = np.zeros((3, n_grid, 4), np.complex128)
+    E_lead = np.zeros((3, h_lead.size, 4), np.complex128)
+    E_span = np.zeros((3, 4), np.complex128)
+    for k in range(3):
+        for m in range(4):
+            for i in range(n_grid):
+                E_uni[k, i, m] = np.exp(h_uni[i] * lam[k, m])
+            for i in range(h_lead.size):
+                E_lead[k, i, m] = np.exp(h_lead[i] * lam[k, m])
+            E_span[k, m] = np.exp(lam[k, m] * dt * n_grid)
+    W_uni = np.exp(1j * omega * h_uni)
+    W_lead = np.exp(1j * omega * h_lead)
+    return X, eX, E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, dt * n_grid
+
+
 class ElasticSystem:
     """The 1D system with an elastic contact at fixed (eps, p, xi1, xi2, q, Omega, kappa)."""
 
@@ -68,33 +146,14 @@ class ElasticSystem:
             raise ValueError(f"kappa_contact must be positive and finite, got {kappa!r}")
         self.prm = prm
         self.kappa = float(kappa)
-        e, k = prm.eps, self.kappa
-        A = [[0, 1, 0, 0], [-(1 + k), -2 * prm.xi1, k, 0], [0, 0, 0, 1], [k / e, 0, -(prm.p + k) / e, -prm.c2 / e]]
-        self.stick = LinearPiece(A, [0, prm.q, 0, 0], [0, k, 0, -k / e], prm.omega)  # static part per unit z
-        self.slip = {+1: slip_piece(prm, +1), -1: slip_piece(prm, -1)}
-        fastest = max(float(np.max(np.abs(pc.lam.imag))) for pc in (self.stick, *self.slip.values()))
-        self.n_grid = max(GRID_PER_PERIOD, int(math.ceil(16 * fastest / prm.omega)))
-        self.arrays = self._pack()
-
-    def _pack(self):
-        prm, k = self.prm, self.kappa
-        pieces = [self.stick, self.slip[1], self.slip[-1]]
-        rows = [np.array([k, 0.0, -k, 0.0]), np.array([0.0, 1.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0, -1.0])]
-        dt = prm.period / self.n_grid
-        h_uni = dt * np.arange(1, self.n_grid + 1)
-        h_lead = _LEAD * dt
-        lam = np.array([pc.lam for pc in pieces])
-        return Arrays(
-            lam=lam, V=np.array([pc.V for pc in pieces]), Vi=np.array([pc.Vinv for pc in pieces]),
-            X=np.array([pc.X for pc in pieces]), xs=np.array([pc.xs for pc in pieces]),
-            eV=np.array([r @ pc.V for r, pc in zip(rows, pieces, strict=True)]),
-            eX=np.array([complex(r @ pc.X) for r, pc in zip(rows, pieces, strict=True)]),
-            exs=np.array([float(r @ pc.xs) for r, pc in zip(rows, pieces, strict=True)]),
-            E_uni=np.exp(h_uni[None, :, None] * lam[:, None, :]),
-            E_lead=np.exp(h_lead[None, :, None] * lam[:, None, :]),
-            E_span=np.exp(lam * dt * self.n_grid), W_uni=np.exp(1j * prm.omega * h_uni),
-            W_lead=np.exp(1j * prm.omega * h_lead), h_uni=h_uni, h_lead=h_lead,
-            real=np.array([prm.omega, prm.period, k, dt * self.n_grid]))
+        pc = _pieces(prm, self.kappa)
+        # a stiff contact's mode is resolved by the event search: 16 points per period of the fastest mode
+        self.n_grid = max(GRID_PER_PERIOD, int(math.ceil(16 * pc.fastest / prm.omega)))
+        X, eX, E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, span = _drive_arrays(
+            pc.lam, pc.V, pc.Vi, pc.rows, float(prm.q), float(prm.omega), self.n_grid, _LEAD)
+        self.arrays = Arrays(lam=pc.lam, V=pc.V, Vi=pc.Vi, X=X, xs=pc.xs, eV=pc.eV, eX=eX, exs=pc.exs, E_uni=E_uni,
+                             E_lead=E_lead, E_span=E_span, W_uni=W_uni, W_lead=W_lead, h_uni=h_uni, h_lead=h_lead,
+                             real=np.array([prm.omega, prm.period, self.kappa, span]))
 
     def contact_force(self, w):
         return self.kappa * (w[0] - w[2] - w[4])

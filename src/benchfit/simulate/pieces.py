@@ -178,7 +178,7 @@ _EIGEN = {}
 _EIGEN_MAX = 256
 
 
-def _eigen(A):
+def eigen(A):
     """(lambda, V, V^-1) of A, read-only, computed once per distinct matrix."""
     key = (A.shape, A.tobytes())
     got = _EIGEN.get(key)
@@ -206,7 +206,7 @@ class LinearPiece:
         self.omega = omega
         self.X = np.linalg.solve(1j * omega * np.eye(n) - self.A, np.asarray(bc, dtype=complex))
         self.xs = -np.linalg.solve(self.A, np.asarray(b0, dtype=float))
-        self.lam, self.V, self.Vinv = _eigen(self.A)
+        self.lam, self.V, self.Vinv = eigen(self.A)
         self.bc = np.asarray(bc, dtype=float)
         self.b0 = np.asarray(b0, dtype=float)
         self.search = None  # a SearchGrid, attached by the system that owns the piece
