@@ -191,16 +191,19 @@ class ElasticSystem:
                           harmonic=harm, u_min=umin, u_max=umax, slip_time=t_slip, dissipated=dissip)
 
 
-    def shoot(self, t_section, w, tol, max_iter):
-        """Newton on the period map from w at t_section (compiled, :func:`_shoot`): (w, residual, iterations,
-        converged, Jacobian of the last accepted period)."""
-        w, residual, iterations, converged, J, ok = _shoot(np.asarray(w, dtype=float), float(t_section),
-                                                           self.prm.period, float(tol), int(max_iter),
-                                                           self.arrays, MAX_SEGMENTS)
+    def steady(self, t_section, w, tol, max_iter, verify_periods):
+        """Newton on the period map from w at t_section, the Floquet check, the orbit's summary and the
+        periodicity check over ``verify_periods`` more periods, in one compiled call (:func:`_steady`); a dict."""
+        out = _steady(np.asarray(w, dtype=float), float(t_section), self.prm.period, float(tol), int(max_iter),
+                      int(verify_periods), self.arrays, MAX_SEGMENTS)
+        w, residual, iterations, newton, floquet, drift, harm, umin, umax, t_slip, nev, ok = out
         if not ok:
             raise ComputationError(f"elastic contact: more than {MAX_SEGMENTS} stick-slip segments, or pieces of "
-                                   f"no length in a row, in one period from t = {t_section}")
-        return w, float(residual), int(iterations), bool(converged), (J if iterations else None)
+                                   f"no length in a row, in a period from t = {t_section}")
+        return {"w": w, "residual": float(residual), "iterations": int(iterations), "newton": bool(newton),
+                "floquet": float(floquet), "drift": float(drift), "harmonic": complex(harm), "u_min": float(umin),
+                "u_max": float(umax), "slip_time": float(t_slip), "n_events": int(nev)}
+
 
 class ElasticRun(NamedTuple):
     """End state, mode and time; Jacobian (5x5) on request; along the way: events, the integral
@@ -529,3 +532,32 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
         w_prev = w
         w = w + step
     return w, residual, iterations, converged, J, True
+
+
+@njit
+def _steady(w, t_section, period, tol, max_iter, verify_periods, ar, max_segments):
+    """:func:`_shoot`, then the Floquet multiplier of the last accepted period, the orbit from the consistent
+    state (its harmonic, range of u, slip time, events) and, if Newton converged on a stable orbit, the drift over
+    ``verify_periods`` more periods. Returns (w, residual, iterations, newton converged, Floquet multiplier,
+    drift, harmonic, u_min, u_max, slip time, events, ok)."""
+    kappa = ar.real[2]
+    log = np.zeros((0, 3))
+    w, residual, iterations, newton, J, ok = _shoot(w, t_section, period, tol, max_iter, ar, max_segments)
+    if not ok:
+        return w, residual, iterations, False, np.nan, np.nan, 0.0j, 0.0, 0.0, 0.0, 0, False
+    floquet = np.nan
+    if iterations > 0:
+        floquet = np.max(np.abs(np.linalg.eigvals(J.astype(np.complex128))))
+    code, wc, _ = _consistent(w, kappa)
+    orbit = _run(t_section, wc, code, t_section + period, False, True, ar, max_segments, log)
+    if not orbit[5]:
+        return wc, residual, iterations, False, floquet, np.nan, 0.0j, 0.0, 0.0, 0.0, 0, False
+    drift = np.nan
+    if newton and floquet < 1.0 + 1e-9 and verify_periods > 0:
+        code2, w2, _ = _consistent(orbit[0], kappa)
+        check = _run(orbit[2], w2, code2, orbit[2] + verify_periods * period, False, False, ar,
+                     max(max_segments, 64 * verify_periods), log)
+        if not check[5]:
+            return wc, residual, iterations, False, floquet, np.nan, 0.0j, 0.0, 0.0, 0.0, 0, False
+        drift = np.max(np.abs(check[0] - wc)) / max(1.0, np.max(np.abs(wc)))
+    return wc, residual, iterations, newton, floquet, drift, orbit[6], orbit[7], orbit[8], orbit[9], orbit[4], True

@@ -77,28 +77,23 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
         w = np.asarray(x0, dtype=float)
         if w.size == 4:  # a rigid orbit as the seed: the slider where the offset was
             w = np.append(w, w[0] - w[2])
-    w, residual, iterations, converged, J = system.shoot(t_section, w, tol, max_iter)
-    message = ""
-    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
+    got = system.steady(t_section, w, tol, max_iter, verify_periods)
+    w, residual, iterations, floquet = got["w"], got["residual"], got["iterations"], got["floquet"]
+    converged, message = got["newton"], ""
     if not converged:
         message = f"Newton did not reach tol {tol:g} in {max_iter} iterations"
     elif floquet >= 1.0 + 1e-9:
         converged = False
         message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
-    w = system.consistent(w)[1]
-    orbit = system.propagate(t_section, w, t_section + period, summary=True)
-    if converged and verify_periods:
-        check = system.propagate(orbit.t, orbit.w, orbit.t + verify_periods * period)
-        drift = float(np.max(np.abs(check.w - w))) / max(1.0, float(np.max(np.abs(w))))
-        if drift > 100 * tol:
-            converged = False
-            message = f"orbit not periodic over {verify_periods} more periods (drift {drift:.2e})"
-    C = 2.0 * orbit.harmonic / period
-    frac = orbit.slip_time / period
+    elif verify_periods and got["drift"] > 100 * tol:
+        converged = False
+        message = f"orbit not periodic over {verify_periods} more periods (drift {got['drift']:.2e})"
+    C = 2.0 * got["harmonic"] / period
+    frac = got["slip_time"] / period
     regime = "stick" if frac == 0.0 else ("full slip" if frac >= 1.0 - 1e-12 else "partial slip")
-    return SteadyState(q=q, omega=omega, amplitude=abs(C), peak=0.5 * (orbit.u_max - orbit.u_min),
+    return SteadyState(q=q, omega=omega, amplitude=abs(C), peak=0.5 * (got["u_max"] - got["u_min"]),
                        phase=math.atan2(C.imag, C.real), regime=regime, slip_fraction=frac,
-                       events_per_period=orbit.n_events, converged=converged, residual=residual,
+                       events_per_period=got["n_events"], converged=converged, residual=residual,
                        iterations=iterations, floquet_max=floquet, friction_law=FRICTION_LAW, message=message,
                        state0=tuple(float(v) for v in w), t_section=t_section)
 
