@@ -181,13 +181,15 @@ def test_compiled_kernel_follows_the_reference_loop(q, omega):
 
 @pytest.mark.parametrize(("q", "omega"), [(0.3, OM1), (1.5, 1.0), (0.6, 1.17)])
 def test_steady_state_same_with_pure_python(monkeypatch, q, omega):
-    """The compiled Newton loop (fast.shoot) takes the reference loop's steps: same orbit, same iterations."""
+    """The compiled steady state (fast.steady: Newton, Floquet check, the orbit's summary from the kernel's
+    segment log, the periodicity check) takes the reference's steps and reads the orbit as the reference does."""
     fast_result = steady_state(**PAPER, q=q, omega=omega)
     monkeypatch.setenv("BENCHFIT_PURE_PYTHON", "1")
     pure = steady_state(**PAPER, q=q, omega=omega)
-    assert pure.converged == fast_result.converged
-    assert pure.amplitude == pytest.approx(fast_result.amplitude, rel=1e-9)
-    assert pure.iterations == fast_result.iterations
+    assert (pure.converged, pure.regime, pure.iterations, pure.events_per_period) == \
+        (fast_result.converged, fast_result.regime, fast_result.iterations, fast_result.events_per_period)
+    for name in ("amplitude", "phase", "peak", "slip_fraction", "floquet_max"):
+        assert getattr(pure, name) == pytest.approx(getattr(fast_result, name), rel=1e-9), name
 
 
 def test_invalid_parameters_rejected_by_the_simulator():

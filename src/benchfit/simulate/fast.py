@@ -493,16 +493,93 @@ def _shoot(x, t_section, period, tol, max_iter, k, log):
     return x, residual, iterations, status, J, have_J
 
 
-def shoot(system, t_section, x0, tol, max_iter):
-    """Newton on the period map of ``system`` (:func:`_shoot`): (x, residual, iterations, status, J or None)."""
-    arrays = _arrays(system)
-    log = SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
-                     z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
-    x, res, it, status, J, have_J = _shoot(np.array(x0, dtype=float), float(t_section), system.prm.period,
-                                           float(tol), int(max_iter), arrays, log)
+@njit
+def _segment_u(mode, t0, h, z0, d, k, n_samples, period):
+    """Along one logged segment: int u e^{-i Omega t} dt (closed form, as
+    :func:`benchfit.simulate.oned.first_harmonic`) and the range of u on the samples
+    :func:`benchfit.simulate.oned.sample` takes (about ``n_samples`` per period)."""
+    omega, p = k.real[0], k.real[2]
+    n = 2 if mode == 0 else 4
+    X = k.X[mode, 0]
+    xs = p * d / (1.0 + p) if mode == 0 else k.xs[mode, 0]
+    e0 = np.exp(-1j * omega * t0)
+    e1 = np.exp(-1j * omega * (t0 + h))
+    total = 0.5 * X * h + 0.5 * np.conj(X) * (e1 * e1 - e0 * e0) / (-2j * omega) + xs * (e1 - e0) / (-1j * omega)
+    for m in range(n):
+        mu = k.lam[mode, m] - 1j * omega
+        total += k.V[mode, 0, m] * z0[m] * e0 * (np.exp(mu * h) - 1.0) / mu
+    npts = max(2, int(math.ceil(n_samples * h / period)) + 1)
+    umin, umax = np.inf, -np.inf
+    for j in range(npts):
+        tau = h * j / (npts - 1)
+        u = (X * np.exp(1j * omega * (t0 + tau))).real + xs
+        for m in range(n):
+            u += (k.V[mode, 0, m] * z0[m] * np.exp(k.lam[mode, m] * tau)).real
+        umin = min(umin, u)
+        umax = max(umax, u)
+    return total, umin, umax
+
+
+@njit
+def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
+    """:func:`_shoot`, then the Floquet multiplier of the last accepted period, the orbit's first harmonic, range
+    of u, slip time and stuck segments from its logged segments (what
+    :func:`benchfit.simulate.steady._summarise` reads from the segment list), and, for a stable converged
+    orbit, the drift over ``verify_periods`` more periods. Returns (x, residual, iterations, status, Floquet
+    multiplier, drift, harmonic coefficient, half the range of u, slip time, stuck segments, events, ok)."""
+    x, residual, iterations, status, J, have_J = _shoot(x, t_section, period, tol, max_iter, k, log)
     if status == 3:
-        raise ComputationError(f"more than {MAX_SEGMENTS} stick-slip segments in one period from t = {t_section}")
-    return x, float(res), int(it), int(status), (J if have_J else None)
+        return x, residual, iterations, status, np.nan, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
+    floquet = np.nan
+    if have_J:
+        floquet = np.max(np.abs(np.linalg.eigvals(J.astype(np.complex128))))
+    xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period, False,
+                                            k, log)
+    if not ok:
+        return x, residual, iterations, 3, floquet, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
+    harm = 0.0j
+    umin, umax = np.inf, -np.inf
+    slip_time = 0.0
+    n_stick = 0
+    for i in range(nseg):
+        md, h = log.mode[i], log.h[i]
+        seg_h, lo, hi = _segment_u(md, log.t0[i], h, log.z0[i], log.d[i], k, 256, period)
+        if h > 0.0:
+            harm += seg_h
+            if md != 0:
+                slip_time += h
+            else:
+                n_stick += 1
+        umin = min(umin, lo)
+        umax = max(umax, hi)
+    drift = np.nan
+    if status == 0 and floquet < 1.0 and verify_periods > 0:
+        xv, _m, _t, _J, _n, _e, okv = _kernel(te, xe, _initial_code(xe, te, k), te + verify_periods * period, False,
+                                             k, log)
+        if not okv:
+            return x, residual, iterations, 3, floquet, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
+        drift = np.max(np.abs(xv - x)) / max(1.0, np.max(np.abs(x)))
+    return x, residual, iterations, status, floquet, drift, 2.0 * harm / period, 0.5 * (umax - umin), slip_time, \
+        n_stick, nev, True
+
+
+def steady(system, t_section, x0, tol, max_iter, verify_periods):
+    """Newton, the Floquet check, the orbit's summary and the periodicity check in one compiled call
+    (:func:`_steady`); a dict."""
+    arrays = _arrays(system)
+    out = _steady(np.array(x0, dtype=float), float(t_section), system.prm.period, float(tol), int(max_iter),
+                  int(verify_periods), arrays, _log())
+    x, res, it, status, floquet, drift, C, peak, slip_time, n_stick, nev, ok = out
+    if not ok:
+        raise ComputationError(f"more than {MAX_SEGMENTS} stick-slip segments in a period from t = {t_section}")
+    return {"x": x, "residual": float(res), "iterations": int(it), "status": int(status), "floquet": float(floquet),
+            "drift": float(drift), "harmonic": complex(C), "peak": float(peak), "slip_time": float(slip_time),
+            "n_stick": int(n_stick), "n_events": int(nev)}
+
+
+def _log():
+    return SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
+                      z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
 
 
 _PACKS = {}
@@ -550,4 +627,4 @@ def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segment
     return Propagation(x=x, mode=mode_out, t=t, segments=out, jacobian=J if jacobian else None, n_events=nev)
 
 
-__all__ = ["available", "propagate_fast", "shoot"]
+__all__ = ["available", "propagate_fast", "steady"]

@@ -105,6 +105,12 @@ def _mid_slip_time(segments, t0, period):
     return best.t0 + 0.5 * best.h
 
 
+def _regime(slip_time, n_stick):
+    if slip_time == 0.0:
+        return "stick"
+    return "full slip" if n_stick == 0 else "partial slip"
+
+
 def _summarise(prm, segments, t_section, period):
     C = first_harmonic(segments, prm.omega, t_section, period)
     _, xs = sample(segments, 256, period)
@@ -112,24 +118,15 @@ def _summarise(prm, segments, t_section, period):
     slip_time = sum(s.h for s in segments if s.mode != STICK)
     n_stick = sum(1 for s in segments if s.mode == STICK and s.h > 0)
     frac = slip_time / period
-    if slip_time == 0.0:
-        regime = "stick"
-    elif n_stick == 0:
-        regime = "full slip"
-    else:
-        regime = "partial slip"
+    regime = _regime(slip_time, n_stick)
     # first harmonic of u relative to cos(Omega t): u ~ Re(C e^{i Omega t})
     return abs(C), math.atan2(C.imag, C.real), float(peak), regime, frac
 
 
 def _shoot(system, t_section, x, tol, max_iter):
     """Newton on the period map from x at t_section: (x, residual, iterations, status, Jacobian): status 0
-    converged, 1 not within max_iter, 2 a singular Newton matrix. The compiled backend runs the same loop in
-    one call (:func:`benchfit.simulate.fast.shoot`); this is the reference."""
-    if backend.name() == "compiled":
-        from benchfit.simulate import fast
-
-        return fast.shoot(system, t_section, x, tol, max_iter)
+    converged, 1 not within max_iter, 2 a singular Newton matrix. The reference; the compiled backend runs the same
+    loop, and the orbit's summary and checks, in one call (:func:`benchfit.simulate.fast.steady`)."""
     iterations, residual, status, J = 0, math.inf, 1, None
     damping_steps = 0
     step = np.zeros(4)
@@ -207,24 +204,36 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
             x, t_section = head.x, ts
         else:
             x, t_section = probe.x, probe.t
-    x, residual, iterations, status, J = _shoot(system, t_section, x, tol, max_iter)
+    if backend.name() == "compiled":
+        from benchfit.simulate import fast
+
+        got = fast.steady(system, t_section, x, tol, max_iter, verify_periods)
+        x, residual, iterations, status, floquet = (got["x"], got["residual"], got["iterations"], got["status"],
+                                                    got["floquet"])
+        C, peak, events, drift = got["harmonic"], got["peak"], got["n_events"], got["drift"]
+        frac = got["slip_time"] / period
+        regime = _regime(got["slip_time"], got["n_stick"])
+        amp, phase = abs(C), math.atan2(C.imag, C.real)
+    else:
+        x, residual, iterations, status, J = _shoot(system, t_section, x, tol, max_iter)
+        floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
+        run = backend.propagate(system, t_section, x, t_section + period)
+        amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
+        events = run.n_events
+        drift = math.nan
+        if status == 0 and floquet < 1.0 and verify_periods:
+            check = backend.propagate(system, run.t, run.x, run.t + verify_periods * period, segments=False)
+            drift = float(np.max(np.abs(check.x - x))) / max(1.0, float(np.max(np.abs(x))))
     converged = status == 0
     message = "singular Newton matrix" if status == 2 else ""
-    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
     if not converged:
         message = message or f"Newton did not reach tol {tol:g} in {max_iter} iterations"
     elif floquet >= 1.0:
         converged = False
         message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"
-    run = backend.propagate(system, t_section, x, t_section + period)
-    amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
-    events = run.n_events
-    if converged and verify_periods:
-        check = backend.propagate(system, run.t, run.x, run.t + verify_periods * period, segments=False)
-        drift = float(np.max(np.abs(check.x - x))) / max(1.0, float(np.max(np.abs(x))))
-        if drift > 100 * tol:
-            converged = False
-            message = f"orbit not periodic over {verify_periods} more periods (drift {drift:.2e})"
+    elif verify_periods and drift > 100 * tol:
+        converged = False
+        message = f"orbit not periodic over {verify_periods} more periods (drift {drift:.2e})"
     # report the phase relative to t = 0 (the section time is a multiple of nothing in particular)
     return SteadyState(
         q=q, omega=omega, amplitude=amp, peak=peak, phase=phase, regime=regime,
