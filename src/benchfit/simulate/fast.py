@@ -126,9 +126,14 @@ def _pack(system):
 
 if numba is not None:
     njit = numba.njit(cache=True, nogil=True)
+    #: for a helper with one compiled caller: inlined into it, so that it is not compiled (and the kernel it calls
+    #: optimised) a second time on its own; compiling is the first run's cost
+    njit_inline = numba.njit(cache=True, nogil=True, inline="always")
 else:  # pragma: no cover
     def njit(f):
         return f
+
+    njit_inline = njit
 
 
 @njit
@@ -451,7 +456,7 @@ def _initial_code(x, t, k):
     return 1 if f > 0 else 2
 
 
-@njit
+@njit_inline
 def _shoot(x, t_section, period, tol, max_iter, k, log):
     """Newton on the period map x -> x(T) from x at t_section, compiled: the loop of
     :func:`benchfit.simulate.steady.steady_state` (the same steps, the same halving of a step that raised the
@@ -522,21 +527,18 @@ def _segment_u(mode, t0, h, z0, d, k, n_samples, period):
 
 @njit
 def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
-    """:func:`_shoot`, then the Floquet multiplier of the last accepted period, the orbit's first harmonic, range
-    of u, slip time and stuck segments from its logged segments (what
-    :func:`benchfit.simulate.steady._summarise` reads from the segment list), and, for a stable converged
-    orbit, the drift over ``verify_periods`` more periods. Returns (x, residual, iterations, status, Floquet
-    multiplier, drift, harmonic coefficient, half the range of u, slip time, stuck segments, events, ok)."""
+    """:func:`_shoot`, then the orbit's first harmonic, range of u, slip time and stuck segments from its logged
+    segments (what :func:`benchfit.simulate.steady._summarise` reads from the segment list), and, when Newton
+    converged, the drift over ``verify_periods`` more periods. Returns (x, residual, iterations, status, the
+    Jacobian of the last accepted period or None, drift, harmonic coefficient, half the range of u, slip time,
+    stuck segments, events, ok); the Floquet check is the caller's."""
     x, residual, iterations, status, J, have_J = _shoot(x, t_section, period, tol, max_iter, k, log)
     if status == 3:
-        return x, residual, iterations, status, np.nan, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-    floquet = np.nan
-    if have_J:
-        floquet = np.max(np.abs(np.linalg.eigvals(J.astype(np.complex128))))
+        return x, residual, iterations, status, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
     xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period, False,
                                             k, log)
     if not ok:
-        return x, residual, iterations, 3, floquet, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
+        return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
     harm = 0.0j
     umin, umax = np.inf, -np.inf
     slip_time = 0.0
@@ -553,26 +555,27 @@ def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
         umin = min(umin, lo)
         umax = max(umax, hi)
     drift = np.nan
-    if status == 0 and floquet < 1.0 and verify_periods > 0:
+    if status == 0 and verify_periods > 0:
         xv, _m, _t, _J, _n, _e, okv = _kernel(te, xe, _initial_code(xe, te, k), te + verify_periods * period, False,
                                              k, log)
         if not okv:
-            return x, residual, iterations, 3, floquet, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
+            return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
         drift = np.max(np.abs(xv - x)) / max(1.0, np.max(np.abs(x)))
-    return x, residual, iterations, status, floquet, drift, 2.0 * harm / period, 0.5 * (umax - umin), slip_time, \
-        n_stick, nev, True
+    return x, residual, iterations, status, J, have_J, drift, 2.0 * harm / period, 0.5 * (umax - umin), \
+        slip_time, n_stick, nev, True
 
 
 def steady(system, t_section, x0, tol, max_iter, verify_periods):
-    """Newton, the Floquet check, the orbit's summary and the periodicity check in one compiled call
-    (:func:`_steady`); a dict."""
+    """Newton, the orbit's summary and the periodicity check in one compiled call (:func:`_steady`), and the
+    Floquet multiplier of the last accepted period; a dict."""
     arrays = _arrays(system)
     out = _steady(np.array(x0, dtype=float), float(t_section), system.prm.period, float(tol), int(max_iter),
                   int(verify_periods), arrays, _log())
-    x, res, it, status, floquet, drift, C, peak, slip_time, n_stick, nev, ok = out
+    x, res, it, status, J, have_J, drift, C, peak, slip_time, n_stick, nev, ok = out
     if not ok:
         raise ComputationError(f"more than {MAX_SEGMENTS} stick-slip segments in a period from t = {t_section}")
-    return {"x": x, "residual": float(res), "iterations": int(it), "status": int(status), "floquet": float(floquet),
+    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if have_J else math.nan
+    return {"x": x, "residual": float(res), "iterations": int(it), "status": int(status), "floquet": floquet,
             "drift": float(drift), "harmonic": complex(C), "peak": float(peak), "slip_time": float(slip_time),
             "n_stick": int(n_stick), "n_events": int(nev)}
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from benchfit.errors import ComputationError
-from benchfit.simulate.fast import njit
+from benchfit.simulate.fast import njit, njit_inline
 from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD
 
@@ -192,16 +192,18 @@ class ElasticSystem:
 
 
     def steady(self, t_section, w, tol, max_iter, verify_periods):
-        """Newton on the period map from w at t_section, the Floquet check, the orbit's summary and the
-        periodicity check over ``verify_periods`` more periods, in one compiled call (:func:`_steady`); a dict."""
+        """Newton on the period map from w at t_section, the orbit's summary and the periodicity check over
+        ``verify_periods`` more periods in one compiled call (:func:`_steady`), and the Floquet multiplier of the
+        last accepted period; a dict."""
         out = _steady(np.asarray(w, dtype=float), float(t_section), self.prm.period, float(tol), int(max_iter),
                       int(verify_periods), self.arrays, MAX_SEGMENTS)
-        w, residual, iterations, newton, floquet, drift, harm, umin, umax, t_slip, nev, ok = out
-        if not ok:
+        w, residual, iterations, status, J, drift, harm, umin, umax, t_slip, nev = out
+        if status == 3:
             raise ComputationError(f"elastic contact: more than {MAX_SEGMENTS} stick-slip segments, or pieces of "
                                    f"no length in a row, in a period from t = {t_section}")
-        return {"w": w, "residual": float(residual), "iterations": int(iterations), "newton": bool(newton),
-                "floquet": float(floquet), "drift": float(drift), "harmonic": complex(harm), "u_min": float(umin),
+        floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if iterations else math.nan
+        return {"w": w, "residual": float(residual), "iterations": int(iterations), "status": int(status),
+                "floquet": floquet, "drift": float(drift), "harmonic": complex(harm), "u_min": float(umin),
                 "u_max": float(umax), "slip_time": float(t_slip), "n_events": int(nev)}
 
 
@@ -494,15 +496,14 @@ def _consistent(w, kappa):
 _RCOND = 5 * 2.220446049250313e-16
 
 
-@njit
+@njit_inline
 def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
-    """Newton on the period map w -> w(T) from w at t_section, compiled (the loop of
-    :func:`benchfit.simulate.jenkins_steady.steady_state`; same steps, same halving of a step that raised the
-    residual, at most three times in a row). Returns (w, residual, iterations, converged, J, ok); ``ok`` False
-    when a propagation ran out of segments."""
+    """Newton on the period map w -> w(T) from w at t_section, compiled (same steps as the rigid contact's; a
+    step that raised the residual is halved, at most three times in a row). Returns (w, residual, iterations,
+    status, J): status 0 converged, 1 not within max_iter, 3 out of segments."""
     kappa = ar.real[2]
     log = np.zeros((0, 3))
-    iterations, residual, converged = 0, np.inf, False
+    iterations, residual, status = 0, np.inf, 1
     J = np.zeros((5, 5))
     step = np.zeros(5)
     w_prev = w.copy()
@@ -512,12 +513,12 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
         code, wc, J0 = _consistent(w, kappa)
         out = _run(t_section, wc, code, t_section + period, True, False, ar, max_segments, log)
         if not out[5]:
-            return w, residual, iterations, False, J, False
+            return w, residual, iterations, 3, J
         iterations += 1
         r = out[0] - w
         new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(w)))
         if new_res <= tol:
-            residual, J, converged = new_res, out[3] @ J0, True
+            residual, J, status = new_res, out[3] @ J0, 0
             break
         if new_res > residual and halvings < 3:
             # the full Newton step increased the residual: go back part of the way (a few times at most; the
@@ -528,36 +529,35 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
             continue
         halvings = 0
         residual, J = new_res, out[3] @ J0
+        # least squares: near the slip onset the slider's direction is nearly neutral (a multiplier close to 1),
+        # and an LU step there lost the orbit (2.5 % low peaks at kappa 3)
         step = np.linalg.lstsq(J - eye, -r, rcond=_RCOND)[0]
         w_prev = w
         w = w + step
-    return w, residual, iterations, converged, J, True
+    return w, residual, iterations, status, J
 
 
 @njit
 def _steady(w, t_section, period, tol, max_iter, verify_periods, ar, max_segments):
-    """:func:`_shoot`, then the Floquet multiplier of the last accepted period, the orbit from the consistent
-    state (its harmonic, range of u, slip time, events) and, if Newton converged on a stable orbit, the drift over
-    ``verify_periods`` more periods. Returns (w, residual, iterations, newton converged, Floquet multiplier,
-    drift, harmonic, u_min, u_max, slip time, events, ok)."""
+    """:func:`_shoot`, then the orbit from the consistent state (its harmonic, range of u, slip time, events)
+    and, when Newton converged, the drift over ``verify_periods`` more periods. Returns (w, residual,
+    iterations, status, J, drift, harmonic, u_min, u_max, slip time, events); the Floquet check is the
+    caller's."""
     kappa = ar.real[2]
     log = np.zeros((0, 3))
-    w, residual, iterations, newton, J, ok = _shoot(w, t_section, period, tol, max_iter, ar, max_segments)
-    if not ok:
-        return w, residual, iterations, False, np.nan, np.nan, 0.0j, 0.0, 0.0, 0.0, 0, False
-    floquet = np.nan
-    if iterations > 0:
-        floquet = np.max(np.abs(np.linalg.eigvals(J.astype(np.complex128))))
+    w, residual, iterations, status, J = _shoot(w, t_section, period, tol, max_iter, ar, max_segments)
+    if status == 3:
+        return w, residual, iterations, status, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
     code, wc, _ = _consistent(w, kappa)
     orbit = _run(t_section, wc, code, t_section + period, False, True, ar, max_segments, log)
     if not orbit[5]:
-        return wc, residual, iterations, False, floquet, np.nan, 0.0j, 0.0, 0.0, 0.0, 0, False
+        return wc, residual, iterations, 3, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
     drift = np.nan
-    if newton and floquet < 1.0 + 1e-9 and verify_periods > 0:
+    if status == 0 and verify_periods > 0:
         code2, w2, _ = _consistent(orbit[0], kappa)
         check = _run(orbit[2], w2, code2, orbit[2] + verify_periods * period, False, False, ar,
                      max(max_segments, 64 * verify_periods), log)
         if not check[5]:
-            return wc, residual, iterations, False, floquet, np.nan, 0.0j, 0.0, 0.0, 0.0, 0, False
+            return wc, residual, iterations, 3, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
         drift = np.max(np.abs(check[0] - wc)) / max(1.0, np.max(np.abs(wc)))
-    return wc, residual, iterations, newton, floquet, drift, orbit[6], orbit[7], orbit[8], orbit[9], orbit[4], True
+    return wc, residual, iterations, status, J, drift, orbit[6], orbit[7], orbit[8], orbit[9], orbit[4]

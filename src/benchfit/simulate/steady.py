@@ -221,7 +221,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
         events = run.n_events
         drift = math.nan
-        if status == 0 and floquet < 1.0 and verify_periods:
+        if status == 0 and verify_periods:
             check = backend.propagate(system, run.t, run.x, run.t + verify_periods * period, segments=False)
             drift = float(np.max(np.abs(check.x - x))) / max(1.0, float(np.max(np.abs(x))))
     converged = status == 0
