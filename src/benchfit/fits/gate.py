@@ -194,6 +194,9 @@ def evaluate(data, fit, regimes, kind):
         else:
             corr = c / np.sqrt(np.outer(diag, diag))
             np.fill_diagonal(corr, 0.0)
+            # the upper triangle only: the covariance is symmetric to rounding, and (i, j) against (j, i) must not
+            # depend on the last bit
+            corr = np.triu(corr)
             i, j = np.unravel_index(int(np.argmax(np.abs(corr))), corr.shape)
             worst = float(abs(corr[i, j])) if corr.size else 0.0
             ok = worst <= CORRELATION_MAX
