@@ -188,8 +188,11 @@ def test_steady_state_same_with_pure_python(monkeypatch, q, omega):
     pure = steady_state(**PAPER, q=q, omega=omega)
     assert (pure.converged, pure.regime, pure.iterations, pure.events_per_period) == \
         (fast_result.converged, fast_result.regime, fast_result.iterations, fast_result.events_per_period)
-    for name in ("amplitude", "phase", "peak", "slip_fraction", "floquet_max"):
+    for name in ("amplitude", "phase", "slip_fraction", "floquet_max"):
         assert getattr(pure, name) == pytest.approx(getattr(fast_result, name), rel=1e-9), name
+    # the peak is read on ~256 samples a period: where a segment spans a whole number of sample steps (full slip,
+    # two halves of a period) rounding can add a sample, within the sampling error (pi / 256)^2 / 2 ~ 8e-5
+    assert pure.peak == pytest.approx(fast_result.peak, rel=1e-4)
 
 
 def test_invalid_parameters_rejected_by_the_simulator():

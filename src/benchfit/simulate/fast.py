@@ -126,8 +126,8 @@ def _pack(system):
 
 if numba is not None:
     njit = numba.njit(cache=True, nogil=True)
-    #: for a helper with one compiled caller: inlined into it, so that it is not compiled (and the kernel it calls
-    #: optimised) a second time on its own; compiling is the first run's cost
+    #: for a helper with one compiled caller: inlined into it, so that it is not compiled a second time on its own
+    #: (compiling is the first run's cost)
     njit_inline = numba.njit(cache=True, nogil=True, inline="always")
 else:  # pragma: no cover
     def njit(f):
@@ -441,149 +441,6 @@ def _kernel(t0, x0, mode0, t_end, want_jac, k, log):
 
 
 
-@njit
-def _initial_code(x, t, k):
-    """The kernel's mode code for a state: slip by the sign of the relative velocity, else stick if the friction
-    can hold (:meth:`System1D.initial_mode`)."""
-    vrel = x[1] - x[3]
-    if vrel != 0.0:
-        return 1 if vrel > 0 else 2
-    f = k.real[5] * math.cos(k.real[0] * t)
-    for i in range(4):
-        f += k.f_state[i] * x[i]
-    if abs(f) <= 1.0:
-        return 0
-    return 1 if f > 0 else 2
-
-
-@njit_inline
-def _shoot(x, t_section, period, tol, max_iter, k, log):
-    """Newton on the period map x -> x(T) from x at t_section, compiled: the loop of
-    :func:`benchfit.simulate.steady.steady_state` (the same steps, the same halving of a step that raised the
-    residual, at most 8 times in a row). Returns (x, residual, iterations, status, J): status 0 converged,
-    1 not converged, 2 singular Newton matrix, 3 out of segments."""
-    iterations, residual, status = 0, np.inf, 1
-    J = np.zeros((4, 4))
-    have_J = False
-    step = np.zeros(4)
-    x_prev = x.copy()
-    damping = 0
-    eye = np.eye(4)
-    while iterations < max_iter:
-        xe, _m, _t, Je, _nseg, _nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
-                                                  True, k, log)
-        if not ok:
-            return x, residual, iterations, 3, J, have_J
-        r = xe - x
-        new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(x)))
-        if new_res > residual and damping < 8 and iterations > 0:
-            step = 0.5 * step
-            x = x_prev + step
-            damping += 1
-            iterations += 1
-            continue
-        damping = 0
-        residual, J, have_J = new_res, Je, True
-        if residual <= tol:
-            status = 0
-            break
-        try:
-            step = np.linalg.solve(J - eye, -r)
-        except Exception:  # noqa: BLE001 - numba raises LinAlgError for a singular matrix
-            status = 2
-            break
-        x_prev = x
-        x = x + step
-        iterations += 1
-    return x, residual, iterations, status, J, have_J
-
-
-@njit
-def _segment_u(mode, t0, h, z0, d, k, n_samples, period):
-    """Along one logged segment: int u e^{-i Omega t} dt (closed form, as
-    :func:`benchfit.simulate.oned.first_harmonic`) and the range of u on the samples
-    :func:`benchfit.simulate.oned.sample` takes (about ``n_samples`` per period)."""
-    omega, p = k.real[0], k.real[2]
-    n = 2 if mode == 0 else 4
-    X = k.X[mode, 0]
-    xs = p * d / (1.0 + p) if mode == 0 else k.xs[mode, 0]
-    e0 = np.exp(-1j * omega * t0)
-    e1 = np.exp(-1j * omega * (t0 + h))
-    total = 0.5 * X * h + 0.5 * np.conj(X) * (e1 * e1 - e0 * e0) / (-2j * omega) + xs * (e1 - e0) / (-1j * omega)
-    for m in range(n):
-        mu = k.lam[mode, m] - 1j * omega
-        total += k.V[mode, 0, m] * z0[m] * e0 * (np.exp(mu * h) - 1.0) / mu
-    npts = max(2, int(math.ceil(n_samples * h / period)) + 1)
-    umin, umax = np.inf, -np.inf
-    for j in range(npts):
-        tau = h * j / (npts - 1)
-        u = (X * np.exp(1j * omega * (t0 + tau))).real + xs
-        for m in range(n):
-            u += (k.V[mode, 0, m] * z0[m] * np.exp(k.lam[mode, m] * tau)).real
-        umin = min(umin, u)
-        umax = max(umax, u)
-    return total, umin, umax
-
-
-@njit
-def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
-    """:func:`_shoot`, then the orbit's first harmonic, range of u, slip time and stuck segments from its logged
-    segments (what :func:`benchfit.simulate.steady._summarise` reads from the segment list), and, when Newton
-    converged, the drift over ``verify_periods`` more periods. Returns (x, residual, iterations, status, the
-    Jacobian of the last accepted period or None, drift, harmonic coefficient, half the range of u, slip time,
-    stuck segments, events, ok); the Floquet check is the caller's."""
-    x, residual, iterations, status, J, have_J = _shoot(x, t_section, period, tol, max_iter, k, log)
-    if status == 3:
-        return x, residual, iterations, status, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-    xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period, False,
-                                            k, log)
-    if not ok:
-        return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-    harm = 0.0j
-    umin, umax = np.inf, -np.inf
-    slip_time = 0.0
-    n_stick = 0
-    for i in range(nseg):
-        md, h = log.mode[i], log.h[i]
-        seg_h, lo, hi = _segment_u(md, log.t0[i], h, log.z0[i], log.d[i], k, 256, period)
-        if h > 0.0:
-            harm += seg_h
-            if md != 0:
-                slip_time += h
-            else:
-                n_stick += 1
-        umin = min(umin, lo)
-        umax = max(umax, hi)
-    drift = np.nan
-    if status == 0 and verify_periods > 0:
-        xv, _m, _t, _J, _n, _e, okv = _kernel(te, xe, _initial_code(xe, te, k), te + verify_periods * period, False,
-                                             k, log)
-        if not okv:
-            return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-        drift = np.max(np.abs(xv - x)) / max(1.0, np.max(np.abs(x)))
-    return x, residual, iterations, status, J, have_J, drift, 2.0 * harm / period, 0.5 * (umax - umin), \
-        slip_time, n_stick, nev, True
-
-
-def steady(system, t_section, x0, tol, max_iter, verify_periods):
-    """Newton, the orbit's summary and the periodicity check in one compiled call (:func:`_steady`), and the
-    Floquet multiplier of the last accepted period; a dict."""
-    arrays = _arrays(system)
-    out = _steady(np.array(x0, dtype=float), float(t_section), system.prm.period, float(tol), int(max_iter),
-                  int(verify_periods), arrays, _log())
-    x, res, it, status, J, have_J, drift, C, peak, slip_time, n_stick, nev, ok = out
-    if not ok:
-        raise ComputationError(f"more than {MAX_SEGMENTS} stick-slip segments in a period from t = {t_section}")
-    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if have_J else math.nan
-    return {"x": x, "residual": float(res), "iterations": int(it), "status": int(status), "floquet": floquet,
-            "drift": float(drift), "harmonic": complex(C), "peak": float(peak), "slip_time": float(slip_time),
-            "n_stick": int(n_stick), "n_events": int(nev)}
-
-
-def _log():
-    return SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
-                      z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
-
 
 _PACKS = {}
 
@@ -630,4 +487,4 @@ def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segment
     return Propagation(x=x, mode=mode_out, t=t, segments=out, jacobian=J if jacobian else None, n_events=nev)
 
 
-__all__ = ["available", "propagate_fast", "steady"]
+__all__ = ["available", "propagate_fast"]

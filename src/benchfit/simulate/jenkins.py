@@ -27,10 +27,8 @@ import numpy as np
 from benchfit.errors import ComputationError
 from benchfit.simulate.fast import njit, njit_inline
 from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
-from benchfit.simulate.trajectory import GRID_PER_PERIOD
+from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
-#: geometric lead-in of every piece's event search, in units of the uniform step
-_LEAD = np.array([1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5])
 #: a stick piece that starts on the friction limit (after a slip) leaves it inwards; crossing back must
 #: exceed the limit by the rounding of kappa (u - y - z), LIMIT_SLACK + ROUNDING kappa |state|, so that
 #: rounding at the start does not end the piece at once (the event is still placed on |f| = 1 exactly)
@@ -150,7 +148,7 @@ class ElasticSystem:
         # a stiff contact's mode is resolved by the event search: 16 points per period of the fastest mode
         self.n_grid = max(GRID_PER_PERIOD, int(math.ceil(16 * pc.fastest / prm.omega)))
         X, eX, E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, span = _drive_arrays(
-            pc.lam, pc.V, pc.Vi, pc.rows, float(prm.q), float(prm.omega), self.n_grid, _LEAD)
+            pc.lam, pc.V, pc.Vi, pc.rows, float(prm.q), float(prm.omega), self.n_grid, SEARCH_LEAD)
         self.arrays = Arrays(lam=pc.lam, V=pc.V, Vi=pc.Vi, X=X, xs=pc.xs, eV=pc.eV, eX=eX, exs=pc.exs, E_uni=E_uni,
                              E_lead=E_lead, E_span=E_span, W_uni=W_uni, W_lead=W_lead, h_uni=h_uni, h_lead=h_lead,
                              real=np.array([prm.omega, prm.period, self.kappa, span]))

@@ -21,10 +21,8 @@ import numpy as np
 
 from benchfit.errors import ComputationError
 from benchfit.simulate.pieces import StickPiece, SystemParams, first_crossing, refine_root, slip_piece
-from benchfit.simulate.trajectory import GRID_PER_PERIOD, STICK, Propagation, Segment
+from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD, STICK, Propagation, Segment
 
-# the first grid steps of a piece are geometric, to catch short slips that start tangentially
-_LEAD = np.array([1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5])
 _REL_VELOCITY = np.array([0.0, 1.0, 0.0, -1.0])
 
 
@@ -36,9 +34,9 @@ class System1D:
         self.stick = StickPiece(prm)
         self.slip = {+1: slip_piece(prm, +1), -1: slip_piece(prm, -1)}
         dt = prm.period / GRID_PER_PERIOD
-        self.stick.base.attach_grid(dt, GRID_PER_PERIOD, _LEAD)
+        self.stick.base.attach_grid(dt, GRID_PER_PERIOD, SEARCH_LEAD)
         for piece in self.slip.values():
-            piece.attach_grid(dt, GRID_PER_PERIOD, _LEAD)
+            piece.attach_grid(dt, GRID_PER_PERIOD, SEARCH_LEAD)
 
     # -- fields and transitions -------------------------------------------------------
     def field(self, mode, x, t):

@@ -59,23 +59,26 @@ class SteadyState:
         return d
 
 
-def stick_steady_state(prm: SystemParams):
-    """The closed-form stuck steady state, or None when it would need more than mu N."""
-    stick = StickPiece(prm)
-    piece = stick.piece(0.0)
-    fun = stick.friction_functional(piece, 0.0, np.zeros(2, dtype=complex), 0.0)
-    # the required friction is a pure sinusoid: its amplitude is |G|
-    f_amp = abs(fun.G)
+def stick_steady_state(prm: SystemParams, stuck=None):
+    """The closed-form stuck steady state (Eq. 3), or None when it would need more than mu N. ``stuck``: the
+    stuck (u, u') amplitudes X and the friction amplitude they need, when already computed (the compiled
+    backend's :func:`benchfit.simulate.fast_steady.stuck`)."""
+    if stuck is None:
+        st = StickPiece(prm)
+        piece = st.piece(0.0)
+        # the required friction is a pure sinusoid: its amplitude is |G|
+        stuck = piece.X, abs(st.friction_functional(piece, 0.0, np.zeros(2, dtype=complex), 0.0).G)
+    X2, f_amp = stuck
     if f_amp > 1.0:
         return None
-    X = complex(piece.X[0])
+    X = complex(X2[0])
     amp = abs(X)
     return SteadyState(
         q=prm.q, omega=prm.omega, amplitude=amp, peak=amp, phase=math.atan2(X.imag, X.real),
         regime="stick", slip_fraction=0.0, events_per_period=0, converged=True, residual=0.0,
         iterations=0, floquet_max=math.exp(-prm.zeta / (1 + prm.eps) * prm.period),
         message=f"closed form (required friction {f_amp:.4g} of mu N)",
-        state0=_stuck_state(piece.particular(0.0)), t_section=0.0,
+        state0=_stuck_state(np.asarray(X2).real), t_section=0.0,
     )
 
 
@@ -122,6 +125,30 @@ def _summarise(prm, segments, t_section, period):
     # first harmonic of u relative to cos(Omega t): u ~ Re(C e^{i Omega t})
     return abs(C), math.atan2(C.imag, C.real), float(peak), regime, frac
 
+
+def _start(system, x0, t_section, amplitude_guess, settle_periods):
+    """The section state and time Newton starts from (the reference; compiled:
+    :func:`benchfit.simulate.fast_steady._prepare`): a cold start (``x0`` None) is the stuck solution scaled to
+    ``amplitude_guess``, settled for settle_periods - 1 periods; then, from a cold start or a stuck section state,
+    the section moves into the longest slip of the next period, so that the section state is unconstrained."""
+    period = system.prm.period
+    if x0 is None:
+        x = _initial_state(system, amplitude_guess)
+        t_section = 0.0
+        if settle_periods > 1:
+            run = backend.propagate(system, 0.0, x, (settle_periods - 1) * period, segments=False)
+            x, t_section = run.x, run.t
+    else:
+        x = np.array(x0, dtype=float)
+    if x0 is None or abs(x[1] - x[3]) < 1e-9 * max(1.0, float(np.max(np.abs(x)))):
+        probe = backend.propagate(system, t_section, x, t_section + period)
+        ts = _mid_slip_time(probe.segments, t_section, period)
+        if ts is not None:
+            head = backend.propagate(system, t_section, x, ts, segments=False)
+            x, t_section = head.x, ts
+        else:
+            x, t_section = probe.x, probe.t
+    return x, t_section
 
 def _shoot(system, t_section, x, tol, max_iter):
     """Newton on the period map from x at t_section: (x, residual, iterations, status, Jacobian): status 0
@@ -178,43 +205,32 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     check_nonnegative("q", q)
     check_positive("omega", omega)
     prm = SystemParams(eps, p, xi1, xi2, q, omega)
-    closed = stick_steady_state(prm)
+    period = prm.period
+    compiled = backend.name() == "compiled"
+    if compiled:
+        from benchfit.simulate import fast_steady
+
+        arrays = fast_steady.kernel_arrays(prm)
+        closed = stick_steady_state(prm, fast_steady.stuck(arrays))
+    else:
+        closed = stick_steady_state(prm)
     if closed is not None:
         return closed
-    system = System1D(prm)
-    period = prm.period
     if amplitude_guess is None:
         from benchfit.model import max_response
 
         amplitude_guess = max_response(q, eps, p, xi1, xi2)
-    if x0 is None:
-        x = _initial_state(system, amplitude_guess)
-        t_section = 0.0
-        if settle_periods > 1:
-            run = backend.propagate(system, 0.0, x, (settle_periods - 1) * period, segments=False)
-            x, t_section = run.x, run.t
-    else:
-        x = np.array(x0, dtype=float)
-    if x0 is None or abs(x[1] - x[3]) < 1e-9 * max(1.0, float(np.max(np.abs(x)))):
-        # move the section into a slip segment so that the section state is unconstrained
-        probe = backend.propagate(system, t_section, x, t_section + period)
-        ts = _mid_slip_time(probe.segments, t_section, period)
-        if ts is not None:
-            head = backend.propagate(system, t_section, x, ts, segments=False)
-            x, t_section = head.x, ts
-        else:
-            x, t_section = probe.x, probe.t
-    if backend.name() == "compiled":
-        from benchfit.simulate import fast
-
-        got = fast.steady(system, t_section, x, tol, max_iter, verify_periods)
-        x, residual, iterations, status, floquet = (got["x"], got["residual"], got["iterations"], got["status"],
-                                                    got["floquet"])
+    if compiled:
+        got = fast_steady.solve(arrays, x0, t_section, tol, max_iter, settle_periods, verify_periods, amplitude_guess)
+        x, t_section, residual, iterations, status, floquet = (got["x"], got["t_section"], got["residual"],
+                                                               got["iterations"], got["status"], got["floquet"])
         C, peak, events, drift = got["harmonic"], got["peak"], got["n_events"], got["drift"]
         frac = got["slip_time"] / period
         regime = _regime(got["slip_time"], got["n_stick"])
         amp, phase = abs(C), math.atan2(C.imag, C.real)
     else:
+        system = System1D(prm)
+        x, t_section = _start(system, x0, t_section, amplitude_guess, settle_periods)
         x, residual, iterations, status, J = _shoot(system, t_section, x, tol, max_iter)
         floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
         run = backend.propagate(system, t_section, x, t_section + period)

@@ -11,6 +11,9 @@ import numpy as np
 STICK = 0
 #: uniform search-grid points per drive period for the event search (both backends)
 GRID_PER_PERIOD = 64
+#: the geometric lead-in of every piece's event search, in units of the uniform step (to catch short slips that
+#: start tangentially)
+SEARCH_LEAD = np.array([1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5])
 
 
 @dataclass
