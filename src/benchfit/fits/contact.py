@@ -507,13 +507,18 @@ MINIMUM_STEPS = 4
 #: grid contacts within this of the grid's best chi-square are explored too (the profile is bumpy where the
 #: partial-slip jump sweeps across the data's drives: at kappa 10, 88.7 at 10, 105 at 12, 94.7 at 16.5)
 CANDIDATE_RISE = 20.0
+#: the second round of midpoints: between solved neighbours more than this ratio apart in u, beside a contact within
+#: REFINE_RISE of the best
+REFINE_RATIO = 1.2
+REFINE_RISE = 8.0
 
 
 def _minimum(prof, curves):
     """u at the profile's minimum: the coarse grid; the geometric midpoints on both sides of every grid contact
-    within CANDIDATE_RISE of the best (solved together); then MINIMUM_STEPS steps of successive parabolic
-    interpolation about the best contact so far, between its grid neighbours. The interval's scan then refines
-    it (:func:`_kappa_interval`)."""
+    within CANDIDATE_RISE of the best (solved together); a finer round of midpoints between solved neighbours
+    near the best (REFINE_RATIO, REFINE_RISE); then MINIMUM_STEPS steps of successive parabolic interpolation
+    about the best contact so far, between its grid neighbours. The interval's scan then refines it
+    (:func:`_kappa_interval`)."""
     chi = {u: prof.chi2(u) for u in U_GRID}
     best = min(U_GRID, key=chi.get)
     if best == 0.0:
@@ -530,6 +535,16 @@ def _minimum(prof, curves):
                     mids.add(0.5 * u)
     curves.prefetch(sorted(mids))
     for u in mids:
+        prof.chi2(u)
+    # a second, finer round: between every pair of neighbouring contacts solved so far that are still wider apart
+    # than REFINE_RATIO and of which one lies within REFINE_RISE of the best, the geometric midpoint (a narrow
+    # minimum sits between the first round's points: kappa 10, seed 3 had 97.1 at 12 and 97.4 at 9.2, 88.2 at 10.5)
+    best_x = min(x for u, x in prof.table() if u > 0)
+    solved = sorted(u for u, _ in prof.table() if u > 0)
+    finer = {math.sqrt(a * b) for a, b in zip(solved[:-1], solved[1:], strict=True)
+             if b / a > REFINE_RATIO and min(prof.chi2(a), prof.chi2(b)) <= best_x + REFINE_RISE}
+    curves.prefetch(sorted(finer))
+    for u in finer:
         prof.chi2(u)
     best = min((u for u, _ in prof.table() if u > 0), key=prof.chi2)
     below, above = [u for u in U_GRID if u < best], [u for u in U_GRID if u > best]
