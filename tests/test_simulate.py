@@ -249,3 +249,20 @@ def test_peak_tracking_matches_the_search_with_fewer_solves():
     assert rel.min() > -1e-5 and rel.max() < 1e-3, rel
     assert sum(r.n_points for r in tracked) < 0.5 * sum(r.n_points for r in search)
     assert sum(r.message.startswith("tracked") for r in tracked) >= 15
+
+
+@pytest.mark.parametrize("shape", [tuple(PAPER.values()), (0.073, 0.27, 0.0013, 0.006), (0.05, 0.34, 0.0013, 0.006)])
+def test_peak_tracking_does_not_stay_on_the_lower_hump(shape):
+    """From ~0.5-0.65 * 4/pi the response has two humps on one branch, the fold-side one the tracker follows and a
+    higher one nearer Omega = 1; on levels this close (the exact fit's grids) the tracker followed the lower hump,
+    0.6-29 % below the search on the paper's shape. Tracking now walks down the branch and hands such a level
+    to the search: never below it by more than 1e-4 (the omega tolerance's reach on a sharp peak)."""
+    from benchfit.model import FOUR_OVER_PI
+    from benchfit.simulate import master_curve
+
+    qs = FOUR_OVER_PI * np.geomspace(0.45, 0.94, 14)
+    search = master_curve(*shape, qs, workers=1)
+    tracked = master_curve(*shape, qs, method="track")
+    rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
+    assert rel.min() > -1e-4, rel
+    assert any(r.message.startswith("tracked") for r in tracked)

@@ -24,7 +24,8 @@ import numpy as np
 #: 2: the peak search also refines below every drop of the branch (maxima a coarse step straddled)
 #: 3: the peak finder's scan starts below Omega = 1 (elastic contacts)
 #: 4: the tracker searches the levels from 0.95 to 1.25 * 4/pi (the large-motion peak overtakes the tracked one)
-SOLVER_REVISION = 4
+#: 5: the tracker walks down the branch below a tracked peak (a higher hump there hands the level to the search)
+SOLVER_REVISION = 5
 
 
 def cache_dir() -> Path:

@@ -117,6 +117,27 @@ def _elastic(kappa_contact):
     return kappa_contact is not None and math.isfinite(kappa_contact)
 
 
+def scan_range(eps, p, xi1, xi2, q, kappa_contact=None, step=0.02):
+    """(lowest frequency, step, highest frequency or None for Omega1 + 0.3) of :func:`peak_over_frequency`'s
+    scan at drive q past the slip onset: where the largest response can sit."""
+    q3 = instability_drive(eps, p, xi1, xi2)
+    if q > 1.05 * q3:
+        # large motion: the inner conductor's own resonance (Omega = 1, Eq. 9) carries the maximum
+        return 0.98, min(step, 0.004), 1.03
+    if _elastic(kappa_contact):
+        from benchfit.model import elastic
+
+        # an elastic contact softens as it slips: the peak moves from the stuck mode towards the inner
+        # conductor's own resonance (Omega = 1) well before the stability boundary, so the scan starts below it
+        return min(0.98, 0.99 * elastic.stuck_common_mode(eps, p, kappa_contact)), step, None
+    om1 = stuck_resonance(eps, p)
+    if q < 0.6 * FOUR_OVER_PI:
+        # partial slip: the response leans to higher frequency from the stuck resonance, so the
+        # upper branch is followed from just below Omega1
+        return om1 * (1.0 - 0.01), step, None
+    # towards the stability boundary a branch near the inner conductor's resonance can carry it
+    return min(0.95, 0.95 * om1), step, None
+
 def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, step=0.02,
                         omega_tol=2e-5, keep_points=False, tol=1e-9, kappa_contact=None):
     """Largest steady amplitude over frequency at drive q, and where it occurs.
@@ -138,24 +159,11 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
                                 message="closed form (stuck peak of Eq. 3)" if not _elastic(kappa_contact)
                                 else "closed form (stuck peak of the elastic 2-DOF response)",
                                 friction_law=res.friction_law)
-    q3 = instability_drive(eps, p, xi1, xi2)
     if omega_lo is not None:
         lo = omega_lo
-    elif q > 1.05 * q3:
-        # large motion: the inner conductor's own resonance (Omega = 1, Eq. 9) carries the maximum
-        lo, step = 0.98, min(step, 0.004)
-        omega_hi = 1.03 if omega_hi is None else omega_hi
-    elif _elastic(kappa_contact):
-        # an elastic contact softens as it slips: the peak moves from the stuck mode towards the inner
-        # conductor's own resonance (Omega = 1) well before the stability boundary, so the scan starts below it
-        lo = min(0.98, 0.99 * om1)
-    elif q < 0.6 * FOUR_OVER_PI:
-        # partial slip: the response leans to higher frequency from the stuck resonance, so the
-        # upper branch is followed from just below Omega1
-        lo = om1 * (1.0 - 0.01)
     else:
-        # towards the stability boundary a branch near the inner conductor's resonance can carry it
-        lo = min(0.95, 0.95 * om1)
+        lo, step, hi_default = scan_range(eps, p, xi1, xi2, q, kappa_contact, step)
+        omega_hi = hi_default if omega_hi is None else omega_hi
     hi = omega_hi if omega_hi is not None else om1 + 0.3
     kw = {"tol": tol, "kappa_contact": kappa_contact}
     pts = []

@@ -6,7 +6,9 @@ master curve the peak moves smoothly with q, so the previous level's peak orbit,
 drive, is an excellent start: :func:`track_peak` solves at the extrapolated peak frequency and at
 two neighbours, and walks the vertex of the parabola through the three (successive parabolic
 interpolation) until it moves less than the frequency tolerance, each steady state seeded by the
-nearest one. A level whose three points are not a clean interior maximum (a fold: the branch
+nearest one; it then walks down the branch by the search's step until the response has fallen well
+below the peak (a higher hump there, which grows from q ~ 0.6 * 4/pi, hands the level to the
+search). A level whose three points are not a clean interior maximum (a fold: the branch
 drops by more than 10 % beside the peak; a point that does not converge; a vertex that keeps
 running away) is handed back to the search, and so is every level from 0.95 to 1.25 times 4/pi
 (where the large-motion peak, near Omega = 1, overtakes the tracked one), and
@@ -94,6 +96,34 @@ def track_peak(shape, q, seed, omega0, h, omega_tol=2e-5, tol=1e-9, kappa_contac
     return best, n[0], min(max(width, 4 * omega_tol), 0.01)
 
 
+#: the walk below a tracked peak (:func:`_higher_below`): the search's step, and the fraction of the peak below
+#: which the branch has left it
+BELOW_STEP = 0.02
+BELOW_DIP = 0.8
+
+
+def _higher_below(shape, q, best, counter, tol, kappa_contact=None):
+    """True when the branch below the tracked peak ``best`` rises again: walking down in frequency from the peak
+    by the search's step (each orbit seeding the next) to the search's lowest frequency, until the response has
+    fallen below BELOW_DIP of the peak. In partial slip towards 4/pi the response has two humps on
+    one branch, the fold-side one the tracker follows and a higher one nearer Omega = 1 that grows with q (the
+    paper's shape on a fine grid: the tracked curve was 0.6-29 % low from 0.64 to 0.95 * 4/pi); the search finds
+    the higher one. A point that does not converge also hands the level to the search."""
+    from benchfit.simulate.sweep import scan_range
+
+    lo = scan_range(*shape, q, kappa_contact)[0]
+    seed, om = best, best.omega - BELOW_STEP
+    while om >= lo:
+        r = _solve(seed, shape, q, om, counter, tol, kappa_contact)
+        # away from a single peak the branch only falls: a rise is another hump (its top may lie between the
+        # walk's points: p = 0.27 at 0.64 * 4/pi, 0.1 % above the tracked peak, straddled by the 0.02 steps)
+        if not r.converged or r.amplitude > seed.amplitude * (1 + 1e-9):
+            return True
+        if r.amplitude < BELOW_DIP * best.amplitude:
+            return False
+        seed, om = r, om - BELOW_STEP
+    return False
+
 def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_contact=None):
     """Peak over frequency at each drive in ``qs`` (any order; solved in increasing q), tracking the peak
     from level to level and searching where it cannot be tracked. Returns PeakResponse objects in the
@@ -124,6 +154,11 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
             seed, om_prev, lq_prev, slope = prev
             guess = om_prev + slope * (math.log(q) - lq_prev)
             best, n, h_new = track_peak(shape, q, seed, guess, h, omega_tol, tol, kappa_contact)
+            if best is not None:
+                counter = [n]
+                if _higher_below(shape, q, best, counter, tol, kappa_contact):
+                    best = None  # a higher hump below the tracked peak: the level is searched
+                n = counter[0]
             if best is not None:
                 res = PeakResponse(q=q, omega=best.omega, amplitude=best.amplitude, peak=best.peak,
                                    regime=best.regime, converged=True, omega_tol=omega_tol, n_points=n,
