@@ -108,15 +108,22 @@ def _compile_note(args):
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
         return
-    from benchfit.simulate import fast, forced, forced2d
+    from benchfit.simulate import fast, fast_steady, forced, forced2d, jenkins, jenkins2d
+    from benchfit.simulate.fast import kernel_needs_compiling as needs
 
-    kernels = [name for name, mod in (("steady-state", fast), ("forced-response", forced), ("2D forced-response",
-                                                                                            forced2d))
-               if mod.needs_compiling() and (name == "steady-state" or args.command in ("run", "stage", "operate"))]
-    if kernels:
-        what = " and ".join(kernels) + (" kernels" if len(kernels) > 1 else " kernel")
-        sys.stderr.write(f"benchfit: compiling the simulator once ({what}, about {5 * len(kernels)} s); later runs "
-                         f"reuse it\n")
+    simulating = args.command in ("run", "stage", "operate")
+    # (name, compile needed, about how long on one core, whether this command runs it)
+    kernels = [("steady-state", fast.needs_compiling() or needs(fast_steady._steady), 17, True),
+               ("elastic-contact", needs(jenkins._run) or needs(jenkins._steady), 19,
+                simulating or getattr(args, "contact", None) == "elastic"),
+               ("forced-response", forced.needs_compiling(), 6, simulating),
+               ("2D forced-response", forced2d.needs_compiling(), 9, simulating),
+               ("2D elastic-contact", jenkins2d.needs_compiling(), 4, simulating)]
+    todo = [(name, sec) for name, need, sec, used in kernels if need and used]
+    if todo:
+        what = ", ".join(name for name, _ in todo) + (" kernels" if len(todo) > 1 else " kernel")
+        sys.stderr.write(f"benchfit: compiling the simulator once ({what}, about {sum(s for _, s in todo)} s); "
+                         f"later runs reuse it\n")
 
 
 def _one_line(exc):
