@@ -137,6 +137,39 @@ else:  # pragma: no cover
 
 
 @njit
+def drive_particular(lam, V, Vi, k, n, b1, omega):
+    """Piece k's periodic response to a drive b1 cos(Omega t) on its second state (u'): (i Omega - A)^-1 b1 e_1
+    = V (i Omega - Lambda)^-1 V^-1 b1 e_1, over its first n states (2 for the rigid contact's stick piece)."""
+    X = np.zeros(4, np.complex128)
+    for i in range(n):
+        acc = 0.0j
+        for j in range(n):
+            acc += V[k, i, j] * Vi[k, j, 1] * b1 / (1j * omega - lam[k, j])
+        X[i] = acc
+    return X
+
+
+@njit
+def search_grid(lam, n_modes, omega, n_grid, lead):
+    """The event search's tables for one frequency (both contacts): exp(lambda h) of every piece's modes on the
+    uniform grid h = (1..n_grid) T / n_grid and on the lead-in ``lead`` (in grid steps), over one span, and the
+    drive's phasors there. Returns (E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, span)."""
+    dt = 2.0 * math.pi / omega / n_grid
+    h_uni = dt * np.arange(1, n_grid + 1)
+    h_lead = lead * dt
+    E_uni = np.zeros((lam.shape[0], n_grid, 4), np.complex128)
+    E_lead = np.zeros((lam.shape[0], h_lead.size, 4), np.complex128)
+    E_span = np.zeros((lam.shape[0], 4), np.complex128)
+    for k in range(lam.shape[0]):
+        for j in range(n_modes[k]):
+            for i in range(n_grid):
+                E_uni[k, i, j] = np.exp(h_uni[i] * lam[k, j])
+            for i in range(h_lead.size):
+                E_lead[k, i, j] = np.exp(h_lead[i] * lam[k, j])
+            E_span[k, j] = np.exp(lam[k, j] * dt * n_grid)
+    return E_uni, E_lead, E_span, np.exp(1j * omega * h_uni), np.exp(1j * omega * h_lead), h_uni, h_lead, dt * n_grid
+
+@njit
 def _event_terms(mode, t0, z0, d, lam, V, X, xs, f2, real, e_slip):
     """G e^{i Omega t0}, g0 and a_k of the event function of a piece."""
     omega, p, m, f_cos = real[0], real[2], real[3], real[5]

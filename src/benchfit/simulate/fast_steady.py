@@ -16,7 +16,16 @@ import math
 import numpy as np
 
 from benchfit.errors import ComputationError
-from benchfit.simulate.fast import MAX_SEGMENTS, KernelArrays, SegmentLog, _kernel, njit, njit_inline
+from benchfit.simulate.fast import (
+    MAX_SEGMENTS,
+    KernelArrays,
+    SegmentLog,
+    _kernel,
+    drive_particular,
+    njit,
+    njit_inline,
+    search_grid,
+)
 from benchfit.simulate.pieces import StickPiece, SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
@@ -47,35 +56,18 @@ def _shape(eps, p, xi1, xi2):
     return got
 
 
+_RIGID_MODES = np.array([2, 4, 4])  # stick (u, u'), slip +1 and -1 (u, u', y, y')
+
+
 @njit
 def _drive(lam, V, Vi, q, m, omega, n_grid, lead):
-    """The particular solutions of the drive q cos(Omega t): (i Omega - A)^-1 bc = V (i Omega - Lambda)^-1 V^-1 bc,
-    bc = (0, q, 0, 0) in slip and (0, q / (1 + eps)) in stick (Eq. 3), and the search grid's exponentials."""
+    """The particular solutions of the drive q cos(Omega t), bc = (0, q, 0, 0) in slip and (0, q / (1 + eps)) in
+    stick (Eq. 3), and the search grid's tables."""
     X = np.zeros((3, 4), np.complex128)
-    for k in range(3):
-        n = 2 if k == 0 else 4
-        b1 = q / m if k == 0 else q
-        for i in range(n):
-            acc = 0.0j
-            for j in range(n):
-                acc += V[k, i, j] * Vi[k, j, 1] * b1 / (1j * omega - lam[k, j])
-            X[k, i] = acc
-    dt = 2.0 * math.pi / omega / n_grid
-    h_uni = dt * np.arange(1, n_grid + 1)
-    h_lead = lead * dt
-    E_uni = np.zeros((3, n_grid, 4), np.complex128)
-    E_lead = np.zeros((3, h_lead.size, 4), np.complex128)
-    E_span = np.zeros((3, 4), np.complex128)
-    for k in range(3):
-        n = 2 if k == 0 else 4
-        for j in range(n):
-            for i in range(n_grid):
-                E_uni[k, i, j] = np.exp(h_uni[i] * lam[k, j])
-            for i in range(h_lead.size):
-                E_lead[k, i, j] = np.exp(h_lead[i] * lam[k, j])
-            E_span[k, j] = np.exp(lam[k, j] * dt * n_grid)
-    return X, E_uni, E_lead, E_span, np.exp(1j * omega * h_uni), np.exp(1j * omega * h_lead), h_uni, h_lead, \
-        dt * n_grid
+    X[0] = drive_particular(lam, V, Vi, 0, 2, q / m, omega)
+    X[1] = drive_particular(lam, V, Vi, 1, 4, q, omega)
+    X[2] = drive_particular(lam, V, Vi, 2, 4, q, omega)
+    return (X, *search_grid(lam, _RIGID_MODES, omega, n_grid, lead))
 
 
 def kernel_arrays(prm: SystemParams) -> KernelArrays:

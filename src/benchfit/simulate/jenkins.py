@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from benchfit.errors import ComputationError
-from benchfit.simulate.fast import njit, njit_inline
+from benchfit.simulate.fast import drive_particular, njit, njit_inline, search_grid
 from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
@@ -102,38 +102,20 @@ def _pieces(prm: SystemParams, kappa):
     return got
 
 
+_ELASTIC_MODES = np.array([4, 4, 4])
+
+
 @njit
 def _drive_arrays(lam, V, Vi, rows, q, omega, n_grid, lead):
-    """The drive's harmonic particular solution X (the drive q cos(Omega t) acts on u': X = (i Omega - A)^-1
-    (0, q, 0, 0) = V (i Omega - Lambda)^-1 V^-1 (0, q, 0, 0)), its event functional and the search grid's
-    exponentials, for one (q, Omega)."""
+    """The drive's harmonic particular solution X of every piece (the drive q cos(Omega t) acts on u'), its event
+    functional and the search grid's tables, for one (q, Omega)."""
     X = np.zeros((3, 4), np.complex128)
     eX = np.zeros(3, np.complex128)
     for k in range(3):
-        for i in range(4):
-            acc = 0.0j
-            for m in range(4):
-                acc += V[k, i, m] * Vi[k, m, 1] * q / (1j * omega - lam[k, m])
-            X[k, i] = acc
+        X[k] = drive_particular(lam, V, Vi, k, 4, q, omega)
         for i in range(4):
             eX[k] += rows[k, i] * X[k, i]
-    period = 2.0 * math.pi / omega
-    dt = period / n_grid
-    h_uni = dt * np.arange(1, n_grid + 1)
-    h_lead = lead * dt
-    E_uni = np.zeros((3, n_grid, 4), np.complex128)
-    E_lead = np.zeros((3, h_lead.size, 4), np.complex128)
-    E_span = np.zeros((3, 4), np.complex128)
-    for k in range(3):
-        for m in range(4):
-            for i in range(n_grid):
-                E_uni[k, i, m] = np.exp(h_uni[i] * lam[k, m])
-            for i in range(h_lead.size):
-                E_lead[k, i, m] = np.exp(h_lead[i] * lam[k, m])
-            E_span[k, m] = np.exp(lam[k, m] * dt * n_grid)
-    W_uni = np.exp(1j * omega * h_uni)
-    W_lead = np.exp(1j * omega * h_lead)
-    return X, eX, E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, dt * n_grid
+    return (X, eX, *search_grid(lam, _ELASTIC_MODES, omega, n_grid, lead))
 
 
 class ElasticSystem:
