@@ -16,7 +16,9 @@ search grid is refined to resolve it (16 points per period of the fastest mode).
 
 The state a caller sees is w = (u, u', y, y', z). :func:`propagate` runs the compiled loop and, on
 request, the exact Jacobian of the end state with respect to w0 (flows times saltation matrices: at
-stick -> slip z's row becomes that of u - y, at slip -> stick the fields agree).
+stick -> slip z's row becomes that of u - y, at slip -> stick the fields agree). :meth:`ElasticSystem.steady`
+runs a whole steady state (Newton on the period map, the orbit's summary, the periodicity check) in one compiled
+call for :mod:`benchfit.simulate.jenkins_steady`; the pieces' eigen-decompositions are computed once per shape.
 """
 
 import math

@@ -150,10 +150,11 @@ def _start(system, x0, t_section, amplitude_guess, settle_periods):
             x, t_section = probe.x, probe.t
     return x, t_section
 
+
 def _shoot(system, t_section, x, tol, max_iter):
     """Newton on the period map from x at t_section: (x, residual, iterations, status, Jacobian): status 0
-    converged, 1 not within max_iter, 2 a singular Newton matrix. The reference; the compiled backend runs the same
-    loop, and the orbit's summary and checks, in one call (:func:`benchfit.simulate.fast.steady`)."""
+    converged, 1 not within max_iter, 2 a singular Newton matrix. The reference; the compiled backend runs the
+    same loop, and the orbit's summary and checks, in two calls (:func:`benchfit.simulate.fast_steady.solve`)."""
     iterations, residual, status, J = 0, math.inf, 1, None
     damping_steps = 0
     step = np.zeros(4)
