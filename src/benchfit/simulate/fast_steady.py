@@ -12,6 +12,7 @@ to 1e-9 (tests/test_simulate.py).
 """
 
 import math
+import threading
 
 import numpy as np
 
@@ -244,8 +245,7 @@ def _prepare(x, t_section, cold, settle_periods, period, k, log):
 def solve(k: KernelArrays, x0, t_section, tol, max_iter, settle_periods, verify_periods, amplitude_guess):
     """The steady state from ``x0`` at ``t_section`` (None: the stuck solution scaled to ``amplitude_guess``,
     settled), as :func:`benchfit.simulate.steady.steady_state` solves it; a dict of the orbit and its checks."""
-    log = SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
-                     z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
+    log = _log()
     period = float(k.real[1])
     cold = x0 is None
     if cold:
@@ -265,3 +265,17 @@ def solve(k: KernelArrays, x0, t_section, tol, max_iter, settle_periods, verify_
     return {"x": x, "t_section": float(t_section), "residual": float(res), "iterations": int(it),
             "status": int(status), "floquet": floquet, "drift": float(drift), "harmonic": complex(C),
             "peak": float(peak), "slip_time": float(slip_time), "n_stick": int(n_stick), "n_events": int(nev)}
+
+
+_LOGS = threading.local()
+
+
+def _log():
+    """This thread's segment log (about 400 kB, written by the kernel before it is read): allocating and zeroing
+    one per steady state cost more than a warm Newton step."""
+    log = getattr(_LOGS, "log", None)
+    if log is None:
+        log = SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
+                         z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
+        _LOGS.log = log
+    return log
