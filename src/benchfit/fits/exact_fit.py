@@ -36,8 +36,8 @@ from benchfit.fits.damper import (
     model_a1,
     robust,
 )
-from benchfit.fits.shape_response import CHECK_TOL, STEPS, LinearResponse, ShapeModel, step_of
-from benchfit.model import FOUR_OVER_PI
+from benchfit.fits.shape_response import CHECK_TOL, STEPS, LinearResponse, ShapeModel, shape_of, step_of
+from benchfit.model import FOUR_OVER_PI, instability_drive
 
 #: re-centrings of the linear response before the fit says it did not settle
 MAX_CENTRES = 4
@@ -45,6 +45,10 @@ MAX_CENTRES = 4
 TRUST_STEPS = 10.0
 #: master-curve levels across the data's drives (a factor of 3 beyond them either side)
 Q_LEVELS = 48
+#: and JUMP_LEVELS more from the fold levels below the stability boundary q3 through its jump to the large-motion
+#: branch and that branch's steep rise (JUMP_SPAN times q3)
+JUMP_SPAN = (0.75, 1.5)
+JUMP_LEVELS = 17
 
 
 def plateau_q(theta):
@@ -54,12 +58,23 @@ def plateau_q(theta):
     return math.sqrt(2 * (xi1 + c) * om * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
 
 
-def _q_grid(data, g0, d0):
+def _q_grid(data, g0, d0, q3=None):
+    """The master curve's levels: Q_LEVELS across the data's drives (a factor of 3 beyond them either side) and,
+    with the start shape's stability boundary ``q3``, JUMP_LEVELS more through the jump to the large-motion branch
+    and its steep rise (JUMP_SPAN times q3): on the 48 levels alone the interpolated curve missed the direct solve
+    by +4.6 % at q = 1.21 and -7.4 % at 1.36 on the example (q3 = 1.28), where its lighter weights' points lie
+    (their D_w intervals covered the synthetic truth in 6 and 4 of 8 campaigns); with them, within 0.14 % at every
+    point of the example, and 8 of 8."""
     qs = np.concatenate([g0 * np.asarray(w.drive_v, float)[w.kinds() == "peak"] / dw
                          for w, dw in zip(data.weights, d0, strict=True)])
     if qs.size == 0:  # every drive sweep held at one frequency: the master curve only for the report
         qs = np.concatenate([g0 * np.asarray(w.drive_v, float) / dw for w, dw in zip(data.weights, d0, strict=True)])
-    return np.geomspace(qs.min() / 3, qs.max() * 3, Q_LEVELS)
+    lo, hi = qs.min() / 3, qs.max() * 3
+    grid = np.geomspace(lo, hi, Q_LEVELS)
+    if q3 is not None and math.isfinite(q3):
+        jump = q3 * np.geomspace(*JUMP_SPAN, JUMP_LEVELS)
+        grid = np.unique(np.concatenate([grid, jump[(jump > lo) & (jump < hi)]]))
+    return grid
 
 
 def refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=None, shape="full"):
@@ -84,7 +99,8 @@ def refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=N
     g0 = base.value("g")
     d0 = base.extra["d_w_hz"]
     gains0 = [base.value(f"gain{j}") for j in range(data.n_gains)]
-    model = ShapeModel(data, eps, _q_grid(data, g0, d0), g0, d0, workers)
+    model = ShapeModel(data, eps, _q_grid(data, g0, d0, instability_drive(*shape_of(theta0, eps)[0])), g0, d0,
+                       workers)
     try:
         lin0 = LinearResponse.about(model, theta0, names)
     except ComputationError as err:
