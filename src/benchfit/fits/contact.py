@@ -180,17 +180,25 @@ class Slopes:
         return out
 
 
+#: levels just above the stability boundary q3, at q3 (1 + geomspace(ABOVE_Q3)): the large-motion branch rises from
+#: the plateau there, steeply at first (on q3 * linspace(0.9, 1.1, 9) the rigid row was 5.6 % low at q = 1.30 and
+#: 0.5-0.7 % low from 1.45 to 1.8)
+ABOVE_Q3 = (0.003, 0.6, 12)
+#: and below it, at q3 (1 - geomspace(BELOW_Q3)): the fold levels and the plateau's end about 4/pi
+BELOW_Q3 = (0.003, 0.3, 10)
+
+
 def _row_drives(shape, kappa, q_lo, q_hi):
     """Drives of one tabulated curve: its slip onset q1 (below it the stuck response is a straight line in
     log-log, used exactly), Q_LEVELS levels from q1 to q_hi, and more about the stability boundary q3, where
-    the curve jumps to the large-motion branch."""
+    the curve jumps to the large-motion branch, and along that branch's steep rise (ABOVE_Q3)."""
     from benchfit.model import instability_drive, slip_onset_drive
 
     q1 = slip_onset_drive(*shape) if kappa is None else elastic.slip_onset(*shape, kappa)["q1"]
     q1 = min(max(q1, q_lo), q_hi / 1.5)
     q = q1 * np.geomspace(1.0, q_hi / q1, Q_LEVELS + 1)
     q3 = instability_drive(*shape)
-    near = q3 * np.linspace(0.9, 1.1, 9)
+    near = q3 * np.concatenate([1.0 - np.geomspace(*BELOW_Q3), [1.0], 1.0 + np.geomspace(*ABOVE_Q3)])
     q = np.concatenate([q, near[(near > q1 * 1.01) & (near < q_hi)]])
     return np.unique(q)
 
