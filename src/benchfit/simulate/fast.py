@@ -82,6 +82,12 @@ class SegmentLog(NamedTuple):
     z0: np.ndarray
     d: np.ndarray
 
+    @classmethod
+    def empty(cls, n):
+        """A log of room for n segments."""
+        return cls(mode=np.zeros(n, np.int64), t0=np.zeros(n), h=np.zeros(n), z0=np.zeros((n, 4), np.complex128),
+                   d=np.zeros(n))
+
 
 def _pack(system):
     """Arrays of the three pieces (0 stick, 1 slip +1, 2 slip -1) for the compiled kernel."""
@@ -168,6 +174,7 @@ def search_grid(lam, n_modes, omega, n_grid, lead):
                 E_lead[k, i, j] = np.exp(h_lead[i] * lam[k, j])
             E_span[k, j] = np.exp(lam[k, j] * dt * n_grid)
     return E_uni, E_lead, E_span, np.exp(1j * omega * h_uni), np.exp(1j * omega * h_lead), h_uni, h_lead, dt * n_grid
+
 
 @njit
 def _event_terms(mode, t0, z0, d, lam, V, X, xs, f2, real, e_slip):
@@ -473,8 +480,6 @@ def _kernel(t0, x0, mode0, t_end, want_jac, k, log):
     return x, mode, t, J, nseg, nev, True
 
 
-
-
 _PACKS = {}
 
 
@@ -500,8 +505,7 @@ def propagate_fast(system, t0, x0, t_end, mode=None, jacobian=False, max_segment
     if mode is None:
         mode = system.initial_mode(x0, t0)
     m0 = 0 if mode == STICK else (1 if mode > 0 else 2)
-    log = SegmentLog(mode=np.zeros(max_segments, np.int64), t0=np.zeros(max_segments), h=np.zeros(max_segments),
-                     z0=np.zeros((max_segments, 4), np.complex128), d=np.zeros(max_segments))
+    log = SegmentLog.empty(max_segments)
     seg_mode, seg_t0, seg_h, seg_z0, seg_d = log
     x, m, t, J, nseg, nev, ok = _kernel(float(t0), x0, m0, float(t_end), bool(jacobian), arrays, log)
     if not ok:

@@ -110,8 +110,8 @@ def _initial_code(x, t, k):
 def _shoot(x, t_section, period, tol, max_iter, k, log):
     """Newton on the period map x -> x(T) from x at t_section, compiled: the loop of
     :func:`benchfit.simulate.steady.steady_state` (the same steps, the same halving of a step that raised the
-    residual, at most 8 times in a row). Returns (x, residual, iterations, status, J): status 0 converged,
-    1 not converged, 2 singular Newton matrix, 3 out of segments."""
+    residual, at most 8 times in a row). Returns (x, residual, iterations, status, J, whether J was set): status 0
+    converged, 1 not converged, 2 singular Newton matrix, 3 out of segments."""
     iterations, residual, status = 0, np.inf, 1
     J = np.zeros((4, 4))
     have_J = False
@@ -180,8 +180,8 @@ def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
     """:func:`_shoot`, then the orbit's first harmonic, range of u, slip time and stuck segments from its logged
     segments (what :func:`benchfit.simulate.steady._summarise` reads from the segment list), and, when Newton
     converged, the drift over ``verify_periods`` more periods. Returns (x, residual, iterations, status, the
-    Jacobian of the last accepted period or None, drift, harmonic coefficient, half the range of u, slip time,
-    stuck segments, events, ok); the Floquet check is the caller's."""
+    Jacobian of the last accepted period, whether it was set, drift, harmonic coefficient, half the range of u,
+    slip time, stuck segments, events, ok); the Floquet check is the caller's."""
     x, residual, iterations, status, J, have_J = _shoot(x, t_section, period, tol, max_iter, k, log)
     if status == 3:
         return x, residual, iterations, status, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
@@ -275,7 +275,6 @@ def _log():
     one per steady state cost more than a warm Newton step."""
     log = getattr(_LOGS, "log", None)
     if log is None:
-        log = SegmentLog(mode=np.zeros(MAX_SEGMENTS, np.int64), t0=np.zeros(MAX_SEGMENTS), h=np.zeros(MAX_SEGMENTS),
-                         z0=np.zeros((MAX_SEGMENTS, 4), np.complex128), d=np.zeros(MAX_SEGMENTS))
+        log = SegmentLog.empty(MAX_SEGMENTS)
         _LOGS.log = log
     return log

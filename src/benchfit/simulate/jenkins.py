@@ -141,17 +141,10 @@ class ElasticSystem:
         return self.kappa * (w[0] - w[2] - w[4])
 
     def consistent(self, w):
-        """(mode, w, dw/dw0) with the slider put on the limit when |f| >= 1: mode 0 elastic stick, +-1 slip."""
-        w = np.array(w, dtype=float)
-        f = self.contact_force(w)
-        J = np.eye(5)
-        if abs(f) < 1.0:
-            return 0, w, J
-        s = 1 if f > 0 else -1
-        w[4] = w[0] - w[2] - s / self.kappa
-        J[4] = [1.0, 0.0, -1.0, 0.0, 0.0]
-        mode = s if (w[1] - w[3]) * s > 0 else 0
-        return mode, w, J
+        """(mode, w, dw/dw0) with the slider put on the limit when |f| >= 1: mode 0 elastic stick, +-1 slip
+        (:func:`_consistent`)."""
+        code, w, J = _consistent(np.array(w, dtype=float), self.kappa)
+        return _mode(code), w, J
 
     def propagate(self, t0, w0, t_end, jacobian=False, summary=False, max_segments=None, trace=0):
         """Exact propagation of w = (u, u', y, y', z) from t0 to t_end; a :class:`ElasticRun`.
@@ -461,7 +454,8 @@ def _run(t0, w0, mode0, t_end, want_jac, summary, ar, max_segments, log):
 
 @njit
 def _consistent(w, kappa):
-    """:meth:`ElasticSystem.consistent` compiled: (mode code, w, dw/dw0)."""
+    """(mode code, w, dw/dw0) of a state: the slider put on the limit when the contact force |kappa (u - y - z)|
+    >= 1, then slipping if the relative motion loads it, else held (code 0 elastic stick, 1 slip +1, 2 slip -1)."""
     w = w.copy()
     J = np.eye(5)
     f = kappa * (w[0] - w[2] - w[4])

@@ -79,10 +79,9 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
             w = np.append(w, w[0] - w[2])
     got = system.steady(t_section, w, tol, max_iter, verify_periods)
     w, residual, iterations, floquet = got["w"], got["residual"], got["iterations"], got["floquet"]
-    converged = got["status"] == 0
-    message = "singular Newton matrix" if got["status"] == 2 else ""
+    converged, message = got["status"] == 0, ""
     if not converged:
-        message = message or f"Newton did not reach tol {tol:g} in {max_iter} iterations"
+        message = f"Newton did not reach tol {tol:g} in {max_iter} iterations"
     elif floquet >= 1.0 + 1e-9:
         converged = False
         message = f"orbit found is unstable (Floquet multiplier {floquet:.4f})"

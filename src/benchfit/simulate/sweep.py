@@ -138,6 +138,7 @@ def scan_range(eps, p, xi1, xi2, q, kappa_contact=None, step=0.02):
     # towards the stability boundary a branch near the inner conductor's resonance can carry it
     return min(0.95, 0.95 * om1), step, None
 
+
 def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, step=0.02,
                         omega_tol=2e-5, keep_points=False, tol=1e-9, kappa_contact=None):
     """Largest steady amplitude over frequency at drive q, and where it occurs.

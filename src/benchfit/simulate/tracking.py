@@ -124,6 +124,7 @@ def _higher_below(shape, q, best, counter, tol, kappa_contact=None):
         seed, om = r, om - BELOW_STEP
     return False
 
+
 def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_contact=None):
     """Peak over frequency at each drive in ``qs`` (any order; solved in increasing q), tracking the peak
     from level to level and searching where it cannot be tracked. Returns PeakResponse objects in the
