@@ -55,8 +55,9 @@ def build_report(d: Path, res, log):
     formats = tuple((s.get("report") or {}).get("formats") or ("png",))
     jobs = []
 
-    def job(key, name, draw, size=(7.0, 4.5), cost=1.0, layout="constrained"):
-        jobs.append(FigureJob(key, name, draw, size, layout, formats, {"cost": cost}))
+    def job(key, name, draw, size=(7.0, 4.5), cost=1.0, **margins):
+        # fixed margins in inches (render.fixed_margins): a layout engine would draw every figure twice
+        jobs.append(FigureJob(key, name, draw, size, None, formats, {"cost": cost}, margins))
 
     rec = None
     if "calibration" in (res.tables or {}):
@@ -68,7 +69,7 @@ def build_report(d: Path, res, log):
         if off.ringdown is not None:
             figures.ringdown(fig.add_subplot(1, 2, 2), conv["ringdown"], off.ringdown)
 
-    job("damper_off", "damper_off", damper_off, (9.0, 3.8), cost=1.5)
+    job("damper_off", "damper_off", damper_off, (9.0, 3.8), cost=1.5, top=0.2, wspace=0.28)
 
     exact_amp = None
     exact_curve = dfit.free.extra.get("exact_curve")
@@ -120,20 +121,19 @@ def build_report(d: Path, res, log):
         f_cold = online["cold_frequency"]["f_common_cold_hz"]
 
         def microphonics(fig):
-            # fixed margins: constrained layout doubles the cost of this many panels
-            n = len(recs)
-            fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16 / n ** 0.5, top=1 - 0.08 / n ** 0.5, wspace=0.25,
-                                hspace=0.55)
             for i, r in enumerate(recs):
                 figures.microphonics_histogram(fig.add_subplot(len(recs), 2, 2 * i + 1), r)
                 figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), r, f_cold)
 
-        job("online", "microphonics", microphonics, (9.0, 3.2 * len(recs)), cost=0.5 + 0.4 * len(recs), layout=None)
-        if any("gaussianity" in r for r in online["records"]):  # survey pages (runs made before them have none)
+        if any("gaussianity" in r for r in online["records"]):
+            # survey pages: their grid has every record's histogram and spectrum, the panels of "online"
             jobs.extend(survey_jobs(online["records"], f_cold))
+        else:  # a run made before the survey pages
+            job("online", "microphonics", microphonics, (9.0, 3.2 * len(recs)), cost=0.5 + 0.4 * len(recs),
+                wspace=0.25, hspace=0.55)
         if not res.operation:  # the operation what-if supersedes the single-mode force equivalent
             job("choice", "damper_choice",
-                lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]))
+                lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]), right=0.8)
     op = res.operation
     if op and op.get("histograms") is not None:
         names = [e["record"] for e in op["excitation"]][:4]
@@ -148,8 +148,9 @@ def build_report(d: Path, res, log):
                                        fig.add_subplot(len(names), 2, 2 * i + 2), op, name)
 
         job("op_hist", "operation_histograms", op_hist, (9.0, 3.4 * ((len(names) + 1) // 2)),
-            cost=0.5 + 0.3 * len(names))
-        job("op_scan", "operation_scan", op_scan, (9.0, 3.0 * len(names)), cost=0.5 + 0.3 * len(names))
+            cost=0.5 + 0.3 * len(names), wspace=0.25, hspace=0.45)
+        job("op_scan", "operation_scan", op_scan, (9.0, 3.0 * len(names)), cost=0.5 + 0.3 * len(names),
+            wspace=0.25, hspace=0.5)
 
     figs = render(jobs, d)
     doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse, res.operation)
@@ -445,7 +446,9 @@ def _online_sections(online, figs=None, superseded=False):
     verdict = (f"lightest safe damper: {ch['lightest_safe_g']:g} g (minimum {ch['minimum_weight_g']:.3g} g), "
                f"forward power {_fmt(ch.get('forward_power_w'))} W" if ch["lightest_safe_g"] is not None
                else f"no candidate is safe: at least {ch['minimum_weight_g']:.3g} g needed")
-    out = [("Online microphonics records", "online", rows), ("Online summary", None, summary)]
+    # with survey pages the records' panels are on the survey grid below, not in a figure of their own
+    out = [("Online microphonics records", "online" if figs is None or "online" in figs else None, rows),
+           ("Online summary", None, summary)]
     if superseded:
         summary.append(("damper choice", "from the operation what-if (the Decision above): each candidate simulated "
                                          "under the excitation the records show, which replaces the single-mode "

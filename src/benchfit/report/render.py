@@ -5,14 +5,21 @@ save it. :func:`render` runs the jobs in worker processes forked from this one (
 data the drawing functions close over, so nothing is pickled but the job's index and the path
 back), or in this process when there is one job, one CPU, or no ``fork`` on the platform. Files
 are written atomically (``.part`` then rename), so a killed report leaves no half figure.
+
+What a figure costs is mostly matplotlib's axes machinery, not pixels: a layout engine (constrained, tight)
+draws every figure twice, and each tick is a handful of artists. So the figures have fixed margins in
+inches (:func:`fixed_margins`, set per job) and log axes minor ticks at 2 and 5 of each decade only
+(:func:`light_minor_ticks`, not the eight of matplotlib's default).
 """
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import LogLocator
 
 DPI = 110
 
@@ -23,15 +30,40 @@ class FigureJob:
     name: str  # file stem under figures/
     draw: object  # draw(fig) -> None
     size: tuple = (7.0, 4.5)
-    layout: str | None = "constrained"
+    layout: str | None = None  # a matplotlib layout engine ("constrained"): twice the cost of fixed margins
     formats: tuple = ("png",)
     extra: dict = field(default_factory=dict)
+    margins: dict = field(default_factory=dict)  # fixed_margins() keywords when there is no layout engine
 
 
-def new_figure(size=(7.0, 4.5), layout="constrained"):
+def new_figure(size=(7.0, 4.5), layout=None):
     fig = Figure(figsize=size, layout=layout)
     FigureCanvasAgg(fig)
     return fig
+
+
+def fixed_margins(fig, left=0.8, right=0.2, bottom=0.55, top=0.4, wspace=0.3, hspace=0.5):
+    """Subplot margins in inches (room for tick labels, an axis label and a title at the report's font sizes),
+    so that a figure keeps its margins whatever its size; ``wspace`` and ``hspace`` as in ``subplots_adjust``."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, wspace=wspace,
+                        hspace=hspace)
+
+
+#: log axes spanning more decades than this get the light minor ticks (over fewer, matplotlib labels its minor
+#: ticks, and they are the axis's only labels)
+LIGHT_MINOR_DECADES = 2.0
+
+
+def light_minor_ticks(fig):
+    """Log axes over several decades: minor ticks at 2 and 5 of each decade (matplotlib's default puts eight,
+    each a tick object with its lines and labels, which is most of a log-log figure's cost)."""
+    for ax in fig.axes:
+        for axis, lim in ((ax.xaxis, ax.get_xlim), (ax.yaxis, ax.get_ylim)):
+            if axis.get_scale() == "log":
+                lo, hi = sorted(lim())
+                if lo > 0 and math.log10(hi / lo) > LIGHT_MINOR_DECADES:
+                    axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
 
 
 def save_figure(fig, d: Path, name, formats=("png",)):
@@ -50,7 +82,10 @@ def save_figure(fig, d: Path, name, formats=("png",)):
 
 def _run(job: FigureJob, d):
     fig = new_figure(job.size, job.layout)
+    if job.layout is None:
+        fixed_margins(fig, **job.margins)  # before drawing: a draw function may set its own
     job.draw(fig)
+    light_minor_ticks(fig)
     return save_figure(fig, d, job.name, job.formats)
 
 
