@@ -36,3 +36,33 @@ def test_a_failing_figure_raises_and_leaves_no_partial_file(tmp_path):
     with pytest.raises(ValueError, match="no data to draw"):
         render(jobs, tmp_path, workers=2)
     assert not list((tmp_path / "figures").glob("*.part")) and not (tmp_path / "figures" / "bad.png").exists()
+
+
+def test_a_figure_returns_what_it_computed_serial_and_concurrent(tmp_path):
+    def simulate(fig):
+        ax = fig.add_subplot()
+        ax.loglog([1e-3, 1.0], [1.0, 1e3])
+        return {"peak": 1e3}
+
+    jobs = _jobs() + [FigureJob("sim", "sim", simulate, returns_data=True)]
+    for workers in (1, 2):
+        d = tmp_path / f"w{workers}"
+        d.mkdir()
+        figs, data = render(jobs, d, workers=workers, with_data=True)
+        assert list(figs) == ["f0", "f1", "f2", "f3", "sim"]
+        assert data == {"sim": {"peak": 1e3}}  # the jobs without returns_data return nothing (not their axes)
+
+
+def test_log_axes_get_plain_labels_and_light_minor_ticks():
+    from benchfit.report.render import light_log_axes, new_figure
+
+    fig = new_figure()
+    wide, narrow = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    wide.loglog([1e-4, 1e2], [1e-4, 1e2])
+    narrow.semilogy([0, 1], [1.0, 4.0])
+    light_log_axes(fig)
+    fig.canvas.draw()
+    labels = [t.get_text() for t in wide.get_xticklabels() if t.get_text()]
+    assert "10\u207b\u00b2" in labels and not any("$" in t for t in labels)  # 10^-2, no mathtext
+    assert list(wide.xaxis.get_minor_locator()._subs) == [2.0, 5.0]  # six decades: 2 and 5 only
+    assert list(narrow.yaxis.get_minor_locator()._subs) != [2.0, 5.0]  # under a decade: matplotlib's own minors

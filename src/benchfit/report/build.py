@@ -55,9 +55,9 @@ def build_report(d: Path, res, log):
     formats = tuple((s.get("report") or {}).get("formats") or ("png",))
     jobs = []
 
-    def job(key, name, draw, size=(7.0, 4.5), cost=1.0, **margins):
+    def job(key, name, draw, size=(7.0, 4.5), cost=1.0, returns_data=False, **margins):
         # fixed margins in inches (render.fixed_margins): a layout engine would draw every figure twice
-        jobs.append(FigureJob(key, name, draw, size, None, formats, {"cost": cost}, margins))
+        jobs.append(FigureJob(key, name, draw, size, None, formats, {"cost": cost}, margins, returns_data))
 
     rec = None
     if "calibration" in (res.tables or {}):
@@ -105,13 +105,18 @@ def build_report(d: Path, res, log):
         if sim1["not_converged"]:
             log.info(f"report: exact master curve did not converge at q = {sim1['not_converged']}")
     job("master", "master_curve", lambda fig: figures.master_curve(fig.add_subplot(), shape_d, sim1, sim2))
-    ellipse = None
     if s["report"]["simulate_master_curve"]:
-        from benchfit.simulate.twod import elliptical_path
+        def ellipse(fig):
+            # simulated in the worker that draws it (a tenth of a second, and the 2D kernel's loading), while the
+            # other figures render; the report's numbers come back with the figure
+            from benchfit.simulate.twod import elliptical_path
 
-        q_mid = band_q_mid(dfit)
-        ellipse = elliptical_path(shape_d["eps"], shape_d["p"], shape_d["xi1"], shape_d["xi2"], q_mid, 0.1 * q_mid)
-        job("ellipse", "elliptical_path", lambda fig: figures.elliptical_path(fig.add_subplot(), ellipse), (5.5, 5.0))
+            q_mid = band_q_mid(dfit)
+            path = elliptical_path(shape_d["eps"], shape_d["p"], shape_d["xi1"], shape_d["xi2"], q_mid, 0.1 * q_mid)
+            figures.elliptical_path(fig.add_subplot(), path)
+            return path
+
+        job("ellipse", "elliptical_path", ellipse, (5.5, 5.0), cost=3.0, returns_data=True)
 
     online = res.microphonics
     if online:
@@ -152,8 +157,9 @@ def build_report(d: Path, res, log):
         job("op_scan", "operation_scan", op_scan, (9.0, 3.0 * len(names)), cost=0.5 + 0.3 * len(names),
             wspace=0.25, hspace=0.5)
 
-    figs = render(jobs, d)
-    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, ellipse, res.operation)
+    figs, computed = render(jobs, d, with_data=True)
+    doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, computed.get("ellipse"),
+                    res.operation)
     md = _markdown(doc, figs)
     (d / "report.md.part").write_text(md, encoding="utf-8")
     (d / "report.md.part").replace(d / "report.md")

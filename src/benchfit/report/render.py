@@ -8,18 +8,19 @@ are written atomically (``.part`` then rename), so a killed report leaves no hal
 
 What a figure costs is mostly matplotlib's axes machinery, not pixels: a layout engine (constrained, tight)
 draws every figure twice, and each tick is a handful of artists. So the figures have fixed margins in
-inches (:func:`fixed_margins`, set per job) and log axes minor ticks at 2 and 5 of each decade only
-(:func:`light_minor_ticks`, not the eight of matplotlib's default).
+inches (:func:`fixed_margins`, set per job), and log axes have plain-text labels and minor ticks at 2 and
+5 of each decade only (:func:`light_log_axes`, not mathtext and the eight of matplotlib's default).
 """
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import LogLocator
+from matplotlib.ticker import LogFormatterSciNotation, LogLocator
 
 DPI = 110
 
@@ -34,6 +35,7 @@ class FigureJob:
     formats: tuple = ("png",)
     extra: dict = field(default_factory=dict)
     margins: dict = field(default_factory=dict)  # fixed_margins() keywords when there is no layout engine
+    returns_data: bool = False  # draw(fig) returns what it computed, for render(..., with_data=True)
 
 
 def new_figure(size=(7.0, 4.5), layout=None):
@@ -53,17 +55,36 @@ def fixed_margins(fig, left=0.8, right=0.2, bottom=0.55, top=0.4, wspace=0.3, hs
 #: log axes spanning more decades than this get the light minor ticks (over fewer, matplotlib labels its minor
 #: ticks, and they are the axis's only labels)
 LIGHT_MINOR_DECADES = 2.0
+_SUPERSCRIPT = str.maketrans("0123456789-", "\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079\u207b")
+_MATHDEFAULT = re.compile(r"^\$\\mathdefault\{(.*)\}\$$")
+_POWER = re.compile(r"\^\{(-?\d+)\}")
 
 
-def light_minor_ticks(fig):
-    """Log axes over several decades: minor ticks at 2 and 5 of each decade (matplotlib's default puts eight,
-    each a tick object with its lines and labels, which is most of a log-log figure's cost)."""
+class PlainLogFormatter(LogFormatterSciNotation):
+    """matplotlib's log labels (10^-4, 2 x 10^0) in plain text with Unicode superscripts: the same labels, without
+    parsing mathtext for each (a tenth of a figure's cost in a fresh worker)."""
+
+    def __call__(self, x, pos=None):
+        label = super().__call__(x, pos)
+        m = _MATHDEFAULT.match(label)
+        if m is None:
+            return label
+        return _POWER.sub(lambda g: g.group(1).translate(_SUPERSCRIPT), m.group(1).replace("\\times", "\u00d7"))
+
+
+def light_log_axes(fig):
+    """Log axes: labels in plain text (:class:`PlainLogFormatter`), and over several decades minor ticks at 2 and 5
+    of each decade only (matplotlib's default puts eight, each a tick object with its lines and labels, which is
+    most of a log-log figure's cost)."""
     for ax in fig.axes:
         for axis, lim in ((ax.xaxis, ax.get_xlim), (ax.yaxis, ax.get_ylim)):
-            if axis.get_scale() == "log":
-                lo, hi = sorted(lim())
-                if lo > 0 and math.log10(hi / lo) > LIGHT_MINOR_DECADES:
-                    axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+            if axis.get_scale() != "log":
+                continue
+            axis.set_major_formatter(PlainLogFormatter(10.0))
+            axis.set_minor_formatter(PlainLogFormatter(10.0, labelOnlyBase=False))
+            lo, hi = sorted(lim())
+            if lo > 0 and math.log10(hi / lo) > LIGHT_MINOR_DECADES:
+                axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
 
 
 def save_figure(fig, d: Path, name, formats=("png",)):
@@ -81,12 +102,14 @@ def save_figure(fig, d: Path, name, formats=("png",)):
 
 
 def _run(job: FigureJob, d):
+    """Draw and save one job: (png path, what its draw function returned)."""
     fig = new_figure(job.size, job.layout)
     if job.layout is None:
         fixed_margins(fig, **job.margins)  # before drawing: a draw function may set its own
-    job.draw(fig)
-    light_minor_ticks(fig)
-    return save_figure(fig, d, job.name, job.formats)
+    data = job.draw(fig)
+    data = data if job.returns_data else None  # a drawing function may return its axes, which stay here
+    light_log_axes(fig)
+    return save_figure(fig, d, job.name, job.formats), data
 
 
 _JOBS: list = []  # set before forking: the workers read their job from here
@@ -94,7 +117,8 @@ _DIR = None
 
 
 def _worker(i):
-    return str(_run(_JOBS[i], _DIR))
+    png, data = _run(_JOBS[i], _DIR)
+    return str(png), data
 
 
 def _workers():
@@ -102,23 +126,33 @@ def _workers():
     return max(1, min(n, 4))
 
 
-def render(jobs, d: Path, workers=None):
-    """Render every job into ``d/figures``; returns {key: png path}, in the jobs' order."""
+def render(jobs, d: Path, workers=None, with_data=False):
+    """Render every job into ``d/figures``; returns {key: png path}, in the jobs' order.
+
+    ``with_data``: also return {key: what the draw function returned} of the jobs with ``returns_data`` (the
+    figure's own computation, such as a simulation it plots, done in the worker; it must pickle), as
+    ``(paths, data)``."""
     global _JOBS, _DIR
     import multiprocessing as mp
 
     workers = _workers() if workers is None else workers
     if workers <= 1 or len(jobs) <= 1 or "fork" not in mp.get_all_start_methods():
-        return {j.key: _run(j, d) for j in jobs}
-    from concurrent.futures import ProcessPoolExecutor
+        done = {j.key: _run(j, d) for j in jobs}
+    else:
+        from concurrent.futures import ProcessPoolExecutor
 
-    (Path(d) / "figures").mkdir(exist_ok=True)
-    _JOBS, _DIR = list(jobs), Path(d)
-    # the slowest first, so that the pool's last job is a short one
-    order = sorted(range(len(jobs)), key=lambda i: -jobs[i].extra.get("cost", 1.0))
-    try:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
-            paths = dict(zip(order, pool.map(_worker, order), strict=True))
-    finally:
-        _JOBS, _DIR = [], None
-    return {jobs[i].key: Path(paths[i]) for i in range(len(jobs))}
+        (Path(d) / "figures").mkdir(exist_ok=True)
+        _JOBS, _DIR = list(jobs), Path(d)
+        # the slowest first, so that the pool's last job is a short one
+        order = sorted(range(len(jobs)), key=lambda i: -jobs[i].extra.get("cost", 1.0))
+        try:
+            with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                                     mp_context=mp.get_context("fork")) as pool:
+                out = dict(zip(order, pool.map(_worker, order), strict=True))
+        finally:
+            _JOBS, _DIR = [], None
+        done = {jobs[i].key: (Path(out[i][0]), out[i][1]) for i in range(len(jobs))}
+    paths = {k: png for k, (png, _) in done.items()}
+    if with_data:
+        return paths, {k: data for k, (_, data) in done.items() if data is not None}
+    return paths
