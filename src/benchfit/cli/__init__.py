@@ -112,13 +112,14 @@ def _compile_note(args):
     from benchfit.simulate.fast import kernel_needs_compiling as needs
 
     simulating = args.command in ("run", "stage", "operate")
-    # (name, compile needed, about how long on one core, whether this command runs it)
-    kernels = [("steady-state", fast.needs_compiling() or needs(fast_steady._steady), 17, True),
-               ("elastic-contact", needs(jenkins._run) or needs(jenkins._steady), 19,
+    # (name, compile needed, about how long on one core in this order, whether this command runs it); the first
+    # includes numba's own start (about 5 s)
+    kernels = [("steady-state", fast.needs_compiling() or needs(fast_steady._steady), 15, True),
+               ("elastic-contact", needs(jenkins._run) or needs(jenkins._steady), 10,
                 simulating or getattr(args, "contact", None) == "elastic"),
-               ("forced-response", forced.needs_compiling(), 6, simulating),
-               ("2D forced-response", forced2d.needs_compiling(), 9, simulating),
-               ("2D elastic-contact", jenkins2d.needs_compiling(), 4, simulating)]
+               ("forced-response", forced.needs_compiling(), 3, simulating),
+               ("2D forced-response", forced2d.needs_compiling(), 4, simulating),
+               ("2D elastic-contact", jenkins2d.needs_compiling(), 2, simulating)]
     todo = [(name, sec) for name, need, sec, used in kernels if need and used]
     if todo:
         what = ", ".join(name for name, _ in todo) + (" kernels" if len(todo) > 1 else " kernel")

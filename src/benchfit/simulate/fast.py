@@ -141,6 +141,12 @@ else:  # pragma: no cover
 
     njit_inline = njit
 
+#: plain booleans for one kernel calling another, as FLAGS[YES] and FLAGS[NO]: numba compiles a callee once more for
+#: every combination of literal True / False it is passed (the elastic contact's loop four times, seconds each of the
+#: first run), and once for these array elements
+FLAGS = np.array([False, True])
+NO, YES = 0, 1
+
 
 @njit
 def drive_particular(lam, V, Vi, k, n, b1, omega):

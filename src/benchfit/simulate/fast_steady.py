@@ -18,7 +18,10 @@ import numpy as np
 
 from benchfit.errors import ComputationError
 from benchfit.simulate.fast import (
+    FLAGS,
     MAX_SEGMENTS,
+    NO,
+    YES,
     KernelArrays,
     SegmentLog,
     _kernel,
@@ -121,7 +124,7 @@ def _shoot(x, t_section, period, tol, max_iter, k, log):
     eye = np.eye(4)
     while iterations < max_iter:
         xe, _m, _t, Je, _nseg, _nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
-                                                  True, k, log)
+                                                  FLAGS[YES], k, log)
         if not ok:
             return x, residual, iterations, 3, J, have_J
         r = xe - x
@@ -185,8 +188,8 @@ def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
     x, residual, iterations, status, J, have_J = _shoot(x, t_section, period, tol, max_iter, k, log)
     if status == 3:
         return x, residual, iterations, status, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-    xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period, False,
-                                            k, log)
+    xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
+                                            FLAGS[NO], k, log)
     if not ok:
         return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
     harm = 0.0j
@@ -206,8 +209,8 @@ def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
         umax = max(umax, hi)
     drift = np.nan
     if status == 0 and verify_periods > 0:
-        xv, _m, _t, _J, _n, _e, okv = _kernel(te, xe, _initial_code(xe, te, k), te + verify_periods * period, False,
-                                             k, log)
+        xv, _m, _t, _J, _n, _e, okv = _kernel(te, xe, _initial_code(xe, te, k), te + verify_periods * period,
+                                             FLAGS[NO], k, log)
         if not okv:
             return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
         drift = np.max(np.abs(xv - x)) / max(1.0, np.max(np.abs(x)))
@@ -222,12 +225,12 @@ def _prepare(x, t_section, cold, settle_periods, period, k, log):
     section state is unconstrained), or to the period's end when it does not slip. Returns (x, t, ok)."""
     t = t_section
     if cold and settle_periods > 1:
-        x, _m, t, _J, _n, _e, ok = _kernel(0.0, x, _initial_code(x, 0.0, k), (settle_periods - 1) * period, False, k,
-                                           log)
+        x, _m, t, _J, _n, _e, ok = _kernel(0.0, x, _initial_code(x, 0.0, k), (settle_periods - 1) * period,
+                                           FLAGS[NO], k, log)
         if not ok:
             return x, t, False
     if cold or abs(x[1] - x[3]) < 1e-9 * max(1.0, np.max(np.abs(x))):
-        xe, _m, te, _J, nseg, _e, ok = _kernel(t, x, _initial_code(x, t, k), t + period, False, k, log)
+        xe, _m, te, _J, nseg, _e, ok = _kernel(t, x, _initial_code(x, t, k), t + period, FLAGS[NO], k, log)
         if not ok:
             return x, t, False
         best = -1
@@ -237,7 +240,7 @@ def _prepare(x, t_section, cold, settle_periods, period, k, log):
         if best < 0:
             return xe, te, True
         ts = log.t0[best] + 0.5 * log.h[best]
-        xh, _m, _t, _J, _n, _e, ok = _kernel(t, x, _initial_code(x, t, k), ts, False, k, log)
+        xh, _m, _t, _J, _n, _e, ok = _kernel(t, x, _initial_code(x, t, k), ts, FLAGS[NO], k, log)
         return xh, ts, ok
     return x, t, True
 

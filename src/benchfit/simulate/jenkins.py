@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from benchfit.errors import ComputationError
-from benchfit.simulate.fast import drive_particular, njit, njit_inline, search_grid
+from benchfit.simulate.fast import FLAGS, NO, YES, drive_particular, njit, njit_inline, search_grid
 from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
@@ -487,7 +487,7 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
     eye = np.eye(5)
     while iterations < max_iter:
         code, wc, J0 = _consistent(w, kappa)
-        out = _run(t_section, wc, code, t_section + period, True, False, ar, max_segments, log)
+        out = _run(t_section, wc, code, t_section + period, FLAGS[YES], FLAGS[NO], ar, max_segments, log)
         if not out[5]:
             return w, residual, iterations, 3, J
         iterations += 1
@@ -525,13 +525,13 @@ def _steady(w, t_section, period, tol, max_iter, verify_periods, ar, max_segment
     if status == 3:
         return w, residual, iterations, status, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
     code, wc, _ = _consistent(w, kappa)
-    orbit = _run(t_section, wc, code, t_section + period, False, True, ar, max_segments, log)
+    orbit = _run(t_section, wc, code, t_section + period, FLAGS[NO], FLAGS[YES], ar, max_segments, log)
     if not orbit[5]:
         return wc, residual, iterations, 3, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
     drift = np.nan
     if status == 0 and verify_periods > 0:
         code2, w2, _ = _consistent(orbit[0], kappa)
-        check = _run(orbit[2], w2, code2, orbit[2] + verify_periods * period, False, False, ar,
+        check = _run(orbit[2], w2, code2, orbit[2] + verify_periods * period, FLAGS[NO], FLAGS[NO], ar,
                      max(max_segments, 64 * verify_periods), log)
         if not check[5]:
             return wc, residual, iterations, 3, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0

@@ -192,7 +192,7 @@ def _kernel(F, dt, x0, slipping0, prm, u_out, v_out, du_out, dv_out, fu_out, fv_
                 _step(z, step, k_ev, tmp, y_new, F0, Fs, xi1, c2, p, eps, kappa, slipping, scale, rtol)
             if slipping:
                 # the slider's dissipation over the step, f . z' = f . w' (trapezoid), then f back on the circle
-                slider += 0.5 * step * (max(g0, 0.0) + max(_event(y_new, True), 0.0))
+                slider += 0.5 * step * (max(g0, 0.0) + max(_event(y_new, slipping), 0.0))
                 slip_out[k] += step
             for i in range(10):
                 z[i] = y_new[i]
