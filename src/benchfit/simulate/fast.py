@@ -149,6 +149,53 @@ NO, YES = 0, 1
 
 
 @njit
+def matmul(A, B):
+    """A @ B for the kernels' 4x4 and 5x5 matrices, in loops: numba's @ calls BLAS, whose bindings and shape checks
+    are seconds of compiling (the first run), and for matrices this small the loops are faster too."""
+    n, m, q = A.shape[0], A.shape[1], B.shape[1]
+    C = np.zeros((n, q))
+    for i in range(n):
+        for k in range(m):
+            a = A[i, k]
+            for j in range(q):
+                C[i, j] += a * B[k, j]
+    return C
+
+
+@njit
+def solve_small(A, b):
+    """(x, regular): A x = b by Gaussian elimination with partial pivoting, for the Newton steps' small matrices
+    (in loops, like :func:`matmul`); ``regular`` is False for an exactly zero pivot (a singular matrix), as LAPACK's
+    LU reports it."""
+    n = b.size
+    M = A.copy()
+    x = b.copy()
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(M[r, c]) > abs(M[piv, c]):
+                piv = r
+        if M[piv, c] == 0.0:
+            return x, False
+        if piv != c:
+            for j in range(n):
+                M[c, j], M[piv, j] = M[piv, j], M[c, j]
+            x[c], x[piv] = x[piv], x[c]
+        for r in range(c + 1, n):
+            f = M[r, c] / M[c, c]
+            if f != 0.0:
+                for j in range(c, n):
+                    M[r, j] -= f * M[c, j]
+                x[r] -= f * x[c]
+    for c in range(n - 1, -1, -1):
+        acc = x[c]
+        for j in range(c + 1, n):
+            acc -= M[c, j] * x[j]
+        x[c] = acc / M[c, c]
+    return x, True
+
+
+@njit
 def drive_particular(lam, V, Vi, k, n, b1, omega):
     """Piece k's periodic response to a drive b1 cos(Omega t) on its second state (u'): (i Omega - A)^-1 b1 e_1
     = V (i Omega - Lambda)^-1 V^-1 b1 e_1, over its first n states (2 for the rigid contact's stick piece)."""
@@ -455,7 +502,7 @@ def _kernel(t0, x0, mode0, t_end, want_jac, k, log):
         nseg += 1
         _state(mode, t, z0, d, h, lam, V, X, xs, real, xn)
         if want_jac:
-            J = _flow(mode, h, lam, V, Vi, p) @ J
+            J = matmul(_flow(mode, h, lam, V, Vi, p), J)
         if not found:
             x = xn.copy()
             t = t_end
@@ -479,7 +526,7 @@ def _kernel(t0, x0, mode0, t_end, want_jac, k, log):
                     for i in range(4):
                         S[i, 1] += (fp[i] - fm[i]) / den
                         S[i, 3] -= (fp[i] - fm[i]) / den
-                    J = S @ J
+                    J = matmul(S, J)
         x = xn.copy()
         t = t_new
         mode = new_mode

@@ -29,6 +29,7 @@ from benchfit.simulate.fast import (
     njit,
     njit_inline,
     search_grid,
+    solve_small,
 )
 from benchfit.simulate.pieces import StickPiece, SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
@@ -140,9 +141,8 @@ def _shoot(x, t_section, period, tol, max_iter, k, log):
         if residual <= tol:
             status = 0
             break
-        try:
-            step = np.linalg.solve(J - eye, -r)
-        except Exception:  # noqa: BLE001 - numba raises LinAlgError for a singular matrix
+        step, regular = solve_small(J - eye, -r)
+        if not regular:
             status = 2
             break
         x_prev = x

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from benchfit.errors import ComputationError
-from benchfit.simulate.fast import FLAGS, NO, YES, drive_particular, njit, njit_inline, search_grid
+from benchfit.simulate.fast import FLAGS, NO, YES, drive_particular, matmul, njit, njit_inline, search_grid
 from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
@@ -431,7 +431,7 @@ def _run(t0, w0, mode0, t_end, want_jac, summary, ar, max_segments, log):
                     F[4, j] = phi[0, j] - phi[2, j]
                 F[4, 0] -= 1.0
                 F[4, 2] += 1.0
-            J = F @ J
+            J = matmul(F, J)
         if k != 0:
             z = z + (xn[0] - xn[2]) - (x[0] - x[2])
         x = xn.copy()
@@ -494,7 +494,7 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
         r = out[0] - w
         new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(w)))
         if new_res <= tol:
-            residual, J, status = new_res, out[3] @ J0, 0
+            residual, J, status = new_res, matmul(out[3], J0), 0
             break
         if new_res > residual and halvings < 3:
             # the full Newton step increased the residual: go back part of the way (a few times at most; the
@@ -504,7 +504,7 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
             halvings += 1
             continue
         halvings = 0
-        residual, J = new_res, out[3] @ J0
+        residual, J = new_res, matmul(out[3], J0)
         # least squares: near the slip onset the slider's direction is nearly neutral (a multiplier close to 1),
         # and an LU step there lost the orbit (2.5 % low peaks at kappa 3)
         step = np.linalg.lstsq(J - eye, -r, rcond=_RCOND)[0]
