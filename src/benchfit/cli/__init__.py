@@ -72,7 +72,7 @@ def _install_signal_handlers():
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
-    _compile_note(args)
+    _compile_ahead(args, _compile_note(args))
     previous = {s: signal.getsignal(s) for s in (signal.SIGTERM,)}
     _install_signal_handlers()
     try:
@@ -99,32 +99,55 @@ def main(argv=None):
 
 
 def _compile_note(args):
-    """One line the first time the simulator's kernel must be compiled, so a slow first run is explained."""
-    if args.command not in ("run", "synth", "stage", "operate") or getattr(args, "quiet", False):  # these simulate
-        return
+    """One line the first time the simulator's kernels must be compiled, so a slow first run is explained; returns
+    the kernel families (:mod:`benchfit.simulate.compile_ahead`) to compile, in the order the command reaches them
+    (with --quiet too, without the note)."""
+    if args.command not in ("run", "synth", "stage", "operate"):  # these simulate
+        return []
     if args.command == "stage" and args.stage in ("project", "record", "microphonics"):  # these do not
-        return
+        return []
     import os
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
-        return
+        return []
     from benchfit.simulate import fast, fast_steady, forced, forced2d, jenkins, jenkins2d
     from benchfit.simulate.fast import kernel_needs_compiling as needs
 
     simulating = args.command in ("run", "stage", "operate")
-    # (name, compile needed, about how long on one core in this order, whether this command runs it); the first
-    # includes numba's own start (about 5 s)
-    kernels = [("steady-state", fast.needs_compiling() or needs(fast_steady._steady), 15, True),
-               ("elastic-contact", needs(jenkins._run) or needs(jenkins._steady), 10,
+    # (name, family, compile needed, about how long on one core in this order, whether this command runs it); the
+    # first includes numba's own start (about 5 s)
+    kernels = [("steady-state", "rigid", fast.needs_compiling() or needs(fast_steady._steady), 15, True),
+               ("elastic-contact", "elastic", needs(jenkins._run) or needs(jenkins._steady), 10,
                 simulating or getattr(args, "contact", None) == "elastic"),
-               ("forced-response", forced.needs_compiling(), 3, simulating),
-               ("2D forced-response", forced2d.needs_compiling(), 4, simulating),
-               ("2D elastic-contact", jenkins2d.needs_compiling(), 2, simulating)]
-    todo = [(name, sec) for name, need, sec, used in kernels if need and used]
-    if todo:
-        what = ", ".join(name for name, _ in todo) + (" kernels" if len(todo) > 1 else " kernel")
-        sys.stderr.write(f"benchfit: compiling the simulator once ({what}, about {sum(s for _, s in todo)} s); "
-                         f"later runs reuse it\n")
+               ("forced-response", "forced", forced.needs_compiling(), 3, simulating),
+               ("2D forced-response", "forced2d", forced2d.needs_compiling(), 4, simulating),
+               ("2D elastic-contact", "elastic2d", jenkins2d.needs_compiling(), 2, simulating)]
+    todo = [(name, family, sec) for name, family, need, sec, used in kernels if need and used]
+    if todo and not getattr(args, "quiet", False):
+        what = ", ".join(name for name, _, _ in todo) + (" kernels" if len(todo) > 1 else " kernel")
+        ahead = _ahead_workers(args) > 1 and len(todo) > 1
+        sys.stderr.write(f"benchfit: compiling the simulator once ({what}, about {sum(s for _, _, s in todo)} s"
+                         + (", partly in a second process" if ahead else "") + "); later runs reuse it\n")
+    return [family for _, family, _ in todo]
+
+
+def _ahead_workers(args):
+    import os
+
+    n = getattr(args, "workers", None)
+    return n if n is not None else (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                                    else (os.cpu_count() or 1))
+
+
+def _compile_ahead(args, families):
+    """With a second CPU allowed (--workers, default all), the kernels this command reaches after the first are
+    compiled in a second process while this one compiles the first and works on
+    (:mod:`benchfit.simulate.compile_ahead`)."""
+    if len(families) < 2 or _ahead_workers(args) < 2:
+        return
+    from benchfit.simulate import compile_ahead
+
+    compile_ahead.start(families[1:])
 
 
 def _one_line(exc):

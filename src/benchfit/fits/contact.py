@@ -276,6 +276,9 @@ def _solve_rows(jobs, workers):
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if workers <= 1 or len(jobs) <= 1:
         return [_solve_row(j) for j in jobs]
+    from benchfit.simulate import compile_ahead
+
+    compile_ahead.ready("elastic")  # so that the workers load the kernel, not compile it each
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
         return list(pool.map(_solve_row, jobs))
 

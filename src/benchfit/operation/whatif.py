@@ -202,6 +202,12 @@ def _run_jobs(jobs, workers, progress):
         return out
     from concurrent.futures import ProcessPoolExecutor
 
+    from benchfit.simulate import compile_ahead
+
+    # so that the workers load the kernels, not compile them each
+    for family in {("forced" if j.dim == 1 else "forced2d") if j.system.kappa_contact is None else "elastic2d"
+                   for j in jobs}:
+        compile_ahead.ready(family)
     # the costliest first (2D, strong excitation: the damper slips most), one job at a time, so that the two ends
     # of the queue balance the workers
     order = sorted(range(len(jobs)), key=lambda k: (-jobs[k].dim, -jobs[k].scale))
