@@ -5,7 +5,8 @@ Each repeat runs `benchfit run --force` on a copy of the example in a fresh inte
 (imports included), one worker process, and reads the stage timings from the manifest.
 "Cold" runs bypass the exact-response cache (BENCHFIT_NO_CACHE=1); "warm" runs read it, as a
 rerun of a campaign does. "First run" also compiles the simulator kernel into an empty numba
-cache (NUMBA_CACHE_DIR), as the first run after installation does. Prints medians; the
+cache (NUMBA_CACHE_DIR), as the first run after installation does (one worker, and again with every CPU, as the
+README's command runs, where the kernels after the first are compiled ahead in a second process). Prints medians; the
 baseline for the ratio is the bare interpreter start plus imports of numpy, scipy, pandas,
 lmfit and matplotlib in the same kind of fresh process. ``--json`` adds one JSON object.
 """
@@ -24,11 +25,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(cfg, tmp, env_extra):
+def _run(cfg, tmp, env_extra, workers=1):
     env = {**os.environ, **env_extra}
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--force", "--quiet", "--workers", "1"],
-                   check=True, capture_output=True, env=env)
+    subprocess.run([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--force", "--quiet"]
+                   + (["--workers", str(workers)] if workers else []), check=True, capture_output=True, env=env)
     wall = time.perf_counter() - t0
     run = sorted((tmp / "runs" / "example").glob("run-*"))[-1]
     return wall, {k: v["wall_s"] for k, v in json.loads((run / "manifest.json").read_text())["stages"].items()}
@@ -47,6 +48,9 @@ def main():
         cfg.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text().replace("../runs", "runs"))
         cache = {"BENCHFIT_CACHE_DIR": str(tmp / "cache")}
         first, _ = _run(cfg, tmp, {**cache, "NUMBA_CACHE_DIR": str(tmp / "numba"), "BENCHFIT_NO_CACHE": "1"})
+        # the README's command: every CPU, the kernels after the first compiled ahead in a second process
+        first_all, _ = _run(cfg, tmp, {**cache, "NUMBA_CACHE_DIR": str(tmp / "numba-all"), "BENCHFIT_NO_CACHE": "1"},
+                            workers=None)
         for _ in range(args.repeat):
             wall, st = _run(cfg, tmp, {**cache, "BENCHFIT_NO_CACHE": "1"})
             walls.append(wall)
@@ -66,7 +70,8 @@ def main():
     for k, v in stages.items():
         print(f"  stage {k:<9s} {statistics.median(v):.2f} s")
     print(f"  rerun with the exact-response cache: {statistics.median(warm):.2f} s wall")
-    print(f"  first run after installation (kernel compiled, no caches): {first:.2f} s wall")
+    print(f"  first run after installation (kernels compiled, no caches): {first:.2f} s wall; with every CPU "
+          f"({os.cpu_count()}, kernels compiled ahead in a second process): {first_all:.2f} s")
     b = statistics.median(base)
     print(f"  baseline (interpreter + imports only): {b:.2f} s; campaign / baseline = {wall / b:.1f}x")
     # the full-shape exact fit of the example alone (rigid contact, one core, cold): benchmarks/bench_fit.py
@@ -80,7 +85,7 @@ def main():
         print(json.dumps({"campaign_cold_s": wall, "campaign_warm_s": statistics.median(warm),
                           "report_s": statistics.median(stages.get("report", [float("nan")])),
                           "analysis_s": statistics.median(stages.get("analysis", [float("nan")])),
-                          "first_run_s": first, "baseline_s": b,
+                          "first_run_s": first, "first_run_all_cpus_s": first_all, "baseline_s": b,
                           "full_fit_s": fit["full_fit_s"], "held_fit_s": fit["held_fit_s"], "repeats": args.repeat}))
 
 
