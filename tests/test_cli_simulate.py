@@ -91,3 +91,30 @@ def test_first_run_says_the_simulator_is_compiled_once(monkeypatch, capsys):
     _compile_note(parser.parse_args(["run", "x.yaml", "--quiet"]))
     _compile_note(parser.parse_args(["model", "--eps", "0.07", "--p", "0.3", "--xi1", "0.001", "--xi2", "0.006"]))
     assert capsys.readouterr().err == ""
+
+
+def test_each_command_compiles_the_kernel_families_it_reaches_in_order(monkeypatch, capsys):
+    from benchfit.cli import _compile_note, build_parser
+    from benchfit.simulate import fast, forced, forced2d, jenkins2d
+
+    monkeypatch.delenv("BENCHFIT_PURE_PYTHON", raising=False)
+    for mod in (fast, forced, forced2d, jenkins2d):  # a fresh installation: nothing compiled
+        monkeypatch.setattr(mod, "needs_compiling", lambda: True)
+    monkeypatch.setattr(fast, "kernel_needs_compiling", lambda kernel: True)
+    parser = build_parser()
+    assert _compile_note(parser.parse_args(["run", "x.yaml", "--quiet"])) == [
+        "rigid", "elastic", "forced", "forced2d", "elastic2d"]
+    assert capsys.readouterr().err == ""  # --quiet: the families still, without the note
+    assert _compile_note(parser.parse_args(["stage", "operation", "x.yaml", "--dir", "d"])) == [
+        "forced", "forced2d", "elastic2d"]
+    assert "partly in a second process" in capsys.readouterr().err or _ahead_cpus() < 2
+    assert _compile_note(parser.parse_args(["stage", "analysis", "x.yaml", "--dir", "d", "--workers", "1"])) == [
+        "rigid", "elastic"]
+    assert "second process" not in capsys.readouterr().err  # one worker: all in this process
+    assert _compile_note(parser.parse_args(["stage", "project", "x.yaml", "--dir", "d"])) == []
+
+
+def _ahead_cpus():
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

@@ -111,18 +111,23 @@ def _compile_note(args):
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
         return []
     from benchfit.simulate import fast, fast_steady, forced, forced2d, jenkins, jenkins2d
+    from benchfit.simulate.compile_ahead import FAMILIES
     from benchfit.simulate.fast import kernel_needs_compiling as needs
 
-    simulating = args.command in ("run", "stage", "operate")
-    # (name, family, compile needed, about how long on one core in this order, whether this command runs it); the
-    # first includes numba's own start (about 5 s)
-    kernels = [("steady-state", "rigid", fast.needs_compiling() or needs(fast_steady._steady), 15, True),
-               ("elastic-contact", "elastic", needs(jenkins._run) or needs(jenkins._steady), 10,
-                simulating or getattr(args, "contact", None) == "elastic"),
-               ("forced-response", "forced", forced.needs_compiling(), 3, simulating),
-               ("2D forced-response", "forced2d", forced2d.needs_compiling(), 4, simulating),
-               ("2D elastic-contact", "elastic2d", jenkins2d.needs_compiling(), 2, simulating)]
-    todo = [(name, family, sec) for name, family, need, sec, used in kernels if need and used]
+    # the families each command reaches (a campaign's contact and operation are known only once it is read)
+    uses = {"run": FAMILIES, "operate": ("forced", "forced2d", "elastic2d"),
+            "synth": ("rigid", "elastic", "forced") if getattr(args, "contact", None) == "elastic"
+            else ("rigid", "forced"),
+            "stage": {"analysis": ("rigid", "elastic"), "operation": ("forced", "forced2d", "elastic2d"),
+                      "report": ("rigid", "forced2d")}.get(getattr(args, "stage", None), ())}[args.command]
+    # (name, family, compile needed, about how long on one core in this order); the first includes numba's own
+    # start (about 5 s)
+    kernels = [("steady-state", "rigid", lambda: fast.needs_compiling() or needs(fast_steady._steady), 15),
+               ("elastic-contact", "elastic", lambda: needs(jenkins._run) or needs(jenkins._steady), 10),
+               ("forced-response", "forced", forced.needs_compiling, 3),
+               ("2D forced-response", "forced2d", forced2d.needs_compiling, 4),
+               ("2D elastic-contact", "elastic2d", jenkins2d.needs_compiling, 2)]
+    todo = [(name, family, sec) for name, family, need, sec in kernels if family in uses and need()]
     if todo and not getattr(args, "quiet", False):
         what = ", ".join(name for name, _, _ in todo) + (" kernels" if len(todo) > 1 else " kernel")
         ahead = _ahead_workers(args) > 1 and len(todo) > 1
