@@ -31,7 +31,7 @@ from benchfit.simulate.fast import (
     search_grid,
     solve_small,
 )
-from benchfit.simulate.pieces import StickPiece, SystemParams, eigen, slip_piece
+from benchfit.simulate.pieces import StickPiece, SystemParams, eigen, floquet_radius, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
 _SHAPES = {}
@@ -114,20 +114,23 @@ def _initial_code(x, t, k):
 def _shoot(x, t_section, period, tol, max_iter, k, log):
     """Newton on the period map x -> x(T) from x at t_section, compiled: the loop of
     :func:`benchfit.simulate.steady.steady_state` (the same steps, the same halving of a step that raised the
-    residual, at most 8 times in a row). Returns (x, residual, iterations, status, J, whether J was set): status 0
-    converged, 1 not converged, 2 singular Newton matrix, 3 out of segments."""
+    residual, at most 8 times in a row). Returns (x, residual, iterations, status, J, whether J was set, and the
+    last period propagated: its end state, end time, segments and events): status 0 converged (that last period is
+    the orbit from x, and ``log`` holds its segments), 1 not converged, 2 singular Newton matrix, 3 out of
+    segments."""
     iterations, residual, status = 0, np.inf, 1
     J = np.zeros((4, 4))
     have_J = False
+    xe, te, nseg, nev = x.copy(), t_section, 0, 0
     step = np.zeros(4)
     x_prev = x.copy()
     damping = 0
     eye = np.eye(4)
     while iterations < max_iter:
-        xe, _m, _t, Je, _nseg, _nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
-                                                  FLAGS[YES], k, log)
+        xe, _m, te, Je, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
+                                                FLAGS[YES], k, log)
         if not ok:
-            return x, residual, iterations, 3, J, have_J
+            return x, residual, iterations, 3, J, have_J, xe, te, nseg, nev
         r = xe - x
         new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(x)))
         if new_res > residual and damping < 8 and iterations > 0:
@@ -148,7 +151,7 @@ def _shoot(x, t_section, period, tol, max_iter, k, log):
         x_prev = x
         x = x + step
         iterations += 1
-    return x, residual, iterations, status, J, have_J
+    return x, residual, iterations, status, J, have_J, xe, te, nseg, nev
 
 
 @njit
@@ -185,13 +188,15 @@ def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
     converged, the drift over ``verify_periods`` more periods. Returns (x, residual, iterations, status, the
     Jacobian of the last accepted period, whether it was set, drift, harmonic coefficient, half the range of u,
     slip time, stuck segments, events, ok); the Floquet check is the caller's."""
-    x, residual, iterations, status, J, have_J = _shoot(x, t_section, period, tol, max_iter, k, log)
+    x, residual, iterations, status, J, have_J, xe, te, nseg, nev = _shoot(x, t_section, period, tol, max_iter, k,
+                                                                          log)
     if status == 3:
         return x, residual, iterations, status, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-    xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
-                                            FLAGS[NO], k, log)
-    if not ok:
-        return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
+    if status != 0:  # converged, Newton's last period is the orbit from x (the same trajectory, its log kept)
+        xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
+                                                FLAGS[NO], k, log)
+        if not ok:
+            return x, residual, iterations, 3, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
     harm = 0.0j
     umin, umax = np.inf, -np.inf
     slip_time = 0.0
@@ -264,7 +269,7 @@ def solve(k: KernelArrays, x0, t_section, tol, max_iter, settle_periods, verify_
         x, res, it, status, J, have_J, drift, C, peak, slip_time, n_stick, nev, ok = out
     if not ok:
         raise ComputationError(f"more than {MAX_SEGMENTS} stick-slip segments in a period from t = {t_section}")
-    floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if have_J else math.nan
+    floquet = floquet_radius(J) if have_J else math.nan
     return {"x": x, "t_section": float(t_section), "residual": float(res), "iterations": int(it),
             "status": int(status), "floquet": floquet, "drift": float(drift), "harmonic": complex(C),
             "peak": float(peak), "slip_time": float(slip_time), "n_stick": int(n_stick), "n_events": int(nev)}

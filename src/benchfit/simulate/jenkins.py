@@ -29,7 +29,7 @@ import numpy as np
 from benchfit.errors import ComputationError
 from benchfit.simulate import compile_ahead
 from benchfit.simulate.fast import FLAGS, NO, YES, drive_particular, matmul, njit, njit_inline, search_grid
-from benchfit.simulate.pieces import SystemParams, eigen, slip_piece
+from benchfit.simulate.pieces import SystemParams, eigen, floquet_radius, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
 
 #: a stick piece that starts on the friction limit (after a slip) leaves it inwards; crossing back must
@@ -178,7 +178,7 @@ class ElasticSystem:
         if status == 3:
             raise ComputationError(f"elastic contact: more than {MAX_SEGMENTS} stick-slip segments, or pieces of "
                                    f"no length in a row, in a period from t = {t_section}")
-        floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if iterations else math.nan
+        floquet = floquet_radius(J) if iterations else math.nan
         return {"w": w, "residual": float(residual), "iterations": int(iterations), "status": int(status),
                 "floquet": floquet, "drift": float(drift), "harmonic": complex(harm), "u_min": float(umin),
                 "u_max": float(umax), "slip_time": float(t_slip), "n_events": int(nev)}

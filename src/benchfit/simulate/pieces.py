@@ -178,6 +178,18 @@ _EIGEN = {}
 _EIGEN_MAX = 256
 
 
+def floquet_radius(J):
+    """The largest |multiplier| of a period map's Jacobian J (real, square): LAPACK's dgeev called directly, the
+    eigenvalues numpy's eigvals would give without its checks and wrapping (a third of the time, once per steady
+    state)."""
+    from scipy.linalg.lapack import dgeev
+
+    wr, wi, _vl, _vr, info = dgeev(J, compute_vl=0, compute_vr=0)
+    if info != 0:
+        return float(np.max(np.abs(np.linalg.eigvals(J))))
+    return float(np.sqrt(np.max(wr * wr + wi * wi)))
+
+
 def eigen(A):
     """(lambda, V, V^-1) of A, read-only, computed once per distinct matrix."""
     key = (A.shape, A.tobytes())

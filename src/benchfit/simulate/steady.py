@@ -22,7 +22,7 @@ import numpy as np
 from benchfit.model.validation import check_nonnegative, check_params, check_positive
 from benchfit.simulate import backend
 from benchfit.simulate.oned import System1D, first_harmonic, sample
-from benchfit.simulate.pieces import StickPiece, SystemParams
+from benchfit.simulate.pieces import StickPiece, SystemParams, floquet_radius
 from benchfit.simulate.trajectory import STICK
 
 FRICTION_LAW = "exact Coulomb (event-driven)"
@@ -217,7 +217,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         closed = stick_steady_state(prm)
     if closed is not None:
         return closed
-    if amplitude_guess is None:
+    if amplitude_guess is None and x0 is None:  # a cold start's guess (a continued one starts from x0)
         from benchfit.model import max_response
 
         amplitude_guess = max_response(q, eps, p, xi1, xi2)
@@ -233,7 +233,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         system = System1D(prm)
         x, t_section = _start(system, x0, t_section, amplitude_guess, settle_periods)
         x, residual, iterations, status, J = _shoot(system, t_section, x, tol, max_iter)
-        floquet = float(np.max(np.abs(np.linalg.eigvals(J)))) if J is not None else math.nan
+        floquet = floquet_radius(J) if J is not None else math.nan
         run = backend.propagate(system, t_section, x, t_section + period)
         amp, phase, peak, regime, frac = _summarise(prm, run.segments, t_section, period)
         events = run.n_events
