@@ -212,7 +212,11 @@ def drive_particular(lam, V, Vi, k, n, b1, omega):
 def search_grid(lam, n_modes, omega, n_grid, lead):
     """The event search's tables for one frequency (both contacts): exp(lambda h) of every piece's modes on the
     uniform grid h = (1..n_grid) T / n_grid and on the lead-in ``lead`` (in grid steps), over one span, and the
-    drive's phasors there. Returns (E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, span)."""
+    drive's phasors there. Returns (E_uni, E_lead, E_span, W_uni, W_lead, h_uni, h_lead, span).
+
+    The uniform grid's exponentials are powers of one step's, exp(lambda dt)^i (their rounding grows like i ulp,
+    under 1e-13 over the 256 steps, in tables that only bracket the events the kernel then refines: the orbits are
+    the same to the bit): a third of the cost of an exponential each, once per steady state."""
     dt = 2.0 * math.pi / omega / n_grid
     h_uni = dt * np.arange(1, n_grid + 1)
     h_lead = lead * dt
@@ -221,12 +225,21 @@ def search_grid(lam, n_modes, omega, n_grid, lead):
     E_span = np.zeros((lam.shape[0], 4), np.complex128)
     for k in range(lam.shape[0]):
         for j in range(n_modes[k]):
+            step = np.exp(dt * lam[k, j])
+            e = 1.0 + 0.0j
             for i in range(n_grid):
-                E_uni[k, i, j] = np.exp(h_uni[i] * lam[k, j])
+                e = e * step
+                E_uni[k, i, j] = e
             for i in range(h_lead.size):
                 E_lead[k, i, j] = np.exp(h_lead[i] * lam[k, j])
             E_span[k, j] = np.exp(lam[k, j] * dt * n_grid)
-    return E_uni, E_lead, E_span, np.exp(1j * omega * h_uni), np.exp(1j * omega * h_lead), h_uni, h_lead, dt * n_grid
+    W_uni = np.empty(n_grid, np.complex128)
+    w_step = np.exp(1j * omega * dt)
+    w = 1.0 + 0.0j
+    for i in range(n_grid):
+        w = w * w_step
+        W_uni[i] = w
+    return E_uni, E_lead, E_span, W_uni, np.exp(1j * omega * h_lead), h_uni, h_lead, dt * n_grid
 
 
 @njit
