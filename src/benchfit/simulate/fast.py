@@ -22,6 +22,11 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; this keeps the reference path usable
     numba = None
 
+if numba is not None:
+    from benchfit.simulate import kernel_cache
+
+    kernel_cache.configure(numba)  # before the kernels are decorated: a cache folder per version of the sources
+
 MAX_SEGMENTS = 4096
 
 

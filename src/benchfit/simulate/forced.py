@@ -33,6 +33,11 @@ try:
 except ImportError:  # pragma: no cover
     numba = None
 
+if numba is not None:
+    from benchfit.simulate import kernel_cache
+
+    kernel_cache.configure(numba)  # before the kernels are decorated: a cache folder per version of the sources
+
 STICK, SLIP_UP, SLIP_DOWN = 0, 1, 2
 #: sub-points per sample interval at which the event functions are checked (plus their extrema between)
 SUB = 2
