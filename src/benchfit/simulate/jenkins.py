@@ -472,26 +472,34 @@ def _consistent(w, kappa):
 
 #: numpy's lstsq cut-off (rcond=None: machine epsilon times the larger dimension), for the compiled Newton step
 _RCOND = 5 * 2.220446049250313e-16
+#: a Newton period is propagated with the orbit's summary (harmonic, range of u, slip time) once the residual before
+#: it is below this: the period that converges is then the orbit, with no separate one (a summary is wasted on the
+#: rare period that does not converge after all)
+SUMMARY_BELOW = 1e-5
 
 
 @njit_inline
 def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
     """Newton on the period map w -> w(T) from w at t_section, compiled (same steps as the rigid contact's; a
     step that raised the residual is halved, at most three times in a row). Returns (w, residual, iterations,
-    status, J): status 0 converged, 1 not within max_iter, 3 out of segments."""
+    status, J, the last period's run, whether that run has the orbit's summary): status 0 converged, 1 not within
+    max_iter, 3 out of segments."""
     kappa = ar.real[2]
     log = np.zeros((0, 3))
     iterations, residual, status = 0, np.inf, 1
     J = np.zeros((5, 5))
+    out = (w.copy(), 0, t_section, np.zeros((5, 5)), 0, False, 0.0j, 0.0, 0.0, 0.0, 0.0)
+    summarised = residual < SUMMARY_BELOW
     step = np.zeros(5)
     w_prev = w.copy()
     halvings = 0
     eye = np.eye(5)
     while iterations < max_iter:
         code, wc, J0 = _consistent(w, kappa)
-        out = _run(t_section, wc, code, t_section + period, FLAGS[YES], FLAGS[NO], ar, max_segments, log)
+        summarised = residual < SUMMARY_BELOW
+        out = _run(t_section, wc, code, t_section + period, FLAGS[YES], summarised, ar, max_segments, log)
         if not out[5]:
-            return w, residual, iterations, 3, J
+            return w, residual, iterations, 3, J, out, False
         iterations += 1
         r = out[0] - w
         new_res = np.max(np.abs(r)) / max(1.0, np.max(np.abs(w)))
@@ -512,7 +520,7 @@ def _shoot(w, t_section, period, tol, max_iter, ar, max_segments):
         step = np.linalg.lstsq(J - eye, -r, rcond=_RCOND)[0]
         w_prev = w
         w = w + step
-    return w, residual, iterations, status, J
+    return w, residual, iterations, status, J, out, summarised and status == 0
 
 
 @njit
@@ -523,11 +531,13 @@ def _steady(w, t_section, period, tol, max_iter, verify_periods, ar, max_segment
     caller's."""
     kappa = ar.real[2]
     log = np.zeros((0, 3))
-    w, residual, iterations, status, J = _shoot(w, t_section, period, tol, max_iter, ar, max_segments)
+    w, residual, iterations, status, J, orbit, summarised = _shoot(w, t_section, period, tol, max_iter, ar,
+                                                                  max_segments)
     if status == 3:
         return w, residual, iterations, status, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
     code, wc, _ = _consistent(w, kappa)
-    orbit = _run(t_section, wc, code, t_section + period, FLAGS[NO], FLAGS[YES], ar, max_segments, log)
+    if not summarised:  # else Newton's converged period, from this same consistent state, is the orbit
+        orbit = _run(t_section, wc, code, t_section + period, FLAGS[NO], FLAGS[YES], ar, max_segments, log)
     if not orbit[5]:
         return wc, residual, iterations, 3, J, np.nan, 0.0j, 0.0, 0.0, 0.0, 0
     drift = np.nan
