@@ -178,16 +178,21 @@ _EIGEN = {}
 _EIGEN_MAX = 256
 
 
+_DGEEV = []
+
+
 def floquet_radius(J):
     """The largest |multiplier| of a period map's Jacobian J (real, square): LAPACK's dgeev called directly, the
     eigenvalues numpy's eigvals would give without its checks and wrapping (a third of the time, once per steady
     state)."""
-    from scipy.linalg.lapack import dgeev
+    if not _DGEEV:
+        from scipy.linalg.lapack import dgeev
 
-    wr, wi, _vl, _vr, info = dgeev(J, compute_vl=0, compute_vr=0)
+        _DGEEV.append(dgeev)
+    wr, wi, _vl, _vr, info = _DGEEV[0](J, compute_vl=0, compute_vr=0)
     if info != 0:
         return float(np.max(np.abs(np.linalg.eigvals(J))))
-    return float(np.sqrt(np.max(wr * wr + wi * wi)))
+    return max(math.hypot(a, b) for a, b in zip(wr.tolist(), wi.tolist(), strict=True))
 
 
 def eigen(A):
