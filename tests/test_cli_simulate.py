@@ -115,6 +115,6 @@ def test_each_command_compiles_the_kernel_families_it_reaches_in_order(monkeypat
 
 
 def _ahead_cpus():
-    import os
+    from benchfit.cpus import available_cpus
 
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return available_cpus()

@@ -137,11 +137,10 @@ def _compile_note(args):
 
 
 def _ahead_workers(args):
-    import os
+    from benchfit.cpus import available_cpus
 
     n = getattr(args, "workers", None)
-    return n if n is not None else (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                                    else (os.cpu_count() or 1))
+    return n if n is not None else available_cpus()
 
 
 def _compile_ahead(args, families):

@@ -269,11 +269,12 @@ def _solve_row(job):
 
 def _solve_rows(jobs, workers):
     """The missing curves, one per process (every core by default)."""
-    import os
     from concurrent.futures import ProcessPoolExecutor
 
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        from benchfit.cpus import available_cpus
+
+        workers = available_cpus()
     if workers <= 1 or len(jobs) <= 1:
         return [_solve_row(j) for j in jobs]
     from benchfit.simulate import compile_ahead

@@ -100,7 +100,6 @@ class ShapeModel:
     def tables_many(self, thetas):
         """Several shapes at once: the missing ones solved in parallel processes (``workers``; every core by
         default), each a master curve and its sweep tables."""
-        import os
         from concurrent.futures import ProcessPoolExecutor
 
         todo = list({self._key(t): t for t in thetas if self._key(t) not in self.solved}.values())
@@ -108,7 +107,9 @@ class ShapeModel:
         todo = [t for t in todo if not _on_disk(self.eps, self.q_grid, t)]
         workers = self.workers
         if workers is None:
-            workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+            from benchfit.cpus import available_cpus
+
+            workers = available_cpus()
         if workers > 1 and len(todo) > 1:
             jobs = [(self.data, self.eps, self.q_grid, self.g0, self.d0, dict(t)) for t in todo]
             with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:

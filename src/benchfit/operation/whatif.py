@@ -189,10 +189,11 @@ def _job(j):
 def _run_jobs(jobs, workers, progress):
     """Every (record, weight, scale) Monte Carlo, in worker processes when there are several CPUs (each job is
     seeded on its own, so the results do not depend on how they are spread)."""
-    import os
 
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        from benchfit.cpus import available_cpus
+
+        workers = available_cpus()
     if workers <= 1 or len(jobs) < 4:
         out = []
         for k, j in enumerate(jobs):

@@ -125,15 +125,15 @@ def build_report(d: Path, res, log):
         recs = online["records"][:4]
         f_cold = online["cold_frequency"]["f_common_cold_hz"]
 
-        def microphonics(fig):
-            for i, r in enumerate(recs):
-                figures.microphonics_histogram(fig.add_subplot(len(recs), 2, 2 * i + 1), r)
-                figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), r, f_cold)
-
         if any("gaussianity" in r for r in online["records"]):
             # survey pages: their grid has every record's histogram and spectrum, the panels of "online"
             jobs.extend(survey_jobs(online["records"], f_cold))
         else:  # a run made before the survey pages
+            def microphonics(fig):
+                for i, r in enumerate(recs):
+                    figures.microphonics_histogram(fig.add_subplot(len(recs), 2, 2 * i + 1), r)
+                    figures.microphonics_psd(fig.add_subplot(len(recs), 2, 2 * i + 2), r, f_cold)
+
             job("online", "microphonics", microphonics, (9.0, 3.2 * len(recs)), cost=0.5 + 0.4 * len(recs),
                 wspace=0.25, hspace=0.55)
         if not res.operation:  # the operation what-if supersedes the single-mode force equivalent

@@ -13,7 +13,6 @@ inches (:func:`fixed_margins`, set per job), and log axes have plain-text labels
 """
 
 import math
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -122,8 +121,9 @@ def _worker(i):
 
 
 def _workers():
-    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(n, 4))
+    from benchfit.cpus import available_cpus
+
+    return min(available_cpus(), 4)
 
 
 def render(jobs, d: Path, workers=None, with_data=False):

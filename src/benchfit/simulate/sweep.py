@@ -9,7 +9,6 @@ the maximum: golden-section search for an interior maximum, bisection on the fol
 """
 
 import math
-import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -296,7 +295,9 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="s
     tasks = [(eps, p, xi1, xi2, q, kw) for q in qs]
     report = _progress_callback(progress, len(tasks))
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        from benchfit.cpus import available_cpus
+
+        workers = available_cpus()
     if workers <= 1 or len(tasks) == 1:
         out = []
         for k, t in enumerate(tasks):
