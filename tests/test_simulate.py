@@ -237,9 +237,10 @@ def test_peak_search_does_not_miss_a_maximum_a_coarse_step_straddled(level):
 
 
 def test_peak_tracking_matches_the_search_with_fewer_solves():
-    """Tracking the peak from level to level (method='track') on the paper's 40-level curve: never below the
+    """Tracking the peaks from level to level (method='track') on the paper's 40-level curve: never below the
     search by more than 1e-5 (where they differ the tracker found a higher maximum on the same curve, up to
-    3.4e-4 when written), with at most half the steady states."""
+    3.4e-4 when written), every level past the slip onset tracked (the folds near 0.5 * 4/pi and the jump to the
+    large-motion peak too), in at most 5 steady states a level on average (issue 13; 197 when written)."""
     from benchfit.simulate import master_curve
 
     qs = np.geomspace(1e-3, 2.0, 40)
@@ -247,8 +248,72 @@ def test_peak_tracking_matches_the_search_with_fewer_solves():
     tracked = master_curve(**PAPER, qs=qs, method="track")
     rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
     assert rel.min() > -1e-5 and rel.max() < 1e-3, rel
-    assert sum(r.n_points for r in tracked) < 0.5 * sum(r.n_points for r in search)
-    assert sum(r.message.startswith("tracked") for r in tracked) >= 15
+    assert sum(r.n_points for r in tracked) <= 5 * len(qs)
+    assert all(r.message.startswith("tracked") for r in tracked if r.regime != "stick")
+
+
+def test_peak_tracking_matches_the_search_on_other_shapes():
+    """Shapes drawn across the range benchfit meets (eps 0.02-0.2, p 0.1-1, xi1 3e-4 to 5e-3, xi2 1e-3 to 3e-2),
+    on curves from half the slip onset to 2.5 times the stability boundary: the tracked peaks within 1e-4 of the
+    search's on every level (the tracker handles each shape's folds, second hump and large-motion peak)."""
+    from benchfit.model import instability_drive, slip_onset_drive
+    from benchfit.simulate import master_curve
+
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        shape = (rng.uniform(0.02, 0.2), np.exp(rng.uniform(np.log(0.1), 0.0)),
+                 np.exp(rng.uniform(np.log(3e-4), np.log(5e-3))), np.exp(rng.uniform(np.log(1e-3), np.log(3e-2))))
+        qs = np.geomspace(0.5 * slip_onset_drive(*shape), 2.5 * instability_drive(*shape), 30)
+        search = master_curve(*shape, qs, workers=1)
+        tracked = master_curve(*shape, qs, method="track")
+        rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
+        assert rel.min() > -1e-4, (shape, rel)
+
+
+class _ToyBranch:
+    """A response over frequency for the tracker's peak finder alone: ``amp(omega)``, or None where it does not
+    converge; counts its calls like the tracker's solver."""
+
+    q = 1.0
+
+    def __init__(self, amp):
+        self.amp, self.n = amp, 0
+
+    def __call__(self, near, omega):
+        from types import SimpleNamespace
+
+        self.n += 1
+        a = self.amp(omega)
+        return SimpleNamespace(q=self.q, omega=omega, amplitude=a if a is not None else math.nan,
+                               converged=a is not None, regime="partial slip")
+
+
+def test_a_peak_at_a_fold_is_the_fold_edge():
+    """An upper branch rising into its fold at Omega = 1.01, where it jumps 11 % down to the lower branch: the
+    bracket is bisected to the fold and the peak is its edge, to the frequency tolerance (a parabola through
+    both branches would put it below the fold)."""
+    from benchfit.simulate.tracking import local_peak
+
+    fold = 1.01
+    solve = _ToyBranch(lambda om: 4.4 + 2 * (om - 1.0) if om <= fold else 3.9 - 5 * (om - fold))
+    peak, why = local_peak(solve, None, 1.008, 3e-3, 2e-5)
+    assert why == ""
+    assert fold - 2e-5 <= peak.orbit.omega <= fold
+    assert peak.orbit.amplitude == pytest.approx(4.4 + 2 * (fold - 1.0), abs=1e-4)
+
+
+def test_a_sharp_peak_is_not_taken_for_a_fold_and_a_peak_where_solves_fail_is_left_to_the_search():
+    """A peak whose flanks fall 40 % within the first bracket is still a smooth peak, found to AMP_RTOL in a few
+    steady states; a maximum against a frequency band where steady states do not converge is not reported as a
+    peak (the tracker then searches the level)."""
+    from benchfit.simulate.tracking import local_peak
+
+    sharp = _ToyBranch(lambda om: 10.0 / (1 + ((om - 1.0012) / 2e-3) ** 2))
+    peak, why = local_peak(sharp, None, 1.0, 3e-3, 2e-5)
+    assert why == "" and peak.orbit.amplitude == pytest.approx(10.0, rel=1e-5) and sharp.n <= 14
+    gap = _ToyBranch(lambda om: 4.4 + 2 * (om - 1.0) if om <= 1.01 else None)
+    peak, why = local_peak(gap, None, 1.008, 3e-3, 2e-5)
+    assert peak is None and "converg" in why
 
 
 @pytest.mark.parametrize("shape", [tuple(PAPER.values()), (0.073, 0.27, 0.0013, 0.006), (0.05, 0.34, 0.0013, 0.006)])

@@ -25,7 +25,8 @@ import numpy as np
 #: 3: the peak finder's scan starts below Omega = 1 (elastic contacts)
 #: 4: the tracker searches the levels from 0.95 to 1.25 * 4/pi (the large-motion peak overtakes the tracked one)
 #: 5: the tracker walks down the branch below a tracked peak (a higher hump there hands the level to the search)
-SOLVER_REVISION = 5
+#: 6: the tracker follows every hump (folds bisected, new humps found below), no longer searching fold levels
+SOLVER_REVISION = 6
 
 
 def cache_dir() -> Path:

@@ -11,7 +11,7 @@ the maximum: golden-section search for an interior maximum, bisection on the fol
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -36,11 +36,13 @@ class PeakResponse:
     message: str = ""
     friction_law: str = "exact Coulomb (event-driven)"
     points: list = field(default_factory=list, repr=False)
+    #: the steady state at the peak (a continuation's seed; not part of the result's data)
+    orbit: SteadyState | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self, with_points=False):
-        d = asdict(self)
-        if not with_points:
-            d.pop("points")
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("points", "orbit")}
+        if with_points:
+            d["points"] = [asdict(r) for r in self.points]
         return d
 
 
@@ -266,7 +268,8 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     return PeakResponse(q=q, omega=best.omega, amplitude=best.amplitude, peak=best.peak,
                         regime=best.regime, converged=best.converged and "end of the sweep" not in message,
                         omega_tol=omega_tol, n_points=n_eval[0], message=message or best.message,
-                        friction_law=best.friction_law, points=pts if keep_points else [])
+                        friction_law=best.friction_law, points=pts if keep_points else [],
+                        orbit=best if best.converged else None)
 
 
 def _peak_task(args):
