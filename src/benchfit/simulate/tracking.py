@@ -107,27 +107,47 @@ def _on_branch(r, near):
 
 def _parabola_vertex(x, y):
     """Vertex (omega, amplitude) of the parabola through three points, or None when it opens upwards."""
-    d = (x[1] - x[0]) * (y[1] - y[2]) - (x[1] - x[2]) * (y[1] - y[0])
+    x0, x1, x2 = (float(v) for v in x)
+    y0, y1, y2 = (float(v) for v in y)
+    d = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
     if d <= 0:  # collinear, or a minimum
         return None
-    v = x[1] - 0.5 * ((x[1] - x[0]) ** 2 * (y[1] - y[2]) - (x[1] - x[2]) ** 2 * (y[1] - y[0])) / d
-    # Lagrange form of the parabola's value at v
-    yv = sum(y[i] * np.prod([(v - x[j]) / (x[i] - x[j]) for j in range(3) if j != i]) for i in range(3))
-    return v, float(yv)
+    v = x1 - 0.5 * ((x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)) / d
+    # Newton's form of the parabola at v
+    f01, f12 = (y1 - y0) / (x1 - x0), (y2 - y1) / (x2 - x1)
+    return v, y0 + f01 * (v - x0) + (f12 - f01) / (x2 - x0) * (v - x0) * (v - x1)
 
 
 def _cubic_top(x, y, lo, hi):
     """The local maximum in (lo, hi) of the cubic through four points, or None."""
-    t = x - x[1]
-    c3, c2, c1, c0 = np.polyfit(t, y, 3)
-    roots = np.roots([3 * c3, 2 * c2, c1]) if abs(c3) > 0 else np.roots([2 * c2, c1])
+    x0, x1, x2, x3 = (float(v) for v in x)
+    y0, y1, y2, y3 = (float(v) for v in y)
+    # Newton's divided differences, then the power form in t = omega - x1:
+    # p = y0 + f01 (t - a0) + f012 (t - a0) t + f0123 (t - a0) t (t - a2), a0 = x0 - x1, a2 = x2 - x1
+    f01, f12, f23 = (y1 - y0) / (x1 - x0), (y2 - y1) / (x2 - x1), (y3 - y2) / (x3 - x2)
+    f012, f123 = (f12 - f01) / (x2 - x0), (f23 - f12) / (x3 - x1)
+    f0123 = (f123 - f012) / (x3 - x0)
+    a0, a2 = x0 - x1, x2 - x1
+    c3 = f0123
+    c2 = f012 - f0123 * (a0 + a2)
+    c1 = f01 - f012 * a0 + f0123 * a0 * a2
+    c0 = y0 - f01 * a0
+    # p'(t) = 3 c3 t^2 + 2 c2 t + c1 = 0
+    if c3 == 0.0:
+        roots = [-c1 / (2 * c2)] if c2 != 0.0 else []
+    else:
+        disc = c2 * c2 - 3 * c3 * c1
+        if disc < 0:
+            return None
+        r = math.sqrt(disc)
+        roots = [(-c2 + r) / (3 * c3), (-c2 - r) / (3 * c3)]
     best = None
-    for r in roots:
-        if abs(r.imag) > 0 or not lo < r.real + x[1] < hi or 6 * c3 * r.real + 2 * c2 >= 0:
+    for t in roots:
+        if not lo < t + x1 < hi or 6 * c3 * t + 2 * c2 >= 0:
             continue
-        val = ((c3 * r.real + c2) * r.real + c1) * r.real + c0
+        val = ((c3 * t + c2) * t + c1) * t + c0
         if best is None or val > best[1]:
-            best = (float(r.real + x[1]), float(val))
+            best = (t + x1, val)
     return best
 
 
