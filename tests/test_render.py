@@ -66,3 +66,6 @@ def test_log_axes_get_plain_labels_and_light_minor_ticks():
     assert "10\u207b\u00b2" in labels and not any("$" in t for t in labels)  # 10^-2, no mathtext
     assert list(wide.xaxis.get_minor_locator()._subs) == [2.0, 5.0]  # six decades: 2 and 5 only
     assert list(narrow.yaxis.get_minor_locator()._subs) != [2.0, 5.0]  # under a decade: matplotlib's own minors
+    # within two decades of ordinary numbers, decimals where matplotlib puts 2×10⁰
+    minor = [t.get_text() for t in narrow.yaxis.get_minorticklabels() if t.get_text()]
+    assert "2" in minor and "3" in minor and not any("\u00d7" in t for t in minor), minor

@@ -63,8 +63,14 @@ class PlainLogFormatter(LogFormatterSciNotation):
     """matplotlib's log labels (10^-4, 2 x 10^0) in plain text with Unicode superscripts: the same labels, without
     parsing mathtext for each (a tenth of a figure's cost in a fresh worker)."""
 
+    def __init__(self, *args, plain=False, **kw):
+        super().__init__(*args, **kw)
+        self.plain = plain  # decimals ("2", "0.5") instead of powers ("2×10⁰"), on the ticks matplotlib labels
+
     def __call__(self, x, pos=None):
         label = super().__call__(x, pos)
+        if self.plain and label:
+            return f"{x:g}"
         m = _MATHDEFAULT.match(label)
         if m is None:
             return label
@@ -79,9 +85,12 @@ def light_log_axes(fig):
         for axis, lim in ((ax.xaxis, ax.get_xlim), (ax.yaxis, ax.get_ylim)):
             if axis.get_scale() != "log":
                 continue
-            axis.set_major_formatter(PlainLogFormatter(10.0))
-            axis.set_minor_formatter(PlainLogFormatter(10.0, labelOnlyBase=False))
             lo, hi = sorted(lim())
+            # an axis within two decades of ordinary numbers reads better in decimals (matplotlib labels its minor
+            # ticks there: 2×10⁰, 3×10⁰ otherwise)
+            plain = lo >= 1e-3 and hi <= 1e4 and math.log10(hi / lo) <= 2.0
+            axis.set_major_formatter(PlainLogFormatter(10.0, plain=plain))
+            axis.set_minor_formatter(PlainLogFormatter(10.0, labelOnlyBase=False, plain=plain))
             if lo > 0 and math.log10(hi / lo) > LIGHT_MINOR_DECADES:
                 axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
 
@@ -100,15 +109,23 @@ def save_figure(fig, d: Path, name, formats=("png",)):
     return png
 
 
+#: titles at a fixed height above their axes: matplotlib otherwise measures every axes' tick labels at each draw
+#: to lift the title clear of any at the top (a fifth of a figure's cost; no figure here has ticks at the top)
+_STYLE = {"axes.titley": 1.0}
+
+
 def _run(job: FigureJob, d):
     """Draw and save one job: (png path, what its draw function returned)."""
-    fig = new_figure(job.size, job.layout)
-    if job.layout is None:
-        fixed_margins(fig, **job.margins)  # before drawing: a draw function may set its own
-    data = job.draw(fig)
-    data = data if job.returns_data else None  # a drawing function may return its axes, which stay here
-    light_log_axes(fig)
-    return save_figure(fig, d, job.name, job.formats), data
+    import matplotlib
+
+    with matplotlib.rc_context(_STYLE):
+        fig = new_figure(job.size, job.layout)
+        if job.layout is None:
+            fixed_margins(fig, **job.margins)  # before drawing: a draw function may set its own
+        data = job.draw(fig)
+        data = data if job.returns_data else None  # a drawing function may return its axes, which stay here
+        light_log_axes(fig)
+        return save_figure(fig, d, job.name, job.formats), data
 
 
 _JOBS: list = []  # set before forking: the workers read their job from here
