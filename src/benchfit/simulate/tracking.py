@@ -268,11 +268,11 @@ def local_peak(solve, seed, omega0, h, omega_tol, floor=-math.inf, known=(), exp
         else:
             probe(v, best)
         steps += 1
-        last = (best, width, spacing)
-    if steps and last[2] <= NARROW * last[1]:
+        last = (width, spacing)
+    if steps >= MAX_STEPS and last[1] <= NARROW * last[0]:
         # points close about the peak whose parabolas no longer agree (the steady states' own accuracy on a
         # very sharp peak): the best of them
-        return Peak(last[0], width=last[1]), ""
+        return Peak(max(pts.values(), key=lambda r: r.amplitude), width=last[0]), ""
     return None, "the vertex kept moving"
 
 
