@@ -284,7 +284,7 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="s
     ``progress``: True for a progress bar on stderr, a callable(done, total), or None
     (a bar only when stderr is a terminal).
     ``method``: "search" searches every level afresh (the reference); "track" follows the peak
-    from level to level in one process (:mod:`benchfit.simulate.tracking`, about 3 times fewer
+    from level to level in one process (:mod:`benchfit.simulate.tracking`, about 8 times fewer
     steady states on the paper's curve), searching where it cannot track.
     """
     if method == "track":
