@@ -79,7 +79,7 @@ def main():
     print(f"  peak tracking (method='track'): {t_track:.3f} s, {pts_t / len(qs):.1f} steady states per level "
           f"({n_tracked}/40 levels tracked, the rest searched or closed form); against the search: "
           f"{min(dev):+.1e} .. {max(dev):+.1e} (positive: the tracker found a higher maximum); "
-          f"speed-up {t_curve / t_track:.1f}x")
+          f"speed-up {t_curve / t_track:.1f}x (issue 13's targets: 80 ms, 5 a level, within 1e-4)")
     # the full-shape exact fit of the example campaign (one core, cold), as benchmarks/bench_fit.py times it
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_fit import time_example
