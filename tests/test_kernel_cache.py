@@ -12,14 +12,31 @@ import benchfit.simulate
 from benchfit.simulate import kernel_cache
 
 
-def test_the_hash_follows_every_source(tmp_path):
+def test_the_hash_follows_every_kernel_source_and_no_other(tmp_path):
     src = Path(benchfit.simulate.__file__).parent
     for f in src.glob("*.py"):
         shutil.copy(f, tmp_path / f.name)
     assert kernel_cache.source_hash(tmp_path) == kernel_cache.source_hash()
-    callee = tmp_path / "fast.py"  # a callee of the steady-state and elastic kernels, in its own file
-    callee.write_text(callee.read_text() + "\n# an edit\n")
-    assert kernel_cache.source_hash(tmp_path) != kernel_cache.source_hash()
+    names = [n for n, _ in kernel_cache.kernel_sources(tmp_path)]
+    # the modules that define kernels, and what they import: the constants of trajectory.py are frozen into them
+    assert {"simulate/fast.py", "simulate/forced2d.py", "simulate/jenkins.py", "simulate/trajectory.py"} <= set(names)
+    # the pure-Python ones, which no kernel reaches
+    assert not {"simulate/tracking.py", "simulate/sweep.py", "simulate/cache.py"} & set(names)
+
+    def edited(name):
+        f = tmp_path / name
+        before = f.read_text()
+        f.write_text(before + "\n# an edit\n")
+        changed = kernel_cache.source_hash(tmp_path) != kernel_cache.source_hash()
+        f.write_text(before)
+        return changed
+
+    assert edited("fast.py")  # a callee of the steady-state and elastic kernels, in its own file
+    assert edited("trajectory.py")
+    assert not edited("tracking.py") and not edited("sweep.py")
+    # a new module with kernels counts from the start
+    (tmp_path / "newkernel.py").write_text("import numba\n")
+    assert "simulate/newkernel.py" in [n for n, _ in kernel_cache.kernel_sources(tmp_path)]
 
 
 def test_numba_caches_under_the_given_folder_and_the_sources_hash(tmp_path):
