@@ -189,7 +189,6 @@ def _job(j):
 def _run_jobs(jobs, workers, progress):
     """Every (record, weight, scale) Monte Carlo, in worker processes when there are several CPUs (each job is
     seeded on its own, so the results do not depend on how they are spread)."""
-
     if workers is None:
         from benchfit.cpus import available_cpus
 

@@ -86,12 +86,13 @@ def light_log_axes(fig):
             if axis.get_scale() != "log":
                 continue
             lo, hi = sorted(lim())
+            decades = math.log10(hi / lo) if lo > 0 else math.inf
             # an axis within two decades of ordinary numbers reads better in decimals (matplotlib labels its minor
             # ticks there: 2×10⁰, 3×10⁰ otherwise)
-            plain = lo >= 1e-3 and hi <= 1e4 and math.log10(hi / lo) <= 2.0
+            plain = lo >= 1e-3 and hi <= 1e4 and decades <= 2.0
             axis.set_major_formatter(PlainLogFormatter(10.0, plain=plain))
             axis.set_minor_formatter(PlainLogFormatter(10.0, labelOnlyBase=False, plain=plain))
-            if lo > 0 and math.log10(hi / lo) > LIGHT_MINOR_DECADES:
+            if decades > LIGHT_MINOR_DECADES and math.isfinite(decades):
                 axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
 
 
@@ -110,7 +111,7 @@ def save_figure(fig, d: Path, name, formats=("png",)):
 
 
 #: titles at a fixed height above their axes: matplotlib otherwise measures every axes' tick labels at each draw
-#: to lift the title clear of any at the top (a fifth of a figure's cost; no figure here has ticks at the top)
+#: to lift the title clear of any at the top (6-11 % of the report; no figure here has ticks at the top)
 _STYLE = {"axes.titley": 1.0}
 
 

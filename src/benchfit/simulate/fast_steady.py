@@ -192,7 +192,8 @@ def _steady(x, t_section, period, tol, max_iter, verify_periods, k, log):
                                                                           log)
     if status == 3:
         return x, residual, iterations, status, J, have_J, np.nan, 0.0j, 0.0, 0.0, 0, 0, False
-    if status != 0:  # converged, Newton's last period is the orbit from x (the same trajectory, its log kept)
+    # converged: Newton's last period is the orbit from x (the same trajectory, its log kept); else propagate it
+    if status != 0:
         xe, _m, te, _J, nseg, nev, ok = _kernel(t_section, x, _initial_code(x, t_section, k), t_section + period,
                                                 FLAGS[NO], k, log)
         if not ok:

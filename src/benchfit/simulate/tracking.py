@@ -455,11 +455,11 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
             out[k] = searched(q, "near or past 4/pi, where an elastic contact's large-motion peak can overtake "
                                  "the tracked one")
             continue
-        solve = _Solver(shape, q, tol, kappa_contact)
-        message = "tracked from the previous level"
         if not humps and q > ONSET_SPAN * q1:
             out[k] = searched(q, "")
             continue
+        solve = _Solver(shape, q, tol, kappa_contact)
+        message = "tracked from the previous level"
         if not humps:
             # a first level just past the slip onset: from the stuck peak, where the slipping peak starts
             om0, _ = stick_peak(*shape, q, kappa_contact)
