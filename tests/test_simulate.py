@@ -331,3 +331,25 @@ def test_peak_tracking_does_not_stay_on_the_lower_hump(shape):
     rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
     assert rel.min() > -1e-4, rel
     assert any(r.message.startswith("tracked") for r in tracked)
+
+
+@pytest.mark.parametrize("kappa", [None, 3.0])
+def test_the_search_stops_where_no_response_can_reach_its_maximum_and_finds_the_same(monkeypatch, kappa):
+    """Above Omega = 1 the friction (at most 1, rigid or elastic) bounds the first harmonic by
+    |H(Omega)| (q + 4/pi) (sweep.response_bound): exact steady states stay under it, and the search that stops
+    where the bound falls below 0.9 of its best point returns the same peak, to the bit, as the full scan, in
+    fewer steady states."""
+    from benchfit.simulate import frequency_sweep, peak_over_frequency, sweep
+
+    for q in (0.05, 0.4, 1.5):
+        oms = np.linspace(1.0, 1.4, 41)
+        for r in frequency_sweep(**PAPER, q=q, omegas=oms, direction="up", kappa_contact=kappa):
+            if r.converged:
+                assert r.amplitude <= sweep.response_bound(q, r.omega, PAPER["xi1"]), (q, r.omega)
+    for q in (0.05, 0.4, 1.5):
+        short = peak_over_frequency(**PAPER, q=q, kappa_contact=kappa)
+        with monkeypatch.context() as m:
+            m.setattr(sweep, "out_of_reach", lambda *a: False)
+            full = peak_over_frequency(**PAPER, q=q, kappa_contact=kappa)
+        assert (short.amplitude, short.omega, short.message) == (full.amplitude, full.omega, full.message)
+        assert short.converged and short.n_points < full.n_points, (q, short.n_points, full.n_points)

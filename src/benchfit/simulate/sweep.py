@@ -4,8 +4,9 @@ The bench tracks the resonance: at each drive level the reading is the largest s
 response over frequency. With friction the response curve leans to higher frequency as the
 drive rises (a hardening fold), so the largest response sits at the top of the upper branch.
 :func:`peak_over_frequency` follows the branch upwards in frequency by continuation (each
-orbit seeds the next), shortens the step where the amplitude changes quickly, and refines
-the maximum: golden-section search for an interior maximum, bisection on the fold otherwise.
+orbit seeds the next), shortens the step where the amplitude changes quickly, stops once no
+response further up can reach the best one (:func:`response_bound`: the friction never exceeds
+1), and refines the maximum: Brent's search for an interior maximum, bisection on the fold otherwise.
 """
 
 import math
@@ -172,7 +173,10 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
     om = lo
     prev = None
     h = step
+    best = 0.0
     while om <= hi:
+        if pts and out_of_reach(q, om, xi1, best, pts[-1]):
+            break  # no steady state from here up can be the maximum, or a fold's top (_refine)
         cur = _continue(prev, eps, p, xi1, xi2, q, om, **kw)
         if prev is not None and h > 1e-4:
             change = abs(cur.amplitude - prev.amplitude) / max(prev.amplitude, 1e-12)
@@ -184,10 +188,35 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
                 continue
         pts.append(cur)
         prev = cur
+        if cur.converged:
+            best = max(best, cur.amplitude)
         if _change_small(pts):
             h = min(step, h * 2.0)
         om = cur.omega + h
     return _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw)
+
+
+#: a sampled response below this share of the largest is neither a candidate nor a fold's top in :func:`_refine`
+NEAR_TOP = 0.9
+
+
+def response_bound(q, omega, xi1):
+    """An upper bound on the steady first harmonic of u at drive q and frequency omega, whatever the damper does.
+
+    The inner conductor obeys u'' + 2 xi1 u' + u = q cos(omega t) - f (Eq. 2) with |f| <= 1, for the rigid slider
+    (f = +-1 in slip, within 1 in stick) and the elastic contact alike (its spring force is the slider's); a signal
+    bounded by 1 has a first harmonic of at most 4/pi, so |u_1| = |H(omega)| |q - f_1| <= |H(omega)| (q + 4/pi)
+    with H(omega) = 1 / (1 - omega^2 + 2 i xi1 omega). Above omega = 1 it falls with omega."""
+    return (q + FOUR_OVER_PI) / math.hypot(1.0 - omega * omega, 2.0 * xi1 * omega)
+
+
+def out_of_reach(q, omega, xi1, best, last):
+    """True when the scan can stop before ``omega``: above omega = 1 no response from there up can reach
+    NEAR_TOP of the ``best`` converged one (:func:`response_bound`), and the ``last`` point sampled is not near
+    the top either (it would start a fold whose next point decides it). What the scan then leaves out could
+    change nothing :func:`_refine` finds."""
+    return (omega > 1.0 and best > 0.0 and response_bound(q, omega, xi1) < NEAR_TOP * best
+            and (not last.converged or last.amplitude <= NEAR_TOP * best))
 
 
 def _change_small(pts):
@@ -253,7 +282,7 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     # every drop of the branch: its edge, and the largest response between the point before it and the edge
     drops = [j for j in range(len(pts) - 1)
              if pts[j].converged and pts[j + 1].amplitude < 0.9 * pts[j].amplitude
-             and pts[j].amplitude > 0.9 * best.amplitude]
+             and pts[j].amplitude > NEAR_TOP * best.amplitude]
     for j in drops:
         edge = fold_edge(pts[j], pts[j + 1])
         candidates.append((edge, "maximum at the fold of the upper branch"))
