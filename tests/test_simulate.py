@@ -236,18 +236,33 @@ def test_peak_search_does_not_miss_a_maximum_a_coarse_step_straddled(level):
     assert peak_over_frequency(*shape, q).amplitude >= best * (1 - 1e-5)
 
 
+def test_peak_search_follows_a_maximum_below_the_start_of_its_scan():
+    """A stiff tube (p = 0.75) at 0.6 of 4/pi: the peak has moved from the stuck resonance (1.276) down to
+    1.203, below where the partial-slip scan starts (0.99 Omega1). The search walks down from its first point
+    while the branch rises and reaches the dense sweep's maximum (it stopped a step below the start, 0.6 %
+    low, before)."""
+    from benchfit.simulate import frequency_sweep, peak_over_frequency
+
+    shape, q = (0.074, 0.7474, 3.0e-4, 0.0163), 0.76
+    pk = peak_over_frequency(*shape, q)
+    dense = frequency_sweep(*shape, q, np.linspace(1.15, 1.30, 151), direction="up")
+    best = max(r.amplitude for r in dense if r.converged)
+    assert pk.converged and pk.message == "maximum below the start of the scan"
+    assert best * (1 - 1e-5) <= pk.amplitude <= best * (1 + 1e-4)
+
+
 def test_peak_tracking_matches_the_search_with_fewer_solves():
-    """Tracking the peaks from level to level (method='track') on the paper's 40-level curve: never below the
-    search by more than 1e-5 (where they differ the tracker found a higher maximum on the same curve, up to
-    3.4e-4 when written), every level past the slip onset tracked (the folds near 0.5 * 4/pi and the jump to the
-    large-motion peak too), in at most 5 steady states a level on average (issue 13; 197 when written)."""
+    """Tracking the peaks from level to level (method='track') on the paper's 40-level curve: within 1e-5 of the
+    search on every level (-4.7e-6 .. +5e-8 when written), every level past the slip onset tracked (the folds
+    near 0.5 * 4/pi and the jump to the large-motion peak too), in at most 5 steady states a level on average
+    (issue 13; 197 when written)."""
     from benchfit.simulate import master_curve
 
     qs = np.geomspace(1e-3, 2.0, 40)
     search = master_curve(**PAPER, qs=qs, workers=1)
     tracked = master_curve(**PAPER, qs=qs, method="track")
     rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
-    assert rel.min() > -1e-5 and rel.max() < 1e-3, rel
+    assert np.abs(rel).max() < 1e-5, rel
     assert sum(r.n_points for r in tracked) <= 5 * len(qs)
     assert all(r.message.startswith("tracked") for r in tracked if r.regime != "stick")
 
@@ -255,7 +270,8 @@ def test_peak_tracking_matches_the_search_with_fewer_solves():
 def test_peak_tracking_matches_the_search_on_other_shapes():
     """Shapes drawn across the range benchfit meets (eps 0.02-0.2, p 0.1-1, xi1 3e-4 to 5e-3, xi2 1e-3 to 3e-2),
     on curves from half the slip onset to 2.5 times the stability boundary: the tracked peaks within 1e-4 of the
-    search's on every level (the tracker handles each shape's folds, second hump and large-motion peak)."""
+    search's on every level (the tracker handles each shape's folds, second hump and large-motion peak; within
+    -6.8e-6 .. +4e-8 when written)."""
     from benchfit.model import instability_drive, slip_onset_drive
     from benchfit.simulate import master_curve
 
@@ -267,7 +283,7 @@ def test_peak_tracking_matches_the_search_on_other_shapes():
         search = master_curve(*shape, qs, workers=1)
         tracked = master_curve(*shape, qs, method="track")
         rel = np.array([t.amplitude / s.amplitude - 1 for t, s in zip(tracked, search, strict=True)])
-        assert rel.min() > -1e-4, (shape, rel)
+        assert np.abs(rel).max() < 1e-4, (shape, rel)
 
 
 class _ToyBranch:

@@ -198,6 +198,9 @@ def peak_over_frequency(eps, p, xi1, xi2, q, *, omega_lo=None, omega_hi=None, st
 
 #: a sampled response below this share of the largest is neither a candidate nor a fold's top in :func:`_refine`
 NEAR_TOP = 0.9
+#: a maximum at the scan's first point is followed down at most this many of its steps, and not below OMEGA_FLOOR
+MAX_WALK_DOWN = 40
+OMEGA_FLOOR = 0.5
 
 
 def response_bound(q, omega, xi1):
@@ -242,7 +245,10 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
         cache = {}
 
         def neg_amp(om):
-            r = _continue(seed, eps, p, xi1, xi2, q, float(om), **kw)
+            # continued from the nearest orbit solved so far: Brent's later points are close to each other
+            near = min((r for r in cache.values() if r.converged), key=lambda r: abs(r.omega - om), default=seed)
+            near = near if abs(near.omega - om) < abs(seed.omega - om) else seed
+            r = _continue(near, eps, p, xi1, xi2, q, float(om), **kw)
             cache[float(om)] = r
             return -r.amplitude if r.converged else 0.0
 
@@ -268,11 +274,26 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     right = pts[i + 1] if i + 1 < len(pts) else None
     at_end = right is None
     if left is None and right is not None and right.converged and right.amplitude > 0.7 * best.amplitude:
-        # the largest sampled response is the scan's first point (a contact that softens the stuck mode can
-        # put the peak just below the start): search a step below it too
-        r = brent(best, best.omega - (right.omega - best.omega), right.omega)
+        # the largest sampled response is the scan's first point: the branch still rises below the start (a
+        # contact that softens the stuck mode, or a large drive moving the peak towards Omega = 1 sooner than
+        # scan_range assumed). Walk down with the scan's first step while it rises, then search that bracket
+        h = right.omega - best.omega
+        top, upper, lower = best, right, None
+        for _ in range(MAX_WALK_DOWN):
+            if top.omega - h <= OMEGA_FLOOR:
+                break
+            nxt = _continue(top, eps, p, xi1, xi2, q, top.omega - h, **kw)
+            n_eval[0] += 1
+            if not nxt.converged or nxt.amplitude <= top.amplitude:
+                lower = nxt
+                break
+            top, upper = nxt, top
+        if top is not best:
+            candidates.append((top, "maximum below the start of the scan"))
+        r = brent(top, lower.omega if lower is not None else top.omega - h, upper.omega)
         if r is not None:
-            candidates.append((r, "maximum near the start of the scan"))
+            candidates.append((r, "maximum near the start of the scan" if top is best
+                               else "maximum below the start of the scan"))
     if left is not None and right is not None and right.converged and left.converged and \
             right.amplitude > 0.7 * best.amplitude:
         # interior maximum on a smooth branch: Brent's bounded search, warm-started
@@ -313,7 +334,7 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="s
     ``progress``: True for a progress bar on stderr, a callable(done, total), or None
     (a bar only when stderr is a terminal).
     ``method``: "search" searches every level afresh (the reference); "track" follows the peak
-    from level to level in one process (:mod:`benchfit.simulate.tracking`, about 8 times fewer
+    from level to level in one process (:mod:`benchfit.simulate.tracking`, about 6 times fewer
     steady states on the paper's curve), searching where it cannot track.
     """
     if method == "track":
