@@ -69,3 +69,20 @@ def test_log_axes_get_plain_labels_and_light_minor_ticks():
     # within two decades of ordinary numbers, decimals where matplotlib puts 2×10⁰
     minor = [t.get_text() for t in narrow.yaxis.get_minorticklabels() if t.get_text()]
     assert "2" in minor and "3" in minor and not any("\u00d7" in t for t in minor), minor
+
+
+def test_a_log_axis_whose_ticks_the_drawing_fixed_keeps_its_labels():
+    """The operation scan labels the excitation scales it simulated (1, 2, 5): light_log_axes leaves such an
+    axis alone (its own log labels would drop the 5)."""
+    from benchfit.report import figures
+    from benchfit.report.render import light_log_axes, new_figure
+
+    rows = [{"record": "r", "weight_g": 60.0, "dim": 1, "scale": s, "rms_hz": s, "slip_fraction": 0.1 * s}
+            for s in (1.0, 2.0, 5.0)]
+    fig = new_figure()
+    ax_rms, ax_slip = figures.operation_scan(fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2), {"rows": rows}, "r")
+    light_log_axes(fig)
+    fig.canvas.draw()
+    for ax in (ax_rms, ax_slip):
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2", "5"]
+        assert not ax.xaxis.get_minorticklabels()

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import LogFormatterSciNotation, LogLocator
+from matplotlib.ticker import FixedLocator, LogFormatterSciNotation, LogLocator
 
 DPI = 110
 
@@ -83,8 +83,8 @@ def light_log_axes(fig):
     most of a log-log figure's cost)."""
     for ax in fig.axes:
         for axis, lim in ((ax.xaxis, ax.get_xlim), (ax.yaxis, ax.get_ylim)):
-            if axis.get_scale() != "log":
-                continue
+            if axis.get_scale() != "log" or isinstance(axis.get_major_locator(), FixedLocator):
+                continue  # not a log axis, or one whose drawing chose its ticks' labels
             lo, hi = sorted(lim())
             decades = math.log10(hi / lo) if lo > 0 else math.inf
             # an axis within two decades of ordinary numbers reads better in decimals (matplotlib labels its minor
