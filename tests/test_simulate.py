@@ -251,6 +251,41 @@ def test_peak_search_follows_a_maximum_below_the_start_of_its_scan():
     assert best * (1 - 1e-5) <= pk.amplitude <= best * (1 + 1e-4)
 
 
+def test_peak_search_reaches_a_sharp_top_its_refinement_jumped_past():
+    """A light tube (p = 0.18) at 0.12 of 4/pi: the branch rises 24 % in 0.004 and folds 0.004 past its top.
+    Continued from 0.01 away, Newton does not converge near the top, so the refinement reaches its points in
+    steps: the search finds the up-sweep's maximum (it was 1.6 % low)."""
+    from benchfit.simulate import frequency_sweep, peak_over_frequency
+
+    shape = (0.03923322932427319, 0.1811152245951173, 0.0009694047885928019, 0.0046778470214466055)
+    q = 0.14862154988466364
+    pk = peak_over_frequency(*shape, q)
+    up = frequency_sweep(*shape, q, np.linspace(1.0554, 1.0779, 91), direction="up")
+    best = max(r.amplitude for r in up if r.converged)
+    assert pk.converged and best * (1 - 1e-5) <= pk.amplitude <= best * (1 + 1e-4), (pk.amplitude, best)
+
+
+@pytest.mark.parametrize("shape, q, band, message", [
+    # the scan's first point does not converge: the next converged point is the highest, and the branch rises below
+    ((0.025953443727937165, 0.15877018621926703, 0.0007935473797210698, 0.0049275860232119925), 0.6144733924577547,
+     (1.04, 1.10), "maximum below the start of the scan"),
+    # two humps 0.016 apart, the lower-frequency one sampled 0.05 % lower and 0.3 % higher refined
+    ((0.09345772425007719, 0.16572572763584992, 0.0027926129759959168, 0.009491051718558142), 0.8068918098975071,
+     (1.02, 1.06), "the higher of two humps"),
+])
+def test_peak_search_refines_what_its_scan_sampled_poorly(shape, q, band, message):
+    """Two light tubes where the search once stopped below a dense up-sweep's maximum (0.6 % and 0.3 %): a scan
+    whose first point did not converge (it had no left neighbour to bracket with), and a second hump sampled
+    just below the highest point. The search now reaches the dense maximum."""
+    from benchfit.simulate import frequency_sweep, peak_over_frequency
+
+    pk = peak_over_frequency(*shape, q)
+    up = frequency_sweep(*shape, q, np.linspace(*band, 121), direction="up")
+    best = max(r.amplitude for r in up if r.converged)
+    assert pk.converged and pk.message == message
+    assert best * (1 - 1e-5) <= pk.amplitude <= best * (1 + 1e-4), (pk.amplitude, best)
+
+
 def test_peak_tracking_matches_the_search_with_fewer_solves():
     """Tracking the peaks from level to level (method='track') on the paper's 40-level curve: within 1e-5 of the
     search on every level (-4.7e-6 .. +5e-8 when written), every level past the slip onset tracked (the folds

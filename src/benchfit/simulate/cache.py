@@ -26,8 +26,8 @@ import numpy as np
 #: 4: the tracker searches the levels from 0.95 to 1.25 * 4/pi (the large-motion peak overtakes the tracked one)
 #: 5: the tracker walks down the branch below a tracked peak (a higher hump there hands the level to the search)
 #: 6: the tracker follows every hump (folds bisected, new humps found below), no longer searching fold levels
-#: 7: the search's Brent points continue from the nearest orbit solved (it stays on the upper branch up to a fold),
-#:    and a maximum at the scan's first point is followed down while the branch rises
+#: 7: the search's refinement continues from the nearest orbit solved (in steps where Newton cannot jump there),
+#:    brackets with converged neighbours, follows a maximum at the scan's first point down, refines a second hump
 SOLVER_REVISION = 7
 
 

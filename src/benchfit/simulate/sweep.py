@@ -6,7 +6,8 @@ drive rises (a hardening fold), so the largest response sits at the top of the u
 :func:`peak_over_frequency` follows the branch upwards in frequency by continuation (each
 orbit seeds the next), shortens the step where the amplitude changes quickly, stops once no
 response further up can reach the best one (:func:`response_bound`: the friction never exceeds
-1), and refines the maximum: Brent's search for an interior maximum, bisection on the fold otherwise.
+1), and refines the maximum: Brent's search about every hump sampled near the top (continued from the
+nearest orbit solved, in steps where Newton cannot jump), bisection on a fold.
 """
 
 import math
@@ -201,6 +202,8 @@ NEAR_TOP = 0.9
 #: a maximum at the scan's first point is followed down at most this many of its steps, and not below OMEGA_FLOOR
 MAX_WALK_DOWN = 40
 OMEGA_FLOOR = 0.5
+#: a refinement point that does not converge from the nearest orbit is reached in steps of this (in Omega)
+WALK_STEP = 1e-3
 
 
 def response_bound(q, omega, xi1):
@@ -249,6 +252,19 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
             near = min((r for r in cache.values() if r.converged), key=lambda r: abs(r.omega - om), default=seed)
             near = near if abs(near.omega - om) < abs(seed.omega - om) else seed
             r = _continue(near, eps, p, xi1, xi2, q, float(om), **kw)
+            if not r.converged and near.converged and abs(om - near.omega) > 2 * WALK_STEP:
+                # too far a jump for a sharp branch (Newton does not converge there from that orbit): continued
+                # there in steps of WALK_STEP instead, each point kept
+                n = math.ceil(abs(om - near.omega) / WALK_STEP)
+                cur = near
+                for k in range(1, n + 1):
+                    cur = _continue(cur, eps, p, xi1, xi2, q, near.omega + (om - near.omega) * k / n, **kw)
+                    n_eval[0] += 1
+                    if not cur.converged:
+                        break
+                    if k < n:
+                        cache[cur.omega] = cur
+                r = cur if cur.converged else r
             cache[float(om)] = r
             return -r.amplitude if r.converged else 0.0
 
@@ -270,9 +286,10 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     i = max(good, key=lambda k: pts[k].amplitude)
     best = pts[i]
     candidates = [(best, "")]
-    left = pts[i - 1] if i > 0 else None
-    right = pts[i + 1] if i + 1 < len(pts) else None
-    at_end = right is None
+    # the converged neighbours (a point that did not converge brackets nothing)
+    left = next((pts[k] for k in reversed(good) if k < i), None)
+    right = next((pts[k] for k in good if k > i), None)
+    at_end = i + 1 == len(pts)
     if left is None and right is not None and right.converged and right.amplitude > 0.7 * best.amplitude:
         # the largest sampled response is the scan's first point: the branch still rises below the start (a
         # contact that softens the stuck mode, or a large drive moving the peak towards Omega = 1 sooner than
@@ -300,6 +317,14 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
         r = brent(best, left.omega, right.omega)
         if r is not None:
             candidates.append((r, ""))
+    # every other hump the scan sampled near the top: refined, it can be the higher (two humps a step apart)
+    for k in range(1, len(pts) - 1):
+        a, b, c = pts[k - 1], pts[k], pts[k + 1]
+        if k != i and a.converged and b.converged and c.converged and b.amplitude >= max(a.amplitude, c.amplitude) \
+                and b.amplitude > NEAR_TOP * best.amplitude:
+            r = brent(b, a.omega, c.omega)
+            if r is not None:
+                candidates.append((r, "the higher of two humps"))
     # every drop of the branch: its edge, and the largest response between the point before it and the edge
     drops = [j for j in range(len(pts) - 1)
              if pts[j].converged and pts[j + 1].amplitude < 0.9 * pts[j].amplitude
