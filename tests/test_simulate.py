@@ -321,6 +321,20 @@ def test_peak_tracking_matches_the_search_on_other_shapes():
         assert np.abs(rel).max() < 1e-4, (shape, rel)
 
 
+def test_peak_tracking_finds_a_second_hump_on_a_flat_branch_early():
+    """A stiff light tube (eps 0.024, p 0.88): at 0.133 of 4/pi its branch is flat to 0.2 % over 0.06 in Omega,
+    with a second hump 0.16 % higher 0.04 below the tracked one. The tracker walks for it (from 0.13 * 4/pi) and
+    agrees with the search there."""
+    from benchfit.model import instability_drive, slip_onset_drive
+    from benchfit.simulate import master_curve, peak_over_frequency
+
+    shape = (0.02364117026781558, 0.8822683122732942, 0.00043871066342264677, 0.007699023724935389)
+    qs = np.geomspace(0.5 * slip_onset_drive(*shape), 2.5 * instability_drive(*shape), 40)[:24]
+    tracked = master_curve(*shape, qs, method="track")[-1]
+    search = peak_over_frequency(*shape, qs[-1])
+    assert tracked.amplitude == pytest.approx(search.amplitude, rel=1e-5)
+
+
 class _ToyBranch:
     """A response over frequency for the tracker's peak finder alone: ``amp(omega)``, or None where it does not
     converge; counts its calls like the tracker's solver."""

@@ -19,7 +19,7 @@ about 5 steady states a level on the paper's 40-level curve:
   spreads over both. At a fold the branch's edge is found to the frequency tolerance (each mid seeded from
   the upper branch) and the maximum is that edge or an interior maximum below it, as the search's refinement
   finds; a maximum where the steady states stop converging is left to the search.
-- **New humps are looked for below** (:func:`_walk_below`), from 0.15 * 4/pi up. From the lowest hump the
+- **New humps are looked for below** (:func:`_walk_below`), from 0.13 * 4/pi up. From the lowest hump the
   branch is walked down with the search's steps (halved where the response changes by more than a quarter;
   the first a quarter of the way to Omega = 1, where humps crowd) until the response has fallen well below
   the peak or the damper sticks (where, from the closed-form stuck response, the slipping band left below is
@@ -60,8 +60,10 @@ MAX_STEPS = 8
 MAX_STEPS_OUT = 12
 #: below this fraction of 4/pi the branch is not walked for other humps: the first hump below the tracked one
 #: appeared at 0.36 * 4/pi or higher on 80-level curves of 17 shapes (eps 0.02-0.2, p 0.1-0.8, xi1 3e-4 to 3e-3,
-#: xi2 1e-3 to 3e-2), near 0.6 on the paper's
-WALK_FROM = 0.15
+#: xi2 1e-3 to 3e-2), near 0.6 on the paper's; but at 0.133 on a stiff light tube (eps 0.024, p 0.88), whose
+#: branch is flat to 0.2 % over 0.06 in Omega with two humps on it (1.6e-3 missed with 0.15; 0.10 costs 3.5 %
+#: more steady states over 25 random shapes, 0.13 costs 1 %)
+WALK_FROM = 0.13
 #: the walk below the lowest hump (:func:`_walk_below`): the search's step, and the fraction of the peak
 #: below which the branch has left it
 BELOW_STEP = 0.02
