@@ -272,15 +272,19 @@ def test_peak_search_reaches_a_sharp_top_its_refinement_jumped_past():
     # two humps 0.016 apart, the lower-frequency one sampled 0.05 % lower and 0.3 % higher refined
     ((0.09345772425007719, 0.16572572763584992, 0.0027926129759959168, 0.009491051718558142), 0.8068918098975071,
      (1.02, 1.06), "the higher of two humps"),
+    # just past the slip onset of a light tube: a peak 0.003 wide between the scan's first two points (both at half
+    # its height), where steady states converge only from within about 1e-3 (reached in shorter steps)
+    ((0.02309838686976028, 0.20453170038320256, 0.00048584932979558174, 0.003211636654381136), 0.06498355234683723,
+     (1.0742, 1.0945), "interior maximum below a drop of the branch"),
 ])
 def test_peak_search_refines_what_its_scan_sampled_poorly(shape, q, band, message):
-    """Two light tubes where the search once stopped below a dense up-sweep's maximum (0.6 % and 0.3 %): a scan
-    whose first point did not converge (it had no left neighbour to bracket with), and a second hump sampled
-    just below the highest point. The search now reaches the dense maximum."""
+    """Light tubes where the search once stopped below a dense up-sweep's maximum (0.6 %, 0.3 % and 0.7 %): a scan
+    whose first point did not converge (it had no left neighbour to bracket with), a second hump sampled just
+    below the highest point, and a narrow peak the scan stepped over. The search now reaches the dense maximum."""
     from benchfit.simulate import frequency_sweep, peak_over_frequency
 
     pk = peak_over_frequency(*shape, q)
-    up = frequency_sweep(*shape, q, np.linspace(*band, 121), direction="up")
+    up = frequency_sweep(*shape, q, np.linspace(*band, 201), direction="up")
     best = max(r.amplitude for r in up if r.converged)
     assert pk.converged and pk.message == message
     assert best * (1 - 1e-5) <= pk.amplitude <= best * (1 + 1e-4), (pk.amplitude, best)

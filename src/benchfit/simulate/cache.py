@@ -26,7 +26,7 @@ import numpy as np
 #: 4: the tracker searches the levels from 0.95 to 1.25 * 4/pi (the large-motion peak overtakes the tracked one)
 #: 5: the tracker walks down the branch below a tracked peak (a higher hump there hands the level to the search)
 #: 6: the tracker follows every hump (folds bisected, new humps found below), no longer searching fold levels
-#: 7: the search's refinement continues from the nearest orbit solved (in steps where Newton cannot jump there),
+#: 7: the search's refinement continues from the nearest orbit solved (in shorter steps where Newton cannot jump),
 #:    brackets with converged neighbours, follows a maximum at the scan's first point down, refines a second hump;
 #:    the tracker walks for new humps from 0.13 * 4/pi (0.15)
 SOLVER_REVISION = 7

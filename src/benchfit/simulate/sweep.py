@@ -202,8 +202,11 @@ NEAR_TOP = 0.9
 #: a maximum at the scan's first point is followed down at most this many of its steps, and not below OMEGA_FLOOR
 MAX_WALK_DOWN = 40
 OMEGA_FLOOR = 0.5
-#: a refinement point that does not converge from the nearest orbit is reached in steps of this (in Omega)
+#: a refinement point that does not converge from the nearest orbit is reached in steps of at most WALK_STEP (in
+#: Omega), halved down to MIN_WALK_STEP where one does not converge, in at most MAX_WALK_SOLVES steady states
 WALK_STEP = 1e-3
+MIN_WALK_STEP = 1e-5
+MAX_WALK_SOLVES = 60
 
 
 def response_bound(q, omega, xi1):
@@ -247,24 +250,32 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     def brent(seed, lo, hi):
         cache = {}
 
+        def _walk_to(start, om):
+            cur, h = start, WALK_STEP
+            for _ in range(MAX_WALK_SOLVES):
+                if cur.omega == om:
+                    return cur
+                nxt = _continue(cur, eps, p, xi1, xi2, q, cur.omega + math.copysign(min(h, abs(om - cur.omega)),
+                                                                                    om - cur.omega), **kw)
+                n_eval[0] += 1
+                if nxt.converged:
+                    cur, h = nxt, min(WALK_STEP, 2.0 * h)
+                    cache[cur.omega] = cur
+                else:
+                    h *= 0.5
+                    if h < MIN_WALK_STEP:
+                        return None
+            return None
+
         def neg_amp(om):
             # continued from the nearest orbit solved so far: Brent's later points are close to each other
             near = min((r for r in cache.values() if r.converged), key=lambda r: abs(r.omega - om), default=seed)
             near = near if abs(near.omega - om) < abs(seed.omega - om) else seed
             r = _continue(near, eps, p, xi1, xi2, q, float(om), **kw)
-            if not r.converged and near.converged and abs(om - near.omega) > 2 * WALK_STEP:
+            if not r.converged and near.converged:
                 # too far a jump for a sharp branch (Newton does not converge there from that orbit): continued
-                # there in steps of WALK_STEP instead, each point kept
-                n = math.ceil(abs(om - near.omega) / WALK_STEP)
-                cur = near
-                for k in range(1, n + 1):
-                    cur = _continue(cur, eps, p, xi1, xi2, q, near.omega + (om - near.omega) * k / n, **kw)
-                    n_eval[0] += 1
-                    if not cur.converged:
-                        break
-                    if k < n:
-                        cache[cur.omega] = cur
-                r = cur if cur.converged else r
+                # there in steps of at most WALK_STEP, halved where a step does not converge, each point kept
+                r = _walk_to(near, float(om)) or r
             cache[float(om)] = r
             return -r.amplitude if r.converged else 0.0
 
