@@ -253,12 +253,14 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
         def _walk_to(start, om):
             cur, h = start, WALK_STEP
             for _ in range(MAX_WALK_SOLVES):
-                if cur.omega == om:
-                    return cur
-                nxt = _continue(cur, eps, p, xi1, xi2, q, cur.omega + math.copysign(min(h, abs(om - cur.omega)),
-                                                                                    om - cur.omega), **kw)
+                # the last step lands on om itself (cur.omega + (om - cur.omega) can miss it by a rounding)
+                last = abs(om - cur.omega) <= h
+                nxt = _continue(cur, eps, p, xi1, xi2, q, om if last else cur.omega + math.copysign(h, om - cur.omega),
+                                **kw)
                 n_eval[0] += 1
                 if nxt.converged:
+                    if last:
+                        return nxt
                     cur, h = nxt, min(WALK_STEP, 2.0 * h)
                     cache[cur.omega] = cur
                 else:
