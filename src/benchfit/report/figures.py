@@ -269,12 +269,12 @@ def operation_scan(ax_rms, ax_slip, op, record):
             ax_rms.plot(sc, [r["rms_hz"] for r in mine], ls, marker="o", ms=3, color=f"C{i}", label=label)
             ax_slip.plot(sc, [100 * r["slip_fraction"] for r in mine], ls, marker="o", ms=3, color=f"C{i}",
                          label=label)
+    from matplotlib.ticker import NullLocator
+
     scales = sorted({r["scale"] for r in rows})
     for ax in (ax_rms, ax_slip):
         ax.set_xscale("log")
         if scales:  # the scales simulated, each labelled (a log axis's own minor labels can skip the last)
-            from matplotlib.ticker import NullLocator
-
             ax.set_xticks(scales, [f"{s:g}" for s in scales])
             ax.xaxis.set_minor_locator(NullLocator())
         ax.set_xlabel("excitation scale (x measured)")

@@ -202,11 +202,11 @@ NEAR_TOP = 0.9
 #: a maximum at the scan's first point is followed down at most this many of its steps, and not below OMEGA_FLOOR
 MAX_WALK_DOWN = 40
 OMEGA_FLOOR = 0.5
-#: a refinement point that does not converge from the nearest orbit is reached in steps of at most WALK_STEP (in
-#: Omega), halved down to MIN_WALK_STEP where one does not converge, in at most MAX_WALK_SOLVES steady states
-WALK_STEP = 1e-3
-MIN_WALK_STEP = 1e-5
-MAX_WALK_SOLVES = 60
+#: a refinement point that does not converge from the nearest orbit is reached in steps of at most REACH_STEP (in
+#: Omega), halved down to MIN_REACH_STEP where one does not converge, in at most MAX_REACH_SOLVES steady states
+REACH_STEP = 1e-3
+MIN_REACH_STEP = 1e-5
+MAX_REACH_SOLVES = 60
 
 
 def response_bound(q, omega, xi1):
@@ -250,9 +250,9 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
     def brent(seed, lo, hi):
         cache = {}
 
-        def _walk_to(start, om):
-            cur, h = start, WALK_STEP
-            for _ in range(MAX_WALK_SOLVES):
+        def _reach(start, om):
+            cur, h = start, REACH_STEP
+            for _ in range(MAX_REACH_SOLVES):
                 # the last step lands on om itself (cur.omega + (om - cur.omega) can miss it by a rounding)
                 last = abs(om - cur.omega) <= h
                 nxt = _continue(cur, eps, p, xi1, xi2, q, om if last else cur.omega + math.copysign(h, om - cur.omega),
@@ -261,11 +261,11 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
                 if nxt.converged:
                     if last:
                         return nxt
-                    cur, h = nxt, min(WALK_STEP, 2.0 * h)
+                    cur, h = nxt, min(REACH_STEP, 2.0 * h)
                     cache[cur.omega] = cur
                 else:
                     h *= 0.5
-                    if h < MIN_WALK_STEP:
+                    if h < MIN_REACH_STEP:
                         return None
             return None
 
@@ -276,8 +276,8 @@ def _refine(pts, eps, p, xi1, xi2, q, omega_tol, keep_points, kw):
             r = _continue(near, eps, p, xi1, xi2, q, float(om), **kw)
             if not r.converged and near.converged:
                 # too far a jump for a sharp branch (Newton does not converge there from that orbit): continued
-                # there in steps of at most WALK_STEP, halved where a step does not converge, each point kept
-                r = _walk_to(near, float(om)) or r
+                # there in steps of at most REACH_STEP, halved where a step does not converge, each point kept
+                r = _reach(near, float(om)) or r
             cache[float(om)] = r
             return -r.amplitude if r.converged else 0.0
 

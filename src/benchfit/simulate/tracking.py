@@ -33,8 +33,9 @@ A level where a hump cannot be followed (a steady state that does not converge, 
 running away) is searched, and tracking starts again from the search's peak; with an elastic contact the
 levels from 0.95 to 1.25 times 4/pi are searched too (its large-motion peak grows apart from the tracked
 one). Each result says how it was found. The search stays the reference that tests the tracker
-(``benchmarks/bench_simulate.py``, ``tests/test_simulate.py``): within 1e-5 of it on the paper's curve, and
-within 1e-4 on curves of other shapes but one where two humps 0.002 apart differ by 0.03 % (p = 0.1).
+(``benchmarks/bench_simulate.py``, ``benchmarks/bench_peaks.py``, ``tests/test_simulate.py``): within 1e-5 of
+it on the paper's curve; on 98 random shapes x 40 levels (bench_peaks) below it by more than 1e-5 at 3 levels,
+by at most 7.4e-4.
 """
 
 import math
