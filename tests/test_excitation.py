@@ -51,5 +51,5 @@ def test_a_record_too_short_for_the_mode_fit_is_refused():
     det, _ = _record(3, seconds=0.5)
     with pytest.raises(InputError, match="too short"):
         fit_mode(det, FS, 82.0)
-    with pytest.raises(InputError, match="outside the record's band"):
-        fit_mode(np.ones(5000), FS, 1500.0)
+    with pytest.raises(InputError, match="outside the record's usable band"):
+        fit_mode(np.random.default_rng(1).standard_normal(5000), FS, 1500.0)

@@ -254,7 +254,7 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
         else:
             if not quiet:
                 print(f"{cfg.path.name}: up to date, nothing recomputed: {prev}", file=sys.stderr)
-            return RunResult(cfg.path, prev, "up to date", res.stages, result=res)
+            return RunResult(cfg.path, prev, _status(res, "up to date"), res.stages, result=res)
 
     name = _next_run_name(base)
     tmp = base / f".{name}.tmp-{os.getpid()}"
@@ -316,10 +316,21 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
             log.removeHandler(h)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    status = "computed" if res.fit_json["converged"] else "computed, fit not determined (see the report)"
+    status = _status(res, "computed")
     res.run_dir = final
     res.stages = {k: v["status"] for k, v in stages.items()}
     return RunResult(cfg.path, final, status, res.stages, result=res)
+
+
+def _status(res, done):
+    """What a run says of itself: ``done`` ("computed", "up to date"), and what its data do not determine (the
+    CLI exits 1 on "not determined")."""
+    if not res.fit_json["converged"]:
+        return f"{done}, fit not determined (see the report)"
+    refused = [e["record"] for e in (res.operation or {}).get("excitation", []) if not e.get("mode_accepted", True)]
+    if refused:
+        return f"{done}, excitation not determined for {', '.join(refused)}: no mode in the spectrum (see the report)"
+    return done
 
 
 def _check_base(base: Path):
@@ -630,7 +641,7 @@ def _run_record_stage(config_path, d: Path, name):
     _load_stage(d, "analysis", res)
     table = read_table(cfg.tables[f"record_{name}"])
     f_cold = online.cold_common_mode_hz(cfg, res.fit, res.damper_off)[2]
-    ra = online.analyse_one(recs[name], table, online.online_detector(cfg), f_cold)
+    ra = online.analyse_one(recs[name], table, online.online_detector(cfg), f_cold, online.mode_tolerance(cfg))
     (d / "records").mkdir(parents=True, exist_ok=True)
     _write_json(d / "records" / f"{name}.json", ra.to_dict(with_arrays=True))
 

@@ -52,15 +52,17 @@ def _col(text):
 
 def run(args):
     from benchfit.calibration import DetectorCalibration
+    from benchfit.config.schema import default_of
     from benchfit.ingest import TableSpec, read_table
     from benchfit.microphonics import analyse_record, place_on_bench_curve
+    from benchfit.microphonics.analysis import check_mode_in_band
     from benchfit.microphonics.survey import survey_table
     from benchfit.progress import progress
     from benchfit.stages.online import sample_rate
 
     det = DetectorCalibration.from_coefficient(loaded_q=args.loaded_q, f_r_hz=args.f_r,
                                                k_v_per_rad=args.k_v_per_rad, offset_v=args.offset_v)
-    placement, caveat, f_cold = _bench(args) if args.run else (None, None, None)
+    placement, caveat, f_cold, tolerance = _bench(args) if args.run else (None, None, None, None)
     f_cold = args.mode_hz or f_cold
     out_dir = Path(args.out) if args.out else (Path("microphonics_survey") if args.grid else None)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
@@ -75,6 +77,9 @@ def run(args):
                                  dataset=args.dataset))
         fs = sample_rate(t, {"sample_rate_hz": args.sample_rate})
         try:
+            if f_cold:  # where the mode is known (the run's bench, or --mode-hz), a record that cannot show it
+                check_mode_in_band(name, f_cold, tolerance or default_of("microphonics", "mode_tolerance"),
+                                   fs / args.decimate, args.decimate)
             ra = analyse_record(name, t.column("phase_v"), fs, det, decimation=args.decimate,
                                 spectrogram_f_max_hz=3 * f_cold if f_cold else None)
         except InputError as exc:
@@ -125,7 +130,7 @@ def _bench(args):
     and the run's caveat (None when its fit is determined)."""
     from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
-    from benchfit.stages.online import cold_common_mode_hz
+    from benchfit.stages.online import cold_common_mode_hz, mode_tolerance
 
     run = load_finished_run(args.run)
     cfg = run.cfg
@@ -140,4 +145,4 @@ def _bench(args):
     f_cold = None
     if run.damper_off is not None and cfg.settings.get("microphonics"):
         f_cold = cold_common_mode_hz(cfg, run.dfit, run.damper_off)[2]
-    return bench, run.caveat(), f_cold
+    return bench, run.caveat(), f_cold, mode_tolerance(cfg)

@@ -216,6 +216,9 @@ CAMPAIGN = Section("a bench campaign", {
                                      maximum=1.0),
         "safety_factor": Field("number", "stability boundary / observed excitation required of a damper",
                                default=2.0, exclusive_minimum=0.0, maximum=1.0e3),
+        "mode_tolerance": Field("number", "how far (relative) the mode an online record shows may lie from the cold "
+                                "stuck mode the bench predicts before the operation what-if refuses to infer a "
+                                "force from it", default=0.1, exclusive_minimum=0.0, maximum=0.5),
         "records": table("one phase-error record per cavity", "phase_record", ("time_s", "phase_v"),
                          extra_fields={
                              "name": Field("string", "cavity or record name", required=True),
@@ -260,3 +263,12 @@ _record_fields["file"] = Field("path", "record file, relative to this config fil
                                "or HDF5 (.h5, .hdf5)", required=True)
 CAMPAIGN.fields["microphonics"].fields["records"] = Section(_records.doc, _record_fields, required=True, list_of=True,
                                                             extra={"kind": "phase_record"})
+
+
+def default_of(*keypath):
+    """The schema's default of a key (``default_of("microphonics", "mode_tolerance")``): for settings recorded by
+    an older benchfit that did not have the key yet."""
+    node = CAMPAIGN
+    for k in keypath:
+        node = node.fields[k]
+    return node.default

@@ -149,13 +149,42 @@ def decimate(x, factor):
     factor = int(factor)
     if factor < 1:
         raise InputError(f"decimation factor must be >= 1, got {factor}")
-    while factor > 1:
-        divisors = [k for k in range(min(factor, 10), 1, -1) if factor % k == 0]
-        if not divisors:  # a prime above 10: one FIR stage
-            return signal.decimate(x, factor, ftype="fir", zero_phase=True)
-        x = signal.decimate(x, divisors[0], zero_phase=True)
-        factor //= divisors[0]
+    if x.size // factor < 64:
+        raise InputError(f"decimating {x.size} samples by {factor} leaves {x.size // factor}: at least 64 are "
+                         "needed for a spectrum")
+    try:
+        while factor > 1:
+            divisors = [k for k in range(min(factor, 10), 1, -1) if factor % k == 0]
+            if not divisors:  # a prime above 10: one FIR stage
+                return signal.decimate(x, factor, ftype="fir", zero_phase=True)
+            x = signal.decimate(x, divisors[0], zero_phase=True)
+            factor //= divisors[0]
+    except ValueError as exc:  # a stage's filter is longer than what is left of the record
+        raise InputError(f"the record is too short to decimate by {factor} ({exc})") from None
     return x
+
+
+#: scipy.signal.decimate's anti-alias filter passes up to this share of the decimated Nyquist frequency (its
+#: Chebyshev I filter's cutoff, 0.8 / factor of the input's Nyquist); above it the record is attenuated
+DECIMATION_PASSBAND = 0.8
+
+
+def usable_band_hz(sample_rate_hz, decimation=1):
+    """The highest frequency a record at ``sample_rate_hz`` (after ``decimation``) represents faithfully: the
+    Nyquist frequency, or below the decimation filter's transition band."""
+    return sample_rate_hz / 2 * (DECIMATION_PASSBAND if decimation > 1 else 1.0)
+
+
+def check_mode_in_band(name, f_mode_hz, tolerance, sample_rate_hz, decimation=1):
+    """Refuse a record whose band cannot hold the mode the bench predicts (``f_mode_hz`` within ``tolerance``):
+    above the Nyquist frequency, or in the decimation filter's transition band. ``sample_rate_hz`` is the rate
+    after decimation."""
+    top = usable_band_hz(sample_rate_hz, decimation)
+    if f_mode_hz * (1 + tolerance) > top:
+        why = (f"the decimation filter's edge at {top:.4g} Hz (decimated by {decimation} to {sample_rate_hz:.4g} Hz)"
+               if decimation > 1 else f"the Nyquist frequency {top:.4g} Hz")
+        raise InputError(f"{name}: the bench puts the cold mode at {f_mode_hz:.4g} Hz (+/- {100 * tolerance:g} %), "
+                         f"beyond {why}: the record cannot show it" + ("; decimate less" if decimation > 1 else ""))
 
 
 def analyse_record(name, phase_v, sample_rate_hz, detector: DetectorCalibration, n_peaks=5, decimation=1,
@@ -187,10 +216,16 @@ def analyse_record(name, phase_v, sample_rate_hz, detector: DetectorCalibration,
     det = record_detuning(phase_v, detector)
     fs = float(sample_rate_hz)
     if decimation > 1:
-        det = decimate(det, decimation)
+        try:
+            det = decimate(det, decimation)
+        except InputError as exc:
+            raise InputError(f"{name}: {exc}") from None
         fs /= decimation
     if det.size < 64:
         raise InputError(f"{name}: {det.size} samples, at least 64 needed for a spectrum")
+    if not np.ptp(det) > 0:
+        raise InputError(f"{name}: the record is constant ({det[0]:g} Hz in all {det.size} samples): a dead "
+                         "channel, nothing to analyse")
     res, hist = gaussian_fit(det)
     sig = res.params["sigma"]
     f, p, peaks = spectrum_peaks(det, fs, n_peaks=n_peaks)

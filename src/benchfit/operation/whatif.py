@@ -18,9 +18,18 @@ from typing import NamedTuple
 
 import numpy as np
 
+from benchfit.config.schema import default_of
 from benchfit.errors import InputError
 from benchfit.fits.damper import exact_shape_parameters
-from benchfit.operation.excitation import cold_detuning_factor, cold_frequency_factor, fit_mode, force_psd
+from benchfit.microphonics.analysis import check_mode_in_band, usable_band_hz
+from benchfit.operation.excitation import (
+    assess_mode,
+    cold_detuning_factor,
+    cold_frequency_factor,
+    failed_checks,
+    fit_mode,
+    force_psd,
+)
 from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
 from benchfit.projection.weights import mu_n_per_kg
 
@@ -59,13 +68,15 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     if not dims or any(d not in (1, 2) for d in dims):
         raise InputError(f"dims must be 1 and/or 2, got {dims}")
     from benchfit.stages import analysis
+    from benchfit.stages import online as analysis_online
 
     s = cfg.settings
     mic = s.get("microphonics") or {}
-    rise = mic.get("youngs_modulus_rise", 0.155)
+    rise = mic.get("youngs_modulus_rise", default_of("microphonics", "youngs_modulus_rise"))
+    tolerance = analysis_online.mode_tolerance(cfg)
     cold = cold_system(cfg, dfit, const, damper_off, rise)
     installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(dfit.weights_g)
-    safety = float(mic.get("safety_factor") or 2.0)
+    safety = float(mic.get("safety_factor") or default_of("microphonics", "safety_factor"))
     scales = sorted({float(x) for x in scales} | {safety})  # the decision is taken at the safety factor
     weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
     margins = s["projection"]["margins"]
@@ -83,15 +94,23 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
     plateau_cold_installed = d_cold_installed * cold.plateau_amplitude
     excitation, rows, closure = [], [], []
-    tasks = [(rec, w, sc, dim) for rec in records for dim in dims for w in weights for sc in scales]
     edges = {}
     inferred = {}
     for name, det, fs, ra in records:
-        mode = fit_mode(det, fs, f_guess)
+        decimation = ra.decimation if ra is not None else 1
+        check_mode_in_band(name, f_guess, tolerance, fs, decimation)
+        try:
+            mode = fit_mode(det, fs, f_guess, usable_max_hz=usable_band_hz(fs, decimation))
+        except InputError as exc:
+            raise InputError(f"{name}: {exc}") from None
+        lines = [pk["freq_hz"] for pk in (ra.peaks if ra is not None else []) if pk.get("kind") == "narrow line"]
+        checks = assess_mode(mode, f_guess, tolerance, lines)
+        refused = failed_checks(checks)
         fp = force_psd(mode, k1_n_per_m=const.k1_n_per_m.value, p=cold.p, s_hz_per_m=cold.s_hz_per_m, rise=rise,
                        kappa_contact=cold.kappa_contact)
         peak = float(np.max(np.abs(det - np.mean(det))))
-        reasons = []
+        reasons = [f"the spectrum does not show the mode ({'; '.join(refused)}): no force is inferred from it"] \
+            if refused else []
         if ra is not None and ra.non_gaussian:
             reasons.append("the histogram is not Gaussian (" + "; ".join(ra.gaussianity.get("reasons") or []) + ")")
         if peak > NEAR_SLIP * plateau_cold_installed:
@@ -99,9 +118,14 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                            f"the installed damper's cold plateau ({plateau_cold_installed:.3g} Hz): it may slip")
         excitation.append({"record": name, "mode": {k: getattr(mode, k) for k in (
             "f_mode_hz", "f_mode_stderr_hz", "zeta", "zeta_stderr", "level_hz2_per_hz", "level_stderr",
-            "background_hz2_per_hz", "n_segments", "redchi", "success")}, "force": fp.to_dict(),
+            "background_hz2_per_hz", "n_segments", "redchi", "success", "resolution_hz")},
+            "mode_expected_hz": f_guess, "mode_tolerance": tolerance, "mode_checks": checks,
+            "mode_accepted": not refused, "force": fp.to_dict(),
             "measured_rms_hz": float(np.std(det)), "peak_hz": peak, "reliable": not reasons,
             "unreliable_because": reasons})
+        if refused:  # nothing is simulated from a record that does not show the mode
+            edges[name] = None
+            continue
         # the record's own damping: both viscous terms scaled so that the stuck mode has the fitted damping ratio
         # (the transfer the force was inferred through), the friction and the stiffnesses as on the bench
         k = mode.zeta / zeta_bench
@@ -111,12 +135,14 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                           fp.s0_stderr / fp.s0_n2_per_hz)
         # the histograms under the measured excitation share the record's bins (1.5 times its largest detuning)
         edges[name] = np.linspace(-1.5 * peak, 1.5 * peak, HIST_BINS + 1) if peak > 0 else None
+    used = [r for r in records if r[0] in inferred]
+    tasks = [(rec, w, sc, dim) for rec in used for dim in dims for w in weights for sc in scales]
     jobs = []
     for (name, _det, fs, _), w, sc, dim in tasks:
         s0, seconds, system, bg, _ = inferred[name]
         jobs.append(_Job(system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
                          realisations, seed, bg, dim, edges[name] if sc == 1.0 else None))
-    by_record = {(name, dim): [] for name, *_ in records for dim in dims}
+    by_record = {(name, dim): [] for name, *_ in used for dim in dims}
     histograms = []
     for ((name, det, _fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
         rows.append({"record": name, **pr.to_row()})
@@ -128,7 +154,7 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
             # error e of S0 is e/2 on the rms, so +-e is about two standard errors)
             rms = float(np.std(det))
             e = inferred[name][4]
-            lo, hi = pr.rms_lo_hz * (1 - e), pr.rms_hi_hz * (1 + e)
+            lo, hi = max(0.0, pr.rms_lo_hz * (1 - e)), pr.rms_hi_hz * (1 + e)  # an rms is not negative
             closure.append({"record": name, "weight_g": w, "dim": dim, "measured_rms_hz": rms,
                             "predicted_rms_hz": pr.rms_hz,
                             "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
@@ -142,7 +168,8 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
             c, _ = np.histogram(det - np.mean(det), edges[name])
             measured[name] = {"edges_hz": edges[name].tolist(),
                               "density": (c / (det.size * np.diff(edges[name]))).tolist()}
-    decision = recommend(rows, rows_p, float(installed), safety)
+    decision = recommend(rows, rows_p, float(installed), safety,
+                         left_out=[e["record"] for e in excitation if not e["mode_accepted"]])
     if cold.kappa_contact is None:
         what = " and ".join({1: "1D exact stick-slip", 2: "2D vector-Coulomb stick-slip"}[d] for d in dims)
     else:
@@ -224,10 +251,13 @@ def _run_jobs(jobs, workers, progress):
 LOCK_LOSS_MAX = 1e-3
 
 
-def recommend(rows, projection_rows, installed_g, safety):
+def recommend(rows, projection_rows, installed_g, safety, left_out=()):
     """Per margin, the weight to machine: of those whose predicted detuning, under the excitation times the safety
     factor, stays within its loaded half-bandwidth (beyond it at most LOCK_LOSS_MAX of the time, in the worst
-    record) and whose motion stays controlled, the one needing the least forward power; and why each other lost."""
+    record) and whose motion stays controlled, the one needing the least forward power; and why each other lost.
+
+    ``left_out``: records whose spectrum does not show the mode (no rows): the decision says so, and with no record
+    left no weight is recommended."""
     by_margin = {}
     power = {(r["weight_g"], r["margin"]): r for r in projection_rows}
     margins = sorted({r["margin"] for r in projection_rows})
@@ -263,9 +293,18 @@ def recommend(rows, projection_rows, installed_g, safety):
                 v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
                             f"{best['forward_power_w']:.4g} W")
         today = next((v for v in verdicts if v["weight_g"] == installed_g), None)
+        if verdicts:
+            summary = _summary(best, today, m, safety)
+            if left_out:
+                its = "its" if len(left_out) == 1 else "their"
+                summary += (f" (from the other records: {', '.join(left_out)} left out, {its} spectrum does not show "
+                            "the mode)")
+        else:
+            summary = (f"no weight recommended: no record shows the mode ({', '.join(left_out)}: see the excitation "
+                       "checks)" if left_out else "no weight recommended: no prediction at the safety factor")
         by_margin[f"{m:g}"] = {"margin": m, "safety_factor": safety,
                                "recommended_g": best["weight_g"] if best else None, "candidates": verdicts,
-                               "installed": today, "summary": _summary(best, today, m, safety)}
+                               "installed": today, "left_out": list(left_out), "summary": summary}
     return by_margin
 
 

@@ -140,8 +140,8 @@ def build_report(d: Path, res, log):
             job("choice", "damper_choice",
                 lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]), right=0.8)
     op = res.operation
-    if op and op.get("histograms") is not None:
-        names = [e["record"] for e in op["excitation"]][:4]
+    if op and op.get("histograms") is not None and op["rows"]:
+        names = [e["record"] for e in op["excitation"] if e.get("mode_accepted", True)][:4]
 
         def op_hist(fig):
             for i, name in enumerate(names):
@@ -378,10 +378,13 @@ def _decision_section(op, fitjson):
 def _operation_sections(op):
     """The operation what-if: the excitation per record, the closure, every weight at each scale, the limits."""
     out = []
-    e_rows = [("record", "mode (Hz)", "damping ratio", "tip force (N^2/Hz)", "measured rms (Hz)", "inference")]
+    e_rows = [("record", "mode (Hz)", "bench predicts (Hz)", "damping ratio", "tip force (N^2/Hz)",
+               "measured rms (Hz)", "inference")]
     for e in op["excitation"]:
         m, f = e["mode"], e["force"]
-        e_rows.append((e["record"], _pm({"value": m["f_mode_hz"], "stderr": m["f_mode_stderr_hz"]}, 5),
+        expected = (f"{e['mode_expected_hz']:.4g} +/- {100 * e['mode_tolerance']:g} %" if "mode_expected_hz" in e
+                    else "")
+        e_rows.append((e["record"], _pm({"value": m["f_mode_hz"], "stderr": m["f_mode_stderr_hz"]}, 5), expected,
                        _pm({"value": m["zeta"], "stderr": m["zeta_stderr"]}, 3),
                        _pm({"value": f["s0_n2_per_hz"], "stderr": f["s0_stderr"]}, 3), _fmt(e["measured_rms_hz"]),
                        "reliable" if e["reliable"] else "UNRELIABLE: " + "; ".join(e["unreliable_because"])))
@@ -391,7 +394,9 @@ def _operation_sections(op):
                 _fmt(c["predicted_rms_hz"]),
                 f"{_fmt(c['predicted_lo_hz'], 3)} .. {_fmt(c['predicted_hi_hz'], 3)}",
                 "holds" if c["within"] else "FAILS") for c in op["closure"]]
-    out.append(("Operation: closure on the installed damper", "op_hist" if op.get("histograms") else None, c_rows))
+    drawn = op.get("histograms") is not None and bool(op["rows"])  # the figures exist (build_report draws them)
+    out.append(("Operation: closure on the installed damper", "op_hist" if drawn and op["histograms"] else None,
+                c_rows))
     margins = sorted({k for r in op["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
     p_rows = [("record", "weight (g)", "dim", "scale", "rms (Hz)", "99 % (Hz)", "peak (Hz)", "slipping",
                "uncontrolled") + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)]
@@ -402,7 +407,7 @@ def _operation_sections(op):
                        f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins))
     out.append((f"Operation: every weight under the excitation, scaled ({op['rows'][0]['n_realisations']} "
                 "realisations each)" if op["rows"] else "Operation: predictions",
-                "op_scan" if op.get("histograms") is not None else None, p_rows))
+                "op_scan" if drawn else None, p_rows))
     m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")]
     for name, per in op["margins"].items():
         m_rows += [(name, w, _fmt(v["slips_from_scale"]) if v["slips_from_scale"] else "beyond the scan",

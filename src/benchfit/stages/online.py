@@ -13,8 +13,10 @@ import math
 import numpy as np
 
 from benchfit.calibration import DetectorCalibration
+from benchfit.config.schema import default_of
 from benchfit.errors import InputError
 from benchfit.microphonics import analyse_record, lightest_safe_weight, place_on_bench_curve
+from benchfit.microphonics.analysis import check_mode_in_band
 from benchfit.progress import progress
 from benchfit.projection.weights import mu_n_per_kg
 from benchfit.stages import analysis
@@ -64,10 +66,23 @@ def cold_common_mode_hz(cfg, dfit, off):
     return f_bench, ratio, f_bench * ratio
 
 
-def analyse_one(rec, table, detector, f_cold_hz):
-    """One record on its own (what a batch workflow runs per record): :class:`RecordAnalysis`."""
+def mode_tolerance(cfg):
+    """How far the online mode may lie from the bench's cold stuck mode (``microphonics.mode_tolerance``; the
+    schema's default for settings recorded before the key existed)."""
+    return float((cfg.settings.get("microphonics") or {}).get("mode_tolerance")
+                 or default_of("microphonics", "mode_tolerance"))
+
+
+def analyse_one(rec, table, detector, f_cold_hz, tolerance=None):
+    """One record on its own (what a batch workflow runs per record): :class:`RecordAnalysis`.
+
+    With ``tolerance``, a record whose band (after decimation) cannot hold the cold mode at ``f_cold_hz`` is refused
+    (:func:`benchfit.microphonics.analysis.check_mode_in_band`)."""
     fs = sample_rate(table, rec)
+    k = rec.get("decimate") or 1
     try:
+        if tolerance is not None:
+            check_mode_in_band(rec["name"], f_cold_hz, tolerance, fs / k, k)
         return analyse_record(rec["name"], table.column("phase_v"), fs, detector,
                               decimation=rec.get("decimate") or 1, spectrogram_f_max_hz=3.0 * f_cold_hz)
     except InputError as exc:
@@ -95,7 +110,8 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off, analysed=None, quiet=
     analysed = analysed or {}
     records = []
     for rec in progress(mic["records"], "records", quiet):
-        ra = analysed.get(rec["name"]) or analyse_one(rec, tables[f"record_{rec['name']}"], detector, f_cold)
+        ra = analysed.get(rec["name"]) or analyse_one(rec, tables[f"record_{rec['name']}"], detector, f_cold,
+                                                      mode_tolerance(cfg))
         place_on_bench_curve(ra, row["max_detuning_hz"], stick_slope, force_per_hz)
         records.append(ra)
     cold = {"f_common_bench_hz": f_bench, "frequency_ratio": ratio, "f_common_cold_hz": f_cold,
@@ -160,8 +176,11 @@ def record_series(cfg, tables, dfit, off, names=None, analysed=None):
         det = record_detuning(table.column("phase_v"), detector)
         k = rec.get("decimate") or 1
         if k > 1:
-            det, fs = decimate(det, k), fs / k
-        ra = (analysed or {}).get(rec["name"]) or analyse_one(rec, table, detector, f_cold)
+            try:
+                det, fs = decimate(det, k), fs / k
+            except InputError as exc:
+                raise InputError(f"{table.path}: {rec['name']}: {exc}") from None
+        ra = (analysed or {}).get(rec["name"]) or analyse_one(rec, table, detector, f_cold, mode_tolerance(cfg))
         out.append((rec["name"], det, fs, ra))
     return out
 

@@ -101,6 +101,9 @@ def compute_operation(result, log=None):
                   progress=progress_callback("operation", result.quiet), workers=result.workers)
     result.operation = doc
     bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
+    for e in doc["excitation"]:
+        if not e.get("mode_accepted", True):
+            log.info(f"operation: {e['record']}: {e['unreliable_because'][0]}")
     ok = [c["record"] for c in doc["closure"] if c["within"]]
     log.info(f"operation: {len(doc['rows'])} predictions ({len(recs)} records); closure on the installed damper "
              f"holds for {len(ok)} of {len(doc['closure'])}"
