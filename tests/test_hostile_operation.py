@@ -3,6 +3,8 @@ copy of the example campaign, gives the right result or one line naming the reco
 no traceback and nothing left behind."""
 
 import json
+import re
+import shutil
 
 import numpy as np
 import pytest
@@ -92,3 +94,102 @@ def test_microphonics_with_the_run_refuses_a_decimation_that_removes_the_mode(fi
     [r] = json.loads(capsys.readouterr().out)
     assert r["peaks"][0]["freq_hz"] == pytest.approx(81.5, abs=0.3) and r["peaks"][0]["kind"] == "broadband mode"
     assert r["rms_hz"] > 0.7  # 0.800 undecimated: the floor above 200 Hz is filtered out, the mode is not
+
+
+# -- a finished run is read-only ----------------------------------------------------------------------------------
+
+@pytest.fixture
+def run_copy(finished_example_run, tmp_path):
+    """A copy of the finished example run beside a copy of its campaign (its config and records), so that the
+    inputs can be changed: the copied settings name the copied files."""
+    src = finished_example_run.parents[2]
+    shutil.copytree(src / "example_106mhz", tmp_path / "example_106mhz")
+    shutil.copy2(src / "camp.yaml", tmp_path / "camp.yaml")
+    run = tmp_path / "run"
+    shutil.copytree(finished_example_run, run)
+    for name in ("settings.json", "manifest.json"):
+        (run / name).write_text((run / name).read_text().replace(str(src), str(tmp_path)))
+    return run
+
+
+def _operate(run, *extra):
+    return main(["operate", str(run), "cav2", "--weights", "45", "--scales", "1", "--dim", "1", "--realisations", "2",
+                 "--quiet", *extra])
+
+
+def test_operate_refuses_a_record_file_changed_since_the_run(run_copy, capsys):
+    """Catalogue 3: operate used to read the live file (rms 1.877 with the run's old Gaussianity verdict)."""
+    assert _operate(run_copy) == 0
+    capsys.readouterr()
+    rec = run_copy.parent / "example_106mhz" / "online_cav2.tsv"
+    rec.write_text(rec.read_text().replace("\n-0.", "\n-0.1", 50))
+    assert _operate(run_copy) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "online_cav2.tsv changed since the run" in err[0] and "read-only" in err[0], err
+
+
+def test_operate_refuses_a_config_changed_since_the_run(run_copy, capsys):
+    """Catalogue 3: with k_v_per_rad 2 in the config operate used to halve the run's detuning (rms 0.398)."""
+    cfg = run_copy.parent / "camp.yaml"
+    cfg.write_text(cfg.read_text().replace("  k_v_per_rad: 1.0", "  k_v_per_rad: 2.0"))
+    assert _operate(run_copy) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "microphonics.k_v_per_rad: 1.0 then, 2.0 now" in err[0], err
+    cfg.write_text(cfg.read_text().replace("  k_v_per_rad: 2.0", "  k_v_per_rad: 1.0") + "# a comment\n")
+    assert _operate(run_copy) == 0  # the same settings: a comment does not change what the run read
+
+
+def test_operate_out_is_refused_inside_a_run_and_leaves_nothing(run_copy, tmp_path, capsys):
+    """Catalogue 3 and the leftovers: --out RUN/operation.csv overwrote the finished run's table (and the next run
+    copied it); --out DIR left DIR.csv.part."""
+    before = (run_copy / "operation.csv").read_bytes()
+    assert _operate(run_copy, "--out", str(run_copy / "operation.csv")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "read-only" in err[0], err
+    assert (run_copy / "operation.csv").read_bytes() == before
+    folder = tmp_path / "tables"
+    folder.mkdir()
+    assert _operate(run_copy, "--out", str(folder)) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert list(tmp_path.glob("*.part*")) == [] and list(folder.iterdir()) == []
+    assert _operate(run_copy, "--out", str(folder / "op.csv")) == 0
+    assert [p.name for p in folder.iterdir()] == ["op.csv"]
+
+
+@pytest.mark.parametrize("edit", ['"converged": "false"', '"converged": null'])
+def test_a_fit_json_whose_verdict_is_not_a_boolean_is_damaged(run_copy, capsys, edit):
+    """Catalogue, smaller: ``"converged": "false"`` (a string) used to be read as converged."""
+    fit = run_copy / "fit.json"
+    fit.write_text(fit.read_text().replace('"converged": true', edit, 1))
+    assert _operate(run_copy) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fit.json" in err[0] and "damaged" in err[0], err
+
+
+def test_nan_in_a_run_file_names_the_file(run_copy, capsys):
+    f = run_copy / "damper_fit.json"
+    text, n = re.subn(r'("value": )[-0-9.eE+]+', r"\1NaN", f.read_text(), count=1)
+    assert n == 1
+    f.write_text(text)
+    assert main(["predict", str(run_copy), "--weights", "45"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "damper_fit.json" in err[0] and "NaN" in err[0], err
+
+
+@pytest.mark.parametrize(("args", "words"), [(["--seed", "-1"], "--seed"), (["--seed", str(2**40)], "--seed")])
+def test_operate_options_have_the_config_range(run_copy, capsys, args, words):
+    with pytest.raises(SystemExit) as exc:
+        _operate(run_copy, *args)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0] and "from 0 to 4294967295" in err[0], err
+
+
+@pytest.mark.parametrize("dims", ["[3]", "[]", "[true]"])
+def test_operation_dims_outside_1_and_2_is_one_line(campaign, capsys, dims):
+    """Catalogue, tracebacks: ``operation.dims: [3]`` or ``[]`` crashed in the error message itself."""
+    cfg, _ = campaign
+    cfg.write_text(cfg.read_text() + f"\noperation:\n  dims: {dims}\n")
+    assert main(["validate", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "operation.dims" in err[0] and "1, 2" in err[0], err

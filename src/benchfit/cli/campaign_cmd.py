@@ -7,7 +7,7 @@ from pathlib import Path
 
 from benchfit.cli.common import bounded_float, bounded_int, print_json
 from benchfit.errors import BenchfitError, ParameterError
-from benchfit.ranges import WEIGHT_RANGE_G
+from benchfit.ranges import SEED_RANGE, WEIGHT_RANGE_G
 
 #: the damper weights a projection can mean something for (the config's range)
 MIN_WEIGHT_G, MAX_WEIGHT_G = WEIGHT_RANGE_G
@@ -42,7 +42,7 @@ def register(sub):
     p = sub.add_parser("synth", help="write a synthetic bench campaign (data, config, truth) from true parameters")
     p.add_argument("--out", required=True, help="directory for the data files")
     p.add_argument("--config", help="also write a campaign YAML here (data paths relative to it)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=bounded_int(*SEED_RANGE), default=1)
     p.add_argument("--workers", type=bounded_int(1, 256), default=None)
     for name, default, hi in (("eps", 0.073, 1e3), ("p", 0.34, 1e4), ("xi1", 0.0013, 1.0), ("xi2", 0.006, 1.0),
                               ("mu", 0.35, 10.0)):

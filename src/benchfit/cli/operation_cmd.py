@@ -5,7 +5,7 @@ from pathlib import Path
 
 from benchfit.cli.common import bounded_float, bounded_int, print_json
 from benchfit.errors import ConfigError, ParameterError
-from benchfit.ranges import WEIGHT_RANGE_G
+from benchfit.ranges import SEED_RANGE, WEIGHT_RANGE_G
 
 
 def register(sub):
@@ -21,32 +21,33 @@ def register(sub):
     p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1, 2],
                    help="1: the back-and-forth motion; 2: two independent orthogonal force components (default both)")
     p.add_argument("--realisations", type=bounded_int(2, 10000), default=20)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--out", help="also write the rows as this CSV file (operation.csv)")
+    p.add_argument("--seed", type=bounded_int(*SEED_RANGE), default=1)
+    p.add_argument("--out", help="also write the rows as this CSV file (not inside a run directory: a finished "
+                                 "run is read-only)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=operate)
 
 
 def _records(run, names):
-    """The run's online records, read again from their files (the run's config names them)."""
+    """The run's online records, read again from their files: the ones the run read (its settings and the files'
+    hashes are checked against what it recorded; a changed input is refused, never mixed with the run's fit)."""
     import json
 
-    from benchfit.config import load_config
     from benchfit.ingest import read_table
     from benchfit.stages.online import analyses_of, record_series
 
-    cfg = load_config(run.cfg.path)
-    mic = cfg.settings.get("microphonics")
+    mic = run.cfg.settings.get("microphonics")
     if not mic:
-        raise ConfigError(f"{run.cfg.path}: no microphonics records in the run's config (operate reads them)")
+        raise ConfigError(f"{run.path}: no microphonics records in the run's config (operate reads them)")
     known = [r["name"] for r in mic["records"]]
     unknown = [n for n in names if n not in known]
     if unknown:
         raise ParameterError(f"RECORD {', '.join(unknown)}: not in the run's config (expected one of "
                              f"{', '.join(known)})")
-    tables = {f"record_{r['name']}": read_table(cfg.tables[f"record_{r['name']}"]) for r in mic["records"]
-              if not names or r["name"] in names}
+    wanted = [f"record_{r['name']}" for r in mic["records"] if not names or r["name"] in names]
+    cfg = run.live_config(wanted)
+    tables = {name: read_table(cfg.tables[name]) for name in wanted}
     mic_json = run.path / "microphonics.json"  # the run's own record analyses, not made again
     analysed = analyses_of(json.loads(mic_json.read_text(encoding="utf-8"))) if mic_json.is_file() else {}
     return record_series(cfg, tables, run.dfit, run.damper_off, names, analysed=analysed)
@@ -59,6 +60,7 @@ def operate(args):
     from benchfit.stages import analysis
 
     run = load_finished_run(args.run_dir)
+    out = _out_path(args.out) if args.out else None
     if not run.determined:
         raise ParameterError(f"{args.run_dir}: {run.caveat()}; no operation prediction from it")
     recs = _records(run, args.records)
@@ -66,12 +68,17 @@ def operate(args):
     doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
                   args.scales, realisations=args.realisations, seed=args.seed, dims=args.dim,
                   progress=progress_callback("operation", args.quiet))
-    if args.out:
+    if out is not None:
+        import os
+
         import pandas as pd
 
-        out = Path(args.out)
-        pd.DataFrame(doc["rows"]).to_csv(out.with_suffix(".csv.part"), index=False, float_format="%.6g")
-        out.with_suffix(".csv.part").replace(out)
+        tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
+        try:
+            pd.DataFrame(doc["rows"]).to_csv(tmp, index=False, float_format="%.6g")
+            tmp.replace(out)
+        finally:
+            tmp.unlink(missing_ok=True)
     if args.json:
         print_json(doc)
     else:
@@ -81,6 +88,22 @@ def operate(args):
         sys.stderr.write(f"benchfit operate: warning: {e['record']}: the excitation inference is unreliable: "
                          f"{'; '.join(e['unreliable_because'])}\n")
     return 1 if bad else 0
+
+
+def _out_path(text):
+    """--out: a CSV file path outside every run directory (a finished run is read-only: the next run would copy a
+    table that is not its own), in a folder that exists."""
+    out = Path(text)
+    if out.is_dir():
+        raise ParameterError(f"--out {text}: is a directory (expected a CSV file path)")
+    folder = out.resolve().parent
+    if not folder.is_dir():
+        raise ParameterError(f"--out {text}: the folder {folder} does not exist")
+    for d in (folder, *folder.parents):
+        if (d / "manifest.json").is_file() and (d / "settings.json").is_file():
+            raise ParameterError(f"--out {text}: inside the finished run {d}, which is read-only: write the table "
+                                 "elsewhere")
+    return out
 
 
 def _print(doc):

@@ -318,8 +318,9 @@ def _field(ctx, spec: Field, v, kp, base, obj, key):
                     exclusive_minimum=spec.exclusive_minimum, maximum=spec.maximum)
         return [_number(ctx, sub, x, kp, obj, key) for x in v]
     if t == "list[choice]":
-        if not isinstance(v, list) or not v or any(x not in spec.choices for x in v):
-            ctx.fail(kp, f"expected a non-empty list of {', '.join(spec.choices)}, got {_short(v)}", obj, key)
+        if not isinstance(v, list) or not v or any(isinstance(x, bool) or x not in spec.choices for x in v):
+            ctx.fail(kp, f"expected a non-empty list of {', '.join(map(str, spec.choices))}, got {_short(v)}", obj,
+                     key)
         return list(dict.fromkeys(v))
     if t == "path":
         if not isinstance(v, str) or not v:

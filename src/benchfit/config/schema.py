@@ -7,7 +7,7 @@ dicts; ``LIST_OF`` marks a list of sub-sections.
 
 from dataclasses import dataclass, field
 
-from benchfit.ranges import WEIGHT_RANGE_G
+from benchfit.ranges import SEED_RANGE, WEIGHT_RANGE_G
 
 SCHEMA_VERSION = 1
 
@@ -237,7 +237,7 @@ CAMPAIGN = Section("a bench campaign", {
         "realisations": Field("integer", "Monte Carlo realisations per weight and scale", default=20, minimum=2,
                               maximum=10000),
         "seed": Field("integer", "seed of the force realisations (the results are reproducible from it)", default=1,
-                      minimum=0),
+                      minimum=SEED_RANGE[0], maximum=SEED_RANGE[1]),
         "scales": Field("list[number]", "excitation scales (the inferred force times these)", default=[1.0, 3.0, 10.0,
                                                                                                         30.0],
                         exclusive_minimum=0.0, maximum=1000.0),
