@@ -193,3 +193,86 @@ def test_operation_dims_outside_1_and_2_is_one_line(campaign, capsys, dims):
     assert main(["validate", str(cfg)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "operation.dims" in err[0] and "1, 2" in err[0], err
+
+
+# -- records as they come --------------------------------------------------------------------------------------
+
+def _mic(*records, extra=()):
+    return main(["microphonics", *map(str, records), "--sample-rate", "1000", "--k-v-per-rad", "1", "--loaded-q",
+                 "5e6", "--f-r", "106e6", "--quiet", *extra])
+
+
+def test_a_record_too_short_to_resolve_the_mode_says_so(finished_example_run, tmp_path, capsys):
+    """Catalogue 5: 100 samples at 1 kHz (10 Hz resolution) reported the Q 87 mode as a 76.6 Hz narrow line."""
+    src = finished_example_run.parents[2] / "example_106mhz" / "online_cav1.tsv"
+    short = tmp_path / "short.tsv"
+    short.write_text("\n".join(src.read_text().splitlines()[:101]) + "\n")
+    assert _mic(short, extra=["--json"]) == 0
+    [r] = json.loads(capsys.readouterr().out)
+    kinds = {p["kind"] for p in r["peaks"]}
+    assert "narrow line" not in kinds and kinds <= {"unresolved (record too short)", "broadband mode"}, kinds
+
+
+def test_a_dead_channel_in_a_survey_is_refused_by_name(tmp_path, capsys):
+    """Catalogue 5 and the tracebacks: an all-zero record with --json or --grid (inf in the JSON)."""
+    np.save(tmp_path / "dead.npy", np.zeros(4000))
+    for extra in (["--json"], ["--grid", "--out", str(tmp_path / "survey")]):
+        assert _mic(tmp_path / "dead.npy", extra=extra) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "dead.npy" in err[0] and "dead channel" in err[0], err
+    assert not (tmp_path / "survey").exists()
+
+
+def test_an_hdf5_sample_rate_that_is_a_boolean_is_refused(tmp_path, capsys):
+    """Catalogue 5: ``sample_rate_hz = True`` was read as 1 Hz."""
+    import h5py
+
+    with h5py.File(tmp_path / "r.h5", "w") as f:
+        f.create_dataset("phase", data=_white(seconds=10)).attrs["sample_rate_hz"] = True
+    assert main(["microphonics", str(tmp_path / "r.h5"), "--k-v-per-rad", "1", "--loaded-q", "5e6", "--f-r",
+                 "106e6", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "r.h5" in err[0] and "sample_rate_hz is True, not a number" in err[0], err
+
+
+@pytest.mark.parametrize("suffix", [".tsv", ".npy"])
+def test_exclude_on_a_record_keeps_its_longest_stretch_unspliced(tmp_path, capsys, suffix):
+    """Catalogue 4: ``exclude:`` was ignored on an .npy record and spliced the pieces of a text one."""
+    x = _white(seconds=60)
+    x[20000:20010] = 0.9  # a glitch: ten saturated samples
+    cfg = _one_record_campaign(tmp_path, x, operation=False)
+    if suffix == ".npy":
+        np.save(tmp_path / "example_106mhz" / "online_cav1.npy", x)
+        cfg.write_text(cfg.read_text().replace("online_cav1.tsv\n      columns: {phase_v: 0}",
+                                               "online_cav1.npy"))
+    cfg.write_text(cfg.read_text().replace("      sample_rate_hz: 1000\n", "      sample_rate_hz: 1000\n"
+                                           "      exclude: [{column: phase_v, above: 0.5}]\n"))
+    assert main(["validate", str(cfg)]) == 0
+    assert "10 excluded" in capsys.readouterr().out
+    from benchfit.config import load_config
+    from benchfit.stages.analysis import ingest
+
+    t = ingest(load_config(cfg))["record_cav1"]
+    assert len(t) == 60000 - 20010  # the samples after the glitch: the longer stretch, not both pieces joined
+    np.testing.assert_allclose(t.column("phase_v"), x[20010:], rtol=1e-7)  # the text file keeps 8 digits
+    assert t.attrs["kept_stretch"]["left_out_between_exclusions"] == 20000
+
+
+def test_validate_rejects_what_run_would(tmp_path, capsys):
+    """Catalogue, smaller: validate passed an HDF5 record with no sample rate anywhere, and a decimation that
+    leaves too few samples."""
+    import h5py
+
+    cfg = _one_record_campaign(tmp_path, _white(seconds=1), operation=False)
+    cfg.write_text(cfg.read_text().replace("      sample_rate_hz: 1000\n", "      sample_rate_hz: 1000\n"
+                                           "      decimate: 100\n"))
+    assert main(["validate", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "online_cav1.tsv" in err[0] and "decimate 100 leaves 10" in err[0], err
+    with h5py.File(tmp_path / "example_106mhz" / "r.h5", "w") as f:
+        f.create_dataset("phase", data=_white(seconds=10))
+    cfg.write_text(cfg.read_text().replace("online_cav1.tsv\n      columns: {phase_v: 0}\n      sample_rate_hz: 1000\n"
+                                           "      decimate: 100\n", "r.h5\n"))
+    assert main(["validate", str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "r.h5" in err[0] and "no sample rate" in err[0], err

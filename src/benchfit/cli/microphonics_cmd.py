@@ -58,7 +58,7 @@ def run(args):
     from benchfit.microphonics.analysis import check_mode_in_band
     from benchfit.microphonics.survey import survey_table
     from benchfit.progress import progress
-    from benchfit.stages.online import sample_rate
+    from benchfit.ingest.records import sample_rate
 
     det = DetectorCalibration.from_coefficient(loaded_q=args.loaded_q, f_r_hz=args.f_r,
                                                k_v_per_rad=args.k_v_per_rad, offset_v=args.offset_v)

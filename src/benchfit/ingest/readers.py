@@ -310,12 +310,16 @@ def read_table(spec: TableSpec) -> Table:
         data[role] = conv
     df = pd.DataFrame(data)
     _check_values(df, lines, roles, index, where)
-    df, lines, excluded = _apply_exclusions(df, lines, spec.exclude, where)
+    attrs = {}
+    if spec.kind == "phase_record":
+        df, lines, excluded, attrs = _record_exclusions(df, lines, spec.exclude, min_points, where)
+    else:
+        df, lines, excluded = _apply_exclusions(df, lines, spec.exclude, where)
     if len(df) < min_points:
         raise InputError(f"{where}: {len(df)} usable points, at least {min_points} needed for a "
                          f"{spec.kind} table")
     return Table(kind=spec.kind, path=Path(spec.path), data=df.reset_index(drop=True), lines=lines,
-                 excluded=excluded)
+                 excluded=excluded, attrs=attrs)
 
 
 #: record files that are arrays, not text: NumPy .npy (one 1-D array) and .npz, HDF5
@@ -358,8 +362,10 @@ def _binary_record(spec: TableSpec, roles, min_points, where):
         raise InputError(f"{where}: {values.size} samples, at least {min_points} needed for a phase record")
     if "time_s" in spec.columns:
         raise InputError(f"{where}: an array record has no time column; give its sample_rate_hz")
-    return Table(kind=spec.kind, path=path, data=pd.DataFrame({"phase_v": values}),
-                 lines=np.arange(values.size), attrs=attrs)
+    df, lines, excluded, kept = _record_exclusions(pd.DataFrame({"phase_v": values}), np.arange(values.size),
+                                                   spec.exclude, min_points, where)
+    return Table(kind=spec.kind, path=path, data=df.reset_index(drop=True), lines=lines, excluded=excluded,
+                 attrs={**attrs, **kept})
 
 
 def _pick(names, wanted, where, what):
@@ -384,10 +390,14 @@ def _hdf5_dataset(path, wanted, where):
         arr = ds[()]
         attrs = {}
         if "sample_rate_hz" in ds.attrs:
+            raw = np.asarray(ds.attrs["sample_rate_hz"])
             try:
-                attrs["sample_rate_hz"] = float(np.asarray(ds.attrs["sample_rate_hz"]).reshape(-1)[0])
+                if raw.dtype == bool or not np.issubdtype(raw.dtype, np.number) or raw.size != 1:
+                    raise TypeError
+                attrs["sample_rate_hz"] = float(raw.reshape(-1)[0])
             except (TypeError, ValueError, IndexError):
-                raise InputError(f"{where}: dataset {key!r}: attribute sample_rate_hz is not a number") from None
+                raise InputError(f"{where}: dataset {key!r}: attribute sample_rate_hz is "
+                                 f"{str(raw.tolist())[:40]}, not a number of hertz") from None
     return arr, attrs
 
 
@@ -454,7 +464,34 @@ def _check_values(df, lines, roles, index, where):
                 seen[x] = k
 
 
+def _record_exclusions(df, lines, rules, min_points, where):
+    """A time series cannot be spliced: the samples the rules exclude are listed as for any table, and the record
+    keeps its longest stretch without any (``attrs`` says which and how much else was left out)."""
+    keep, excluded = _exclusion_mask(df, lines, rules, where)
+    if keep.all():
+        return df, lines, excluded, {}
+    # the longest run of kept samples
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
+    starts, stops = edges[::2], edges[1::2]
+    if starts.size == 0:
+        raise InputError(f"{where}: the exclusion rules leave no sample of the record")
+    k = int(np.argmax(stops - starts))
+    a, b = int(starts[k]), int(stops[k])
+    if b - a < min_points:
+        raise InputError(f"{where}: the longest stretch without excluded samples has {b - a} samples (lines "
+                         f"{lines[a]}-{lines[b - 1]}), at least {min_points} needed: a record is analysed without "
+                         "splicing its pieces")
+    attrs = {"kept_stretch": {"first_line": int(lines[a]), "last_line": int(lines[b - 1]), "samples": b - a,
+                              "left_out_between_exclusions": int(keep.sum()) - (b - a)}}
+    return df.iloc[a:b], lines[a:b], excluded, attrs
+
+
 def _apply_exclusions(df, lines, rules, where):
+    keep, excluded = _exclusion_mask(df, lines, rules, where)
+    return df[keep], lines[keep], excluded
+
+
+def _exclusion_mask(df, lines, rules, where):
     keep = np.ones(len(df), dtype=bool)
     excluded = []
     for rule in rules:
@@ -471,7 +508,7 @@ def _apply_exclusions(df, lines, rules, where):
             excluded.append({"line": int(lines[k]), "role": rule.role, "value": float(v[k]),
                              "rule": rule.reason or _describe(rule)})
         keep &= ~mask
-    return df[keep], lines[keep], excluded
+    return keep, excluded
 
 
 def _describe(rule):

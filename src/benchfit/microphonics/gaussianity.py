@@ -121,9 +121,16 @@ def gaussianity(detuning_hz):
     }
 
 
+#: a spectrum coarser than this cannot tell a line from a mechanical mode: a QWR mode of Q 50 at 75 Hz is 1.5 Hz wide,
+#: three lines of 0.5 Hz
+MAX_LINE_RESOLUTION_HZ = 0.5
+
+
 def peak_kind(f_hz, psd, index, resolution_hz):
     """"narrow line" (a pump, the mains: as wide as the spectral window) or "broadband mode" (a resonance
-    wider than a few bins), from the peak's half-power width; also the width and Q = f / width."""
+    wider than a few bins), from the peak's half-power width; also the width and Q = f / width. A peak as wide
+    as the window of a spectrum coarser than MAX_LINE_RESOLUTION_HZ is "unresolved": the record is too short to
+    say which."""
     p = np.asarray(psd, dtype=float)
     half = p[index] / 2.0
     lo = index
@@ -140,5 +147,8 @@ def peak_kind(f_hz, psd, index, resolution_hz):
 
     width = cross(hi, hi - 1) - cross(lo, lo + 1) if hi > lo + 1 else float(resolution_hz)
     width = max(width, float(resolution_hz))
-    kind = "narrow line" if width <= 3.0 * resolution_hz else "broadband mode"
+    if width > 3.0 * resolution_hz:
+        kind = "broadband mode"
+    else:
+        kind = "narrow line" if resolution_hz <= MAX_LINE_RESOLUTION_HZ else "unresolved (record too short)"
     return kind, width, float(f_hz[index] / width) if width > 0 else math.inf

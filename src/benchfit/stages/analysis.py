@@ -23,13 +23,18 @@ from benchfit.fits.damper import (
     join_sweeps,
 )
 from benchfit.ingest import read_table
+from benchfit.ingest.records import check_record
 from benchfit.projection import Cavity, Constants, Measured, fit_json, project, rf, weight_results
 from benchfit.results import DamperOffResult
 
 
 def ingest(cfg: CampaignConfig):
-    """Read and check every table of the campaign."""
-    return {name: read_table(spec) for name, spec in cfg.tables.items()}
+    """Read and check every table of the campaign; an online record also has a sample rate and, after its
+    decimation, enough samples for a spectrum (what ``validate`` passes, ``run`` does not reject later)."""
+    tables = {name: read_table(spec) for name, spec in cfg.tables.items()}
+    for rec in (cfg.settings.get("microphonics") or {}).get("records", []):
+        check_record(rec, tables[f"record_{rec['name']}"])
+    return tables
 
 
 def calibrate(cfg: CampaignConfig, tables):
