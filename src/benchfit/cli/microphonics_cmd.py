@@ -54,11 +54,11 @@ def run(args):
     from benchfit.calibration import DetectorCalibration
     from benchfit.config.schema import default_of
     from benchfit.ingest import TableSpec, read_table
+    from benchfit.ingest.records import sample_rate
     from benchfit.microphonics import analyse_record, place_on_bench_curve
     from benchfit.microphonics.analysis import check_mode_in_band
     from benchfit.microphonics.survey import survey_table
     from benchfit.progress import progress
-    from benchfit.ingest.records import sample_rate
 
     det = DetectorCalibration.from_coefficient(loaded_q=args.loaded_q, f_r_hz=args.f_r,
                                                k_v_per_rad=args.k_v_per_rad, offset_v=args.offset_v)
