@@ -3,8 +3,14 @@ copy of the example campaign, gives the right result or one line naming the reco
 no traceback and nothing left behind."""
 
 import json
+import os
 import re
 import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -276,3 +282,88 @@ def test_validate_rejects_what_run_would(tmp_path, capsys):
     assert main(["validate", str(cfg)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "r.h5" in err[0] and "no sample rate" in err[0], err
+
+
+# -- processes: no orphaned worker, no deaf parent ------------------------------------------------------------------
+
+def _children(pid):
+    """PIDs whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid):
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _start_pooled_operate(run):
+    """``benchfit operate`` on two workers with a Monte Carlo long enough to be caught mid-pool; returns the
+    process and its pool's workers once both are running."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "benchfit.cli", "operate", str(run), "--realisations", "5000",
+                             "--quiet"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        kids = [k for k in _children(proc.pid) if _alive(k)]
+        if len(kids) >= 2:
+            time.sleep(1.0)  # the workers are inside their first jobs
+            return proc, [k for k in _children(proc.pid) if _alive(k)]
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    proc.kill()
+    raise AssertionError("the operation pool did not start")
+
+
+def _gone(pids, timeout=15.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not any(_alive(p) for p in pids):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; PR_SET_PDEATHSIG is Linux's")
+def test_sigkill_of_the_parent_takes_its_pool_workers_along(run_copy):
+    """Catalogue, leftovers: SIGKILL during the operation stage orphaned both pool workers, blocked forever."""
+    proc, workers = _start_pooled_operate(run_copy)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    proc.stderr.close()
+    alive = [w for w in workers if _alive(w)]
+    try:
+        assert _gone(workers), f"workers {alive} outlived their parent"
+    finally:
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_while_the_pool_runs_ends_the_command_and_its_workers(run_copy):
+    """Catalogue, hang: SIGTERM was ignored while the main process waited on its pool (its exit waited for jobs
+    that would not end)."""
+    proc, workers = _start_pooled_operate(run_copy)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    try:
+        code = proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 128 + signal.SIGTERM and time.monotonic() - t0 < 20
+    with proc.stderr:
+        assert "terminated by signal" in proc.stderr.read()
+    assert _gone(workers, timeout=5)

@@ -31,6 +31,7 @@ from scipy.stats import chi2 as chi2_dist
 from benchfit.errors import ComputationError
 from benchfit.fits.damper import DamperData, _minimize, _noise_scale, _Prepared, points_where, robust
 from benchfit.model import elastic
+from benchfit.pools import process_pool
 
 #: the contacts u = 1 / kappa the profile starts from (0 is the rigid slider); it is refined about its minimum
 U_GRID = (0.0, 1 / 60, 1 / 25, 1 / 12, 1 / 7, 1 / 4.5, 1 / 3.2, 1 / 2.4, 1 / 1.7, 1 / 1.2)
@@ -269,8 +270,6 @@ def _solve_row(job):
 
 def _solve_rows(jobs, workers):
     """The missing curves, one per process (every core by default)."""
-    from concurrent.futures import ProcessPoolExecutor
-
     if workers is None:
         from benchfit.cpus import available_cpus
 
@@ -280,7 +279,7 @@ def _solve_rows(jobs, workers):
     from benchfit.simulate import compile_ahead
 
     compile_ahead.ready("elastic")  # so that the workers load the kernel, not compile it each
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+    with process_pool(min(workers, len(jobs))) as pool:
         return list(pool.map(_solve_row, jobs))
 
 

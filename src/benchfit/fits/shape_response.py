@@ -25,6 +25,7 @@ from scipy.interpolate import PchipInterpolator
 
 from benchfit.errors import ComputationError
 from benchfit.fits import exact_sweeps
+from benchfit.pools import process_pool
 from benchfit.simulate.cache import cached
 
 #: forward-difference steps: relative for xi1 and c, on (Omega1 - 1) for Omega1, absolute for log kappa
@@ -100,8 +101,6 @@ class ShapeModel:
     def tables_many(self, thetas):
         """Several shapes at once: the missing ones solved in parallel processes (``workers``; every core by
         default), each a master curve and its sweep tables."""
-        from concurrent.futures import ProcessPoolExecutor
-
         todo = list({self._key(t): t for t in thetas if self._key(t) not in self.solved}.values())
         # shapes already on the disk cache are read here: a process pool only for what must be simulated
         todo = [t for t in todo if not _on_disk(self.eps, self.q_grid, t)]
@@ -112,7 +111,7 @@ class ShapeModel:
             workers = available_cpus()
         if workers > 1 and len(todo) > 1:
             jobs = [(self.data, self.eps, self.q_grid, self.g0, self.d0, dict(t)) for t in todo]
-            with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+            with process_pool(min(workers, len(todo))) as pool:
                 for t, tab in zip(todo, pool.map(_solve, jobs), strict=True):
                     self.solved[self._key(t)] = tab
         return [self.tables(t) for t in thetas]

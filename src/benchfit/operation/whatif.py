@@ -31,6 +31,7 @@ from benchfit.operation.excitation import (
     force_psd,
 )
 from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
+from benchfit.pools import process_pool
 from benchfit.projection.weights import mu_n_per_kg
 
 #: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
@@ -227,8 +228,6 @@ def _run_jobs(jobs, workers, progress):
             if progress:
                 progress(k + 1, len(jobs))
         return out
-    from concurrent.futures import ProcessPoolExecutor
-
     from benchfit.simulate import compile_ahead
 
     # so that the workers load the kernels, not compile them each
@@ -239,7 +238,7 @@ def _run_jobs(jobs, workers, progress):
     # of the queue balance the workers
     order = sorted(range(len(jobs)), key=lambda k: (-jobs[k].dim, -jobs[k].scale))
     out = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         for done, (k, pr) in enumerate(zip(order, pool.map(_job, [jobs[k] for k in order]), strict=True)):
             out[k] = pr
             if progress:

@@ -21,6 +21,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, LogFormatterSciNotation, LogLocator
 
+from benchfit.pools import process_pool
+
 DPI = 110
 
 
@@ -157,15 +159,12 @@ def render(jobs, d: Path, workers=None, with_data=False):
     if workers <= 1 or len(jobs) <= 1 or "fork" not in mp.get_all_start_methods():
         done = {j.key: _run(j, d) for j in jobs}
     else:
-        from concurrent.futures import ProcessPoolExecutor
-
         (Path(d) / "figures").mkdir(exist_ok=True)
         _JOBS, _DIR = list(jobs), Path(d)
         # the slowest first, so that the pool's last job is a short one
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].extra.get("cost", 1.0))
         try:
-            with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
-                                     mp_context=mp.get_context("fork")) as pool:
+            with process_pool(min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
                 out = dict(zip(order, pool.map(_worker, order), strict=True))
         finally:
             _JOBS, _DIR = [], None

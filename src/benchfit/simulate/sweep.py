@@ -12,13 +12,14 @@ nearest orbit solved, in steps where Newton cannot jump), bisection on a fold.
 
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from benchfit.model import FOUR_OVER_PI, instability_drive, slip_onset_drive, stuck_resonance
+from benchfit.pools import process_pool
 from benchfit.simulate.pieces import SystemParams
 from benchfit.simulate.steady import SteadyState, steady_state, stick_steady_state
 
@@ -396,7 +397,7 @@ def master_curve(eps, p, xi1, xi2, qs, *, workers=None, progress=None, method="s
             report(k + 1)
         return out
     out = [None] * len(tasks)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         futures = {pool.submit(_peak_task, t): k for k, t in enumerate(tasks)}
         for done, fut in enumerate(as_completed(futures), start=1):
             out[futures[fut]] = fut.result()
