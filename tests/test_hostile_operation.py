@@ -367,3 +367,45 @@ def test_sigterm_while_the_pool_runs_ends_the_command_and_its_workers(run_copy):
     with proc.stderr:
         assert "terminated by signal" in proc.stderr.read()
     assert _gone(workers, timeout=5)
+
+
+# -- bounds that hold ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kappa", ["1e5", "1e8"])
+def test_synth_kappa_contact_stops_where_the_solver_is_fast(tmp_path, capsys, kappa):
+    """Catalogue: ``synth --kappa-contact 1e5`` was a traceback (a ComputationError), 1e8 never finished; the bound
+    is now 1e4, where the elastic contact is the rigid slider to 1e-4 (test_jenkins checks the limit)."""
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--out", str(tmp_path / "d"), "--contact", "elastic", "--kappa-contact", kappa])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--kappa-contact" in err[0] and "10000" in err[0], err
+    assert not (tmp_path / "d").exists()
+
+
+def test_the_elastic_contact_at_its_bound_is_the_rigid_slider():
+    """At kappa_contact 1e4 (the largest accepted) the elastic peak response is the rigid one within 2e-4, quickly,
+    from the stuck branch to past the stability boundary: nothing is lost by the bound."""
+    from benchfit.simulate import peak_over_frequency
+
+    for q in (0.05, 1.0, 1.25):
+        t0 = time.perf_counter()
+        el = peak_over_frequency(0.073, 0.34, 0.0013, 0.006, q, kappa_contact=1e4).amplitude
+        assert time.perf_counter() - t0 < 10
+        rigid = peak_over_frequency(0.073, 0.34, 0.0013, 0.006, q).amplitude
+        assert el == pytest.approx(rigid, rel=2e-4)
+
+
+def test_a_computation_error_is_one_line_exit_1(capsys, monkeypatch):
+    """Catalogue: a ComputationError (not a BenchfitError) was a traceback outside ``run``."""
+    from benchfit.errors import ComputationError
+    from benchfit.simulate import sweep
+
+    def fail(*a, **k):
+        raise ComputationError("no orbit found")
+
+    monkeypatch.setattr(sweep, "peak_over_frequency", fail)
+    monkeypatch.setattr("benchfit.simulate.peak_over_frequency", fail, raising=False)
+    code = main(["simulate", "--eps", "0.073", "--p", "0.34", "--xi1", "0.0013", "--xi2", "0.006", "--q", "0.5"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "failed: no orbit found" in err[0], err

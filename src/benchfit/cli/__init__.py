@@ -10,7 +10,7 @@ import signal
 import sys
 
 from benchfit import __version__
-from benchfit.errors import BenchfitError
+from benchfit.errors import BenchfitError, ComputationError
 
 EXIT_USAGE = 2
 
@@ -80,6 +80,9 @@ def main(argv=None):
     except BenchfitError as exc:
         sys.stderr.write(f"benchfit {args.command}: error: {_one_line(exc)}\n")
         return EXIT_USAGE
+    except ComputationError as exc:  # a computation that reached no result: said in one line, exit 1
+        sys.stderr.write(f"benchfit {args.command}: failed: {_one_line(exc)}\n")
+        return 1
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         # a file the user named that cannot be read or written: a usage error, never a traceback
         sys.stderr.write(f"benchfit {args.command}: error: {_os_message(exc)}\n")

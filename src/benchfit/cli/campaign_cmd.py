@@ -7,7 +7,7 @@ from pathlib import Path
 
 from benchfit.cli.common import bounded_float, bounded_int, print_json
 from benchfit.errors import BenchfitError, ParameterError
-from benchfit.ranges import SEED_RANGE, WEIGHT_RANGE_G
+from benchfit.ranges import KAPPA_CONTACT_RANGE, SEED_RANGE, WEIGHT_RANGE_G
 
 #: the damper weights a projection can mean something for (the config's range)
 MIN_WEIGHT_G, MAX_WEIGHT_G = WEIGHT_RANGE_G
@@ -63,8 +63,9 @@ def register(sub):
     p.add_argument("--contact", choices=("rigid", "elastic"), default="rigid",
                    help="the damper's contact: the paper's rigid slider, or elastic (a tangential spring "
                         "kappa_contact = kt / k1 in series with it)")
-    p.add_argument("--kappa-contact", dest="kappa_contact", type=bounded_float(0.01, 1e8), default=None,
-                   metavar="K", help="kt / k1 of the elastic contact (needs --contact elastic)")
+    p.add_argument("--kappa-contact", dest="kappa_contact", type=bounded_float(*KAPPA_CONTACT_RANGE), default=None,
+                   metavar="K", help="kt / k1 of the elastic contact (needs --contact elastic; up to "
+                                     f"{KAPPA_CONTACT_RANGE[1]:g}: stiffer is --contact rigid)")
     p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
                    help="instead of a bench campaign: a microphonics survey of N online records (some with a "
                         "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")

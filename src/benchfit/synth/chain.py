@@ -33,6 +33,15 @@ class TrueParameters:
     kappa_n_per_v: float = 0.1  # shaker force per drive volt
     kappa_contact: float = math.inf  # tangential contact stiffness kt / k1 (infinite: the rigid slider)
 
+    def __post_init__(self):
+        from benchfit.errors import ParameterError
+        from benchfit.ranges import KAPPA_CONTACT_RANGE
+
+        lo, hi = KAPPA_CONTACT_RANGE
+        if not math.isinf(self.kappa_contact) and not lo <= self.kappa_contact <= hi:
+            raise ParameterError(f"kappa_contact must be from {lo:g} to {hi:g} (stiffer is the rigid contact: "
+                                 f"infinite), got {self.kappa_contact:g}")
+
     @property
     def contact(self):
         """None for the paper's rigid contact, else kappa_contact (what the simulator takes)."""
