@@ -409,3 +409,58 @@ def test_a_computation_error_is_one_line_exit_1(capsys, monkeypatch):
     code = main(["simulate", "--eps", "0.073", "--p", "0.34", "--xi1", "0.0013", "--xi2", "0.006", "--q", "0.5"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and "failed: no orbit found" in err[0], err
+
+
+# -- the contact fit says what it cannot determine -----------------------------------------------------------------
+
+def test_elastic_configured_on_rigid_data_reports_kappa_at_its_bound(tmp_path, capsys):
+    """Catalogue, tracebacks: ``fit.contact: elastic`` on the example's own (rigid) data crashed in math.log(None);
+    it reports the elastic fit with kappa at its bound, says the data prefer rigid, and is not determined."""
+    cfg = _copy_example(tmp_path, contact=True)
+    cfg.write_text(cfg.read_text().replace("  contact: auto", "  contact: elastic"))
+    assert main(["run", str(cfg), "--quiet"]) == 1
+    assert "fit not determined" in capsys.readouterr().out
+    fit = json.loads((tmp_path / "runs" / "camp" / "run-001" / "fit.json").read_text())
+    assert not fit["converged"] and fit["contact"]["model"] == "elastic"
+    assert "prefer the rigid limit" in fit["contact"]["reason"]
+    assert fit["kappa_contact"]["determined"] is False and fit["kappa_contact"]["value"] is None
+    assert fit["kappa_contact"]["lo95"] > 10  # a lower bound, the only statement the data make
+    assert any("kappa_contact" in r for r in fit["determination"]["not_determined"])
+
+
+class _FakeProfile:
+    """A profile chi-square in u = 1 / kappa for contact._kappa_interval, without simulating."""
+
+    def __init__(self, chi2):
+        self._chi2, self.done = chi2, {}
+        self.curves = type("C", (), {"prefetch": staticmethod(lambda us: None)})()
+
+    def chi2(self, u):
+        self.done[u] = self._chi2(u)
+        return self.done[u]
+
+    def table(self):
+        return sorted(self.done.items())
+
+
+def test_kappa_at_the_soft_edge_of_the_search_is_not_determined():
+    """Catalogue, smaller: kappa at the search's edge was reported ``determined: true``. A profile still falling at
+    the softest contact searched (u = 1/1.2) bounds kappa from above; it does not determine it."""
+    from types import SimpleNamespace
+
+    from benchfit.fits.contact import U_GRID, _kappa_interval
+
+    edge = max(U_GRID)
+    prof = _FakeProfile(lambda u: 100.0 - 40.0 * u)  # lowest at the softest contact evaluated
+    for u in U_GRID:
+        prof.chi2(u)
+    doc = _kappa_interval(prof, SimpleNamespace(u=edge))
+    assert doc["value"] <= 1 / edge  # the softest contact the interval's walk reached
+    assert doc["determined"] is False and doc["at_bound"] is True
+    # a profile with a minimum inside, rising past 3.84 on both sides, is determined
+    prof = _FakeProfile(lambda u: 50.0 + 4000.0 * (u - 0.1) ** 2)
+    for u in U_GRID:
+        prof.chi2(u)
+    doc = _kappa_interval(prof, SimpleNamespace(u=0.1))
+    assert doc["determined"] is True and doc["at_bound"] is False
+    assert doc["lo95"] < 10 < doc["hi95"]

@@ -640,7 +640,10 @@ def _kappa_interval(prof, el):
             stderr = float(1.0 / math.sqrt(a2) / u0**2)  # chi2 ~ a2 (u - u0)^2: sigma_u = 1 / sqrt(a2)
     doc = {"value": None if math.isinf(kappa) else kappa, "stderr": stderr, "fixed": False,
            "lo95": None if not hi_u else 1.0 / hi_u, "hi95": 1.0 / lo_u if closes_at_rigid else None,
-           "determined": bool(closes_at_rigid)}
+           # determined only where the profile rises past 3.84 on both sides: a minimum at the search's soft edge
+           # (the profile still falling beyond the last contact evaluated) is a bound, not a value
+           "determined": bool(closes_at_rigid and hi_u is not None),
+           "at_bound": bool(u0 == 0 or hi_u is None)}
     if not closes_at_rigid:  # only a one-sided statement: kappa above this at 95 %
         one = edge(2.71, +1)
         if one is not None:  # read the crossing on two more contacts between its grid neighbours

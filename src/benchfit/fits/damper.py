@@ -607,6 +607,17 @@ def _choose_contact(data, analytic: DamperFit, rigid: DamperFit, workers, contac
         rigid.contact = doc
         return rigid
     kappa = choice["kappa_contact"]["value"]
+    if kappa is None:  # configured elastic, and the profile is lowest at the rigid limit (kappa -> infinity)
+        bound = choice["kappa_contact"].get("lower_bound")
+        doc["contact"]["reason"] += ("; the data prefer the rigid limit: the profile is lowest at kappa_contact -> "
+                                     "infinity" + (f" (kappa_contact > {bound:.3g} at 95 %)" if bound else "")
+                                     + ", so the elastic fit is the rigid one with kappa_contact at its bound, "
+                                     "not determined")
+        doc["kappa_contact"] = {**choice["kappa_contact"], "at_bound": True, "determined": False}
+        rigid.free.extra["at_bounds"] = [*(rigid.free.extra.get("at_bounds") or []),
+                                         "kappa_contact (the rigid limit: fit.contact rigid or auto fits these data)"]
+        rigid.contact = doc
+        return rigid
     out = _refit_exact(data, analytic, workers, start=rigid.free, contact={
         "kappa": kappa, "theta": choice["fits"]["elastic"].theta,
         "a1_kappa_stderr": contacts.plateau_stderr(choice, rigid.free)})
