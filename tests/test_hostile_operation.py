@@ -464,3 +464,76 @@ def test_kappa_at_the_soft_edge_of_the_search_is_not_determined():
     doc = _kappa_interval(prof, SimpleNamespace(u=0.1))
     assert doc["determined"] is True and doc["at_bound"] is False
     assert doc["lo95"] < 10 < doc["hi95"]
+
+
+# -- the survey folder ---------------------------------------------------------------------------------------------
+
+def _survey_records(folder, names, seconds=8.0):
+    """Short records with a mode at 81.5 Hz (each its own level), as .npy files named ``names``."""
+    folder.mkdir(exist_ok=True)
+    paths = []
+    for k, name in enumerate(names):
+        x = _record_with_mode(seconds=seconds, peak=0.05 * (k + 1), seed=k)
+        np.save(folder / name, np.arctan(x / HALF_BW))
+        paths.append(folder / name)
+    return paths
+
+
+def _record_with_mode(seconds, peak, seed, fs=1000):
+    """Detuning (Hz) with a Q 42 mode at 81.5 Hz of peak density ``peak`` over a white floor."""
+    from tests.test_mode_checks import _gaussian_record, _resonance
+
+    mode = _resonance(81.5, 0.012, peak)
+    return _gaussian_record(lambda f: 1e-4 + mode(f), np.random.default_rng(seed), seconds, fs)
+
+
+def test_survey_names_that_collide_on_disk_keep_their_own_figures(tmp_path):
+    """Catalogue 5: "p q.npy" and p_q.npy showed one cavity with the other's figures."""
+    paths = _survey_records(tmp_path / "rec", ["p q.npy", "p_q.npy"])
+    out = tmp_path / "survey"
+    assert _mic(*paths, extra=["--grid", "--out", str(out)]) == 0
+    pages = sorted(p.name for p in (out / "figures").glob("cavity_*.png"))
+    assert len(pages) == 2, pages
+    html = (out / "survey.html").read_text()
+    for name in ("p q", "p_q"):
+        assert f"Cavity {name}" in html
+
+
+def test_a_second_survey_replaces_the_first_whole(tmp_path, capsys):
+    """Catalogue, leftovers: two --grid runs into one --out mixed their files; a smaller survey kept the larger
+    one's figures. A folder that is not a survey is refused before any record is read."""
+    paths = _survey_records(tmp_path / "rec", [f"c{k}.npy" for k in range(3)])
+    out = tmp_path / "survey"
+    assert _mic(*paths, extra=["--grid", "--out", str(out)]) == 0
+    assert len(list((out / "figures").glob("cavity_*.png"))) == 3
+    assert _mic(paths[0], extra=["--grid", "--out", str(out)]) == 0
+    assert [p.name for p in (out / "figures").glob("cavity_*.png")] == ["cavity_c0.png"]
+    assert json.loads((out / "survey.json").read_text())["worst_first"] == ["c0"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "mine.txt").write_text("keep me")
+    capsys.readouterr()
+    assert _mic(paths[0], extra=["--grid", "--out", str(other)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a benchfit survey folder" in err[0], err
+    assert [p.name for p in other.iterdir()] == ["mine.txt"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="signals as on Linux")
+def test_sigterm_during_a_survey_leaves_no_partial_folder(tmp_path):
+    """Catalogue, leftovers: SIGTERM during ``microphonics --grid`` left a partial survey folder."""
+    paths = _survey_records(tmp_path / "rec", [f"c{k:02d}.npy" for k in range(24)], seconds=30.0)
+    out = tmp_path / "survey"
+    cmd = [sys.executable, "-m", "benchfit.cli", "microphonics", *map(str, paths), "--sample-rate", "1000",
+           "--k-v-per-rad", "1", "--loaded-q", "5e6", "--f-r", "106e6", "--quiet", "--grid", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not any(p.name.startswith(".survey.tmp") for p in tmp_path.iterdir()):
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.05)
+    time.sleep(0.3)  # inside the writing
+    proc.send_signal(signal.SIGTERM)
+    with proc.stderr:
+        assert proc.wait(timeout=30) == 128 + signal.SIGTERM, proc.stderr.read()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec"]

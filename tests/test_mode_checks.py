@@ -23,15 +23,15 @@ F_GUESS = 81.5  # where the bench puts the cold stuck mode (the example campaign
 TOL = 0.1
 
 
-def _gaussian_record(density, rng):
+def _gaussian_record(density, rng, seconds=SECONDS, fs=FS):
     """A stationary Gaussian record whose one-sided spectral density is ``density(f)`` (Hz^2/Hz): random Fourier
     coefficients of the right variance, transformed back."""
-    n = int(SECONDS * FS)
-    f = np.fft.rfftfreq(n, 1 / FS)
+    n = int(seconds * fs)
+    f = np.fft.rfftfreq(n, 1 / fs)
     s = np.zeros_like(f)
     s[1:] = density(f[1:])
     # one-sided density S: variance per bin S df, split over the real and imaginary parts
-    amp = np.sqrt(s * (FS / n) / 2) * n
+    amp = np.sqrt(s * (fs / n) / 2) * n
     z = amp * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
     return np.fft.irfft(z, n)
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from benchfit.cli.campaign_cmd import MAX_WEIGHT_G, MIN_WEIGHT_G
 from benchfit.cli.common import bounded_float, bounded_int, print_json
-from benchfit.errors import InputError, ParameterError
+from benchfit.errors import InputError
 
 
 def register(sub):
@@ -65,8 +65,10 @@ def run(args):
     placement, caveat, f_cold, tolerance = _bench(args) if args.run else (None, None, None, None)
     f_cold = args.mode_hz or f_cold
     out_dir = Path(args.out) if args.out else (Path("microphonics_survey") if args.grid else None)
-    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
-        raise ParameterError(f"--out {out_dir}: exists and is not a directory")
+    if out_dir is not None:
+        from benchfit.report.survey import check_survey_folder
+
+        check_survey_folder(out_dir)  # before any record is read
     names = _names([Path(p) for p in args.records])
     out = []
     for path, name in progress(list(zip(args.records, names, strict=True)), "records", args.quiet):

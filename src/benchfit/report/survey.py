@@ -18,6 +18,19 @@ def _safe(name):
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name))[:60] or "record"
 
 
+def file_stems(names):
+    """A file stem per record name, each different: names that differ only in characters a file name cannot keep
+    ("p q" and "p_q") get a numbered suffix, so that no cavity's page shows another's figures."""
+    out, taken = {}, set()
+    for name in names:
+        stem, k = _safe(name), 2
+        while stem.lower() in taken:  # case-insensitive file systems too
+            stem, k = f"{_safe(name)}_{k}", k + 1
+        taken.add(stem.lower())
+        out[name] = stem
+    return out
+
+
 def _fmt(x, digits=4):
     import math
 
@@ -49,6 +62,7 @@ def survey_jobs(records, f_cold):
         # a fixed layout: constrained layout doubles the cost
         jobs.append(FigureJob(f"grid:{page}", f"survey_grid_{page:02d}", grid, (11.0, 2.3 * rows), None,
                               extra={"cost": 0.5 * len(chunk)}))
+    stems = file_stems([r["name"] for r in recs])
     for rec in recs:
         def page(fig, rec=rec):
             axes = fig.subplot_mosaic([["spectrogram", "spectrogram"], ["histogram", "spectrum"]],
@@ -58,7 +72,7 @@ def survey_jobs(records, f_cold):
             figures.microphonics_histogram(axes["histogram"], rec)
             figures.microphonics_psd(axes["spectrum"], rec, f_cold)
 
-        jobs.append(FigureJob(f"cavity:{rec['name']}", f"cavity_{_safe(rec['name'])}", page, (9.0, 6.5), None,
+        jobs.append(FigureJob(f"cavity:{rec['name']}", f"cavity_{stems[rec['name']]}", page, (9.0, 6.5), None,
                               extra={"cost": 1.0}))
     return jobs
 
@@ -107,12 +121,49 @@ def survey_sections(records, figs):
     return sections
 
 
-def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics survey"):
-    """survey.csv, survey.json, the figures and a self-contained survey.html into the folder ``out``."""
-    from benchfit.report.build import _html, _markdown
+def check_survey_folder(out: Path):
+    """A survey's folder may be new, empty or an earlier survey (which it replaces); anything else is refused."""
+    from benchfit.errors import ParameterError
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not (out.is_dir() and ((out / "survey.json").is_file() or not any(out.iterdir()))):
+        raise ParameterError(f"--out {out}: exists and is not a benchfit survey folder (no survey.json): choose a "
+                             "new folder; a survey replaces its folder whole")
+
+
+def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics survey"):
+    """survey.csv, survey.json, the figures and a self-contained survey.html as the folder ``out``.
+
+    The survey is written into a hidden folder beside ``out`` and replaces it whole when complete: an interrupted
+    survey leaves nothing, and a second survey into the same folder leaves none of the first's files (a smaller
+    one used to keep the larger one's figures). A folder that is not a benchfit survey is never replaced."""
+    import os
+    import shutil
+
+    out = Path(out)
+    check_survey_folder(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    old = out.with_name(f".{out.name}.old-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        _write_survey(tmp, records, f_cold, title)
+        if out.exists():
+            out.rename(old)
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old.exists() and not out.exists():
+            old.rename(out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    return out
+
+
+def _write_survey(out: Path, records, f_cold, title):
+    from benchfit.report.build import _html, _markdown
+
     records = [r if isinstance(r, dict) else r.to_dict(with_arrays=True) for r in records]
     table = survey_table(records)
     table.to_csv(out / "survey.csv", index=False, float_format="%.6g")
