@@ -537,3 +537,24 @@ def test_sigterm_during_a_survey_leaves_no_partial_folder(tmp_path):
     with proc.stderr:
         assert proc.wait(timeout=30) == 128 + signal.SIGTERM, proc.stderr.read()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rec"]
+
+
+def test_scales_without_1_still_check_the_closure(tmp_path, capsys):
+    """Catalogue, smaller: ``scales: [5]`` skipped the closure without a word ("holds for 0 of 0")."""
+    x = np.arctan(_record_with_mode(seconds=60, peak=0.17, seed=3) / HALF_BW)
+    cfg = _one_record_campaign(tmp_path, x)
+    cfg.write_text(cfg.read_text().replace("  scales: [1]\n", "  scales: [5]\n"))
+    assert main(["run", str(cfg), "--quiet"]) == 0
+    doc = json.loads((tmp_path / "runs" / "camp" / "run-001" / "operation.json").read_text())
+    assert [c["record"] for c in doc["closure"]] == ["cav1"] and doc["closure"][0]["within"]
+    assert sorted({r["scale"] for r in doc["rows"]}) == [1.0, 2.0, 5.0]
+
+
+def test_a_stage_before_its_inputs_writes_nothing(campaign, tmp_path, capsys):
+    """Catalogue, leftovers: ``stage operation`` before the analysis created its folder and log before its error."""
+    cfg, _ = campaign
+    d = tmp_path / "work"
+    assert main(["stage", "operation", str(cfg), "--dir", str(d)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'analysis' has not run here" in err[0], err
+    assert not d.exists()

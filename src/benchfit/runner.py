@@ -663,6 +663,9 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     wanted = {"analysis": lambda n: not n.startswith("record_"), "project": lambda n: False,
               "microphonics": lambda n: n.startswith("record_"), "operation": lambda n: n.startswith("record_"),
               "report": lambda n: n == "calibration"}[stage]
+    for before in STAGES[: STAGES.index(stage)]:  # what must have run here, said before anything is written
+        if before not in ("microphonics", "operation"):
+            _require(d, before)
     analysed = _record_results(d, cfg) if stage == "microphonics" else {}
     tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n) and n[len("record_"):] not in analysed}
     d.mkdir(parents=True, exist_ok=True)
@@ -676,7 +679,6 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
                 if doc.get("configured", True) and doc:
                     setattr(res, before, doc)
                 continue
-            _require(d, before)
             _load_stage(d, before, res)
         if stage in ("microphonics", "operation") and not cfg.settings.get(stage):
             _write_json(d / f"{stage}.json", {"configured": False})

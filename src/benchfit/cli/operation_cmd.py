@@ -17,7 +17,8 @@ def register(sub):
                    help="candidate weights, grams (default: the run's candidates and the installed weight)")
     p.add_argument("--scales", type=bounded_float(0.0, 1000.0, low_inclusive=False), nargs="+",
                    default=[1.0, 3.0, 10.0, 30.0], help="excitation scales (default 1 3 10 30); the "
-                   "configured safety factor is always added: the recommendation is taken there")
+                   "configured safety factor and 1 are always added: the recommendation is taken at the former, "
+                   "the closure on the installed damper at the latter")
     p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1, 2],
                    help="1: the back-and-forth motion; 2: two independent orthogonal force components (default both)")
     p.add_argument("--realisations", type=bounded_int(2, 10000), default=20)

@@ -238,8 +238,8 @@ CAMPAIGN = Section("a bench campaign", {
                               maximum=10000),
         "seed": Field("integer", "seed of the force realisations (the results are reproducible from it)", default=1,
                       minimum=SEED_RANGE[0], maximum=SEED_RANGE[1]),
-        "scales": Field("list[number]", "excitation scales (the inferred force times these)", default=[1.0, 3.0, 10.0,
-                                                                                                        30.0],
+        "scales": Field("list[number]", "excitation scales (the inferred force times these; the safety factor and "
+                        "1, where the closure is checked, are always added)", default=[1.0, 3.0, 10.0, 30.0],
                         exclusive_minimum=0.0, maximum=1000.0),
         "weights_g": Field("list[number]", "weights to predict (default: projection.candidates_g); the installed "
                            "weight is always added", unit="g", minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),

@@ -78,7 +78,9 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     cold = cold_system(cfg, dfit, const, damper_off, rise)
     installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(dfit.weights_g)
     safety = float(mic.get("safety_factor") or default_of("microphonics", "safety_factor"))
-    scales = sorted({float(x) for x in scales} | {safety})  # the decision is taken at the safety factor
+    # the decision is taken at the safety factor, the closure on the installed damper at the measured excitation
+    # (scale 1): both are always simulated (scales: [5] used to skip the closure without a word)
+    scales = sorted({float(x) for x in scales} | {safety, 1.0})
     weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
     margins = s["projection"]["margins"]
     rows_p = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), weights, margins, two_d=False)
