@@ -558,3 +558,20 @@ def test_a_stage_before_its_inputs_writes_nothing(campaign, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'analysis' has not run here" in err[0], err
     assert not d.exists()
+
+
+def test_a_decimation_longer_than_the_record_is_one_line(tmp_path, capsys):
+    """Catalogue, tracebacks: ``microphonics --decimate 1000`` on a short record."""
+    np.save(tmp_path / "short.npy", _white(seconds=10))
+    assert _mic(tmp_path / "short.npy", extra=["--decimate", "1000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "short.npy" in err[0] and "leaves 10" in err[0], err
+
+
+def test_an_all_zero_record_against_a_run_is_one_line(finished_example_run, tmp_path, capsys):
+    """Catalogue, tracebacks: an all-zero record with --run --json (inf in the JSON)."""
+    np.save(tmp_path / "zero.npy", np.zeros(20000))
+    assert _mic(tmp_path / "zero.npy", extra=["--run", str(finished_example_run), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "zero.npy" in err[0] and "dead channel" in err[0], err
+    assert capsys.readouterr().out == ""

@@ -261,10 +261,11 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
     tmp = base / f".{name}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    tmp.mkdir()
-    log = _logger(tmp / "run.log", quiet)
     stages = {}
-    try:
+    log = None
+    try:  # from the folder's creation on: a signal arriving at any point leaves nothing behind
+        tmp.mkdir()
+        log = _logger(tmp / "run.log", quiet)
         log.info(f"benchfit {__version__}: campaign {cfg.name!r} from {cfg.path}")
         shutil.copyfile(cfg.path, tmp / "config.yaml")
         write_settings(tmp, cfg)
@@ -312,7 +313,7 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
             log.removeHandler(h)
         name, final = _claim_run_name(tmp, base, name, manifest)
     except BaseException:
-        for h in list(log.handlers):
+        for h in list(log.handlers) if log is not None else []:
             h.close()
             log.removeHandler(h)
         shutil.rmtree(tmp, ignore_errors=True)
