@@ -166,6 +166,10 @@ def render(jobs, d: Path, workers=None, with_data=False):
         try:
             with process_pool(min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
                 out = dict(zip(order, pool.map(_worker, order), strict=True))
+        except BaseException:  # the pool stopped its workers, maybe mid-write: no partial figure stays
+            for part in (Path(d) / "figures").glob("*.part"):
+                part.unlink(missing_ok=True)
+            raise
         finally:
             _JOBS, _DIR = [], None
         done = {jobs[i].key: (Path(out[i][0]), out[i][1]) for i in range(len(jobs))}
