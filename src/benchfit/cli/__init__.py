@@ -35,14 +35,14 @@ class _CiteAction(argparse.Action):
 
 
 def build_parser():
-    from benchfit.cli import campaign_cmd, microphonics_cmd, model_cmd, operation_cmd, simulate_cmd
+    from benchfit.cli import campaign_cmd, epics_cmd, microphonics_cmd, model_cmd, operation_cmd, simulate_cmd
 
     parser = _Parser(prog="benchfit", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"benchfit {__version__}")
     parser.add_argument("--cite", action=_CiteAction, help="print what benchfit implements and its references")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for module in (model_cmd, simulate_cmd, campaign_cmd, microphonics_cmd, operation_cmd):
+    for module in (model_cmd, simulate_cmd, campaign_cmd, microphonics_cmd, operation_cmd, epics_cmd):
         module.register(sub)
     return parser
 
