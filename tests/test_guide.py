@@ -16,15 +16,22 @@ def test_guide_code_runs(capsys):
     matplotlib.use("Agg")
     namespace = {}
     cwd = os.getcwd()
+    environ = dict(os.environ)
     os.chdir(ROOT)  # the guide runs from the repository's top folder
     try:
         for k, code in enumerate(blocks):
             exec(compile(code, f"{GUIDE.name}[block {k}]", "exec"), namespace)  # noqa: S102
     finally:
         os.chdir(cwd)
+        os.environ.clear()
+        os.environ.update(environ)  # the control-room section sets the loopback Channel Access environment
     out = capsys.readouterr().out
     assert "[[Determination]]" in out and "determined by the data = yes" in out
     assert "forward_power_w" in out and "report.html" in out
+    # from the control room: the soft IOC served, both records acquired whole, the microphonics table of them
+    assert "serving 16 PVs on 127.0.0.1:" in out
+    assert "DEMO:cav1:PHASE_ERR ['DEMO_cav1_PHASE_ERR.h5'] gaps: 0 complete: True" in out
+    assert "DEMO_cav4_PHASE_ERR" in out and "mean rms over 2 records" in out
 
 
 def test_guide_names_the_paper_and_cite_prints_it(capsys):
