@@ -110,9 +110,21 @@ def test_acquired_records_equal_the_served_samples(ioc, tmp_path, capsys):
         [source] = _mic_json(capsys, SOURCE[name], "--sample-rate", "1000")
         for key in ("rms_hz", "sigma_hz", "p99_hz", "p999_hz", "peak_hz", "gaussianity", "peaks"):
             assert rec[key] == source[key], key
-    # the fragment is a campaign's microphonics section as it stands
-    frag = (out / "survey.yaml").read_text()
-    assert "k_v_per_rad: 1.0" in frag and '"T_cav1_PHASE_ERR.h5"' in frag and '"T_cav4_PHASE_ERR.h5"' in frag
+    # the fragment is a campaign's microphonics section as it stands: a campaign beside it validates
+    import yaml
+
+    frag = yaml.safe_load((out / "survey.yaml").read_text())["microphonics"]
+    assert frag["k_v_per_rad"] == 1.0 and [r["file"] for r in frag["records"]] == [f.name for f in files.values()]
+    from tests.conftest import _copy_example
+
+    cfg = _copy_example(tmp_path)
+    head, _, tail = cfg.read_text().partition("microphonics:")
+    _, _, rest = tail.partition("\ntruth:")
+    section = "microphonics:\n  k_v_per_rad: 1.0\n  records:\n" + "".join(
+        f"    - name: {r['name']}\n      file: acq/{r['file']}\n" for r in frag["records"])
+    cfg.write_text(head + section + "\ntruth:" + rest)
+    capsys.readouterr()
+    assert main(["validate", str(cfg)]) == 0, capsys.readouterr().err
 
 
 def test_a_dropped_buffer_is_a_gap_at_its_time_and_splits_the_record(ioc, tmp_path, capsys):
