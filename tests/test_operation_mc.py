@@ -301,3 +301,27 @@ def test_the_strongly_excited_example_cavity_makes_the_lighter_dampers_slip(fini
         assert at1.loc[45, "slip_fraction"] > at1.loc[85, "slip_fraction"] > at1.loc[120, "slip_fraction"]
         assert at1.loc[45, "over_bandwidth_fraction_m0.1"] > 10 * max(at1.loc[120, "over_bandwidth_fraction_m0.1"],
                                                                       1e-4)
+
+
+def test_the_example_decides_per_cavity_and_in_common(finished_example_run):
+    """Operation at linac scale, item 6: the worst record decided for every cavity (cav4's strong excitation left
+    "no candidate" for all four). Each cavity now gets the weight its own excitation allows, and the report gives
+    both decisions with the forward power each costs in all."""
+    import json
+
+    doc = json.loads((finished_example_run / "operation.json").read_text())
+    per = doc["decision_per_record"]["0.1"]["records"]
+    rows = [r for r in doc["rows"] if r["scale"] == 2.0]
+    for name in ("cav1", "cav2", "cav3"):
+        w = per[name]["recommended_g"]
+        assert w is not None and w < 120, per[name]["summary"]
+        # the weight passes there in every dimension, and no lighter-power candidate does
+        mine = [r for r in rows if r["record"] == name and r["weight_g"] == w]
+        assert all(r["over_bandwidth_fraction_m0.1"] <= 1e-3 and r["uncontrolled_fraction"] <= 1e-3 for r in mine)
+    assert per["cav4"]["recommended_g"] is None and "needs a heavier damper" in per["cav4"]["summary"]
+    total = doc["decision_per_record"]["0.1"]["total_forward_power_w"]
+    assert total == pytest.approx(sum(per[n]["forward_power_w"] for n in ("cav1", "cav2", "cav3")))
+    assert doc["decision_per_record"]["0.1"]["without_a_weight"] == ["cav4"]
+    assert doc["decision_common"]["0.1"]["recommended_g"] is None  # one weight for all: cav4 still decides
+    report = (finished_example_run / "report.md").read_text()
+    assert "each cavity its own weight, margin 0.1" in report and "one weight for every cavity" in report

@@ -35,6 +35,7 @@ from benchfit.config import load_config
 from benchfit.errors import ConfigError
 from benchfit.fits.damper import DamperFit
 from benchfit.ingest import read_table
+from benchfit.operation.whatif import RESULTS_REVISION as OPERATION_REVISION
 from benchfit.results import CampaignResult, DamperOffResult
 from benchfit.stages import analysis, steps
 
@@ -129,7 +130,7 @@ def stage_keys(cfg, input_hashes):
     if s.get("microphonics"):
         keys["microphonics"] = _key("microphonics", k_project, s["microphonics"], records)
         if s.get("operation"):
-            keys["operation"] = _key("operation", keys["microphonics"], s["operation"])
+            keys["operation"] = _key("operation", OPERATION_REVISION, keys["microphonics"], s["operation"])
     last = keys.get("operation", keys.get("microphonics", k_project))
     keys["report"] = _key("report", last, s["report"], s["campaign"], input_hashes.get("truth"))
     return keys

@@ -133,5 +133,8 @@ def _print(doc):
             print(f"margin {name} {w} g: slips from scale {v['slips_from_scale']}, loses control from scale "
                   f"{v['uncontrolled_from_scale']}")
     for key, rec in doc["recommendation"].items():
-        print(f"decision, margin {key}: {rec['summary']}")
+        print(f"decision for every cavity, margin {key}: {rec['summary']}")
+    for key, per in (doc.get("decision_per_record") or {}).items():
+        for v in per["records"].values():
+            print(f"decision per cavity, margin {key}: {v['summary']}")
     print(doc["assumptions"])

@@ -9,7 +9,8 @@ is the closure check: its predicted rms against the record's.
 
 In 2D the excitation is taken isotropic: two independent tip-force components, each of the density inferred
 from the record (which sees one direction); the detuning is the displacement along the record's direction.
-The recommendation takes the worst record and the worst dimension computed.
+The recommendation for one weight in every cavity takes the worst record and the worst dimension computed; the
+per-cavity decision each record's own worst dimension.
 """
 
 import dataclasses
@@ -34,6 +35,9 @@ from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predic
 from benchfit.pools import process_pool
 from benchfit.projection.weights import mu_n_per_kg
 
+#: bumped whenever the what-if's results change for the same inputs and settings, so that a run made before is
+#: not reused for them (2: the mode checks, the closure always at scale 1, the per-cavity decision)
+RESULTS_REVISION = 2
 #: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
 NEAR_SLIP = 0.5
 #: bins of the detuning histograms under the measured excitation
@@ -173,6 +177,7 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                               "density": (c / (det.size * np.diff(edges[name]))).tolist()}
     decision = recommend(rows, rows_p, float(installed), safety,
                          left_out=[e["record"] for e in excitation if not e["mode_accepted"]])
+    per_record = recommend_per_record(rows, rows_p, safety)
     if cold.kappa_contact is None:
         what = " and ".join({1: "1D exact stick-slip", 2: "2D vector-Coulomb stick-slip"}[d] for d in dims)
     else:
@@ -181,6 +186,7 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,
+            "decision_common": decision, "decision_per_record": per_record,
             "contact": "rigid" if cold.kappa_contact is None else "elastic", "kappa_contact": cold.kappa_contact,
             "assumptions": (f"{what} Monte Carlo; white tip force of the inferred density"
                             + ("; in 2D two independent components of that density (an isotropic excitation), the "
@@ -188,8 +194,8 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                             + "; the cold cavity: detuning per force and plateau / (1 + rise), "
                             "frequencies x sqrt(1 + rise); the viscous damping scaled so that the stuck mode has the "
                             "record's damping ratio; the record's broadband background added unchanged; each weight's "
-                            "loaded bandwidth from the projection (bench plateau); the decision takes the worst "
-                            "record and dimension")}
+                            "loaded bandwidth from the projection (bench plateau); the common decision takes the "
+                            "worst record and dimension, each cavity's its own worst dimension")}
 
 
 class _Job(NamedTuple):
@@ -252,47 +258,53 @@ def _run_jobs(jobs, workers, progress):
 LOCK_LOSS_MAX = 1e-3
 
 
+def _judge(at, power, m, safety):
+    """Every weight's verdict on the rows ``at`` the safety factor (worst over their records and dimensions) at
+    margin ``m``, and the passing weight needing the least forward power (None when none passes)."""
+    key = f"over_bandwidth_fraction_m{m:g}"
+    verdicts = []
+    for w in sorted({r["weight_g"] for r in at}):
+        mine = [r for r in at if r["weight_g"] == w]
+        over = max(r[key] for r in mine)
+        unc = max(r["uncontrolled_fraction"] for r in mine)
+        worst = max(mine, key=lambda r: (r[key], r["uncontrolled_fraction"]))
+        ok = over <= LOCK_LOSS_MAX and unc <= LOCK_LOSS_MAX
+        verdicts.append({"weight_g": w, "passes": ok, "over_bandwidth_fraction": over,
+                         "uncontrolled_fraction": unc, "worst_record": worst["record"],
+                         "worst_dim": worst.get("dim", 1),
+                         "p99_hz": max(r["p99_hz"] for r in mine),
+                         "forward_power_w": power[(w, m)]["forward_power_w"],
+                         "loaded_bandwidth_hz": power[(w, m)]["loaded_bandwidth_hz"]})
+    passing = [v for v in verdicts if v["passes"]]
+    best = min(passing, key=lambda v: (v["forward_power_w"], v["weight_g"])) if passing else None
+    for v in verdicts:
+        if v is best:
+            v["why"] = "recommended: the least forward power of the weights that keep the loop locked"
+        elif not v["passes"]:
+            v["why"] = (f"loses lock: beyond its half-bandwidth {100 * v['over_bandwidth_fraction']:.2g} % of the "
+                        f"time (at most {100 * LOCK_LOSS_MAX:g} %)" if v["over_bandwidth_fraction"] > LOCK_LOSS_MAX
+                        else f"not controlled {100 * v['uncontrolled_fraction']:.2g} % of the time")
+            v["why"] += f" in {v['worst_record']} ({v['worst_dim']}D) at {safety:g} times the measured excitation"
+        else:
+            v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
+                        f"{best['forward_power_w']:.4g} W")
+    return verdicts, best
+
+
 def recommend(rows, projection_rows, installed_g, safety, left_out=()):
-    """Per margin, the weight to machine: of those whose predicted detuning, under the excitation times the safety
-    factor, stays within its loaded half-bandwidth (beyond it at most LOCK_LOSS_MAX of the time, in the worst
-    record) and whose motion stays controlled, the one needing the least forward power; and why each other lost.
+    """Per margin, the one weight to machine for every cavity: of those whose predicted detuning, under the
+    excitation times the safety factor, stays within its loaded half-bandwidth (beyond it at most LOCK_LOSS_MAX of
+    the time, in the worst record) and whose motion stays controlled, the one needing the least forward power; and
+    why each other lost.
 
     ``left_out``: records whose spectrum does not show the mode (no rows): the decision says so, and with no record
     left no weight is recommended."""
     by_margin = {}
     power = {(r["weight_g"], r["margin"]): r for r in projection_rows}
-    margins = sorted({r["margin"] for r in projection_rows})
-    for m in margins:
-        key = f"over_bandwidth_fraction_m{m:g}"
-        at = [r for r in rows if r["scale"] == safety]
-        weights = sorted({r["weight_g"] for r in at})
-        verdicts = []
-        for w in weights:
-            mine = [r for r in at if r["weight_g"] == w]
-            over = max(r[key] for r in mine)
-            unc = max(r["uncontrolled_fraction"] for r in mine)
-            worst = max(mine, key=lambda r: (r[key], r["uncontrolled_fraction"]))
-            ok = over <= LOCK_LOSS_MAX and unc <= LOCK_LOSS_MAX
-            verdicts.append({"weight_g": w, "passes": ok, "over_bandwidth_fraction": over,
-                             "uncontrolled_fraction": unc, "worst_record": worst["record"],
-                             "worst_dim": worst.get("dim", 1),
-                             "p99_hz": max(r["p99_hz"] for r in mine),
-                             "forward_power_w": power[(w, m)]["forward_power_w"],
-                             "loaded_bandwidth_hz": power[(w, m)]["loaded_bandwidth_hz"]})
-        passing = [v for v in verdicts if v["passes"]]
-        best = min(passing, key=lambda v: (v["forward_power_w"], v["weight_g"])) if passing else None
-        for v in verdicts:
-            if v is best:
-                v["why"] = "recommended: the least forward power of the weights that keep the loop locked"
-            elif not v["passes"]:
-                v["why"] = (f"loses lock: beyond its half-bandwidth {100 * v['over_bandwidth_fraction']:.2g} % of the "
-                            f"time (at most {100 * LOCK_LOSS_MAX:g} %)" if v["over_bandwidth_fraction"] > LOCK_LOSS_MAX
-                            else f"not controlled {100 * v['uncontrolled_fraction']:.2g} % of the time")
-                v["why"] += (f" in {v['worst_record']} ({v['worst_dim']}D) at {safety:g} times the measured "
-                             "excitation")
-            else:
-                v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
-                            f"{best['forward_power_w']:.4g} W")
+    at = [r for r in rows if r["scale"] == safety]
+    n_records = len({r["record"] for r in at})
+    for m in sorted({r["margin"] for r in projection_rows}):
+        verdicts, best = _judge(at, power, m, safety)
         today = next((v for v in verdicts if v["weight_g"] == installed_g), None)
         if verdicts:
             summary = _summary(best, today, m, safety)
@@ -305,8 +317,39 @@ def recommend(rows, projection_rows, installed_g, safety, left_out=()):
                        "checks)" if left_out else "no weight recommended: no prediction at the safety factor")
         by_margin[f"{m:g}"] = {"margin": m, "safety_factor": safety,
                                "recommended_g": best["weight_g"] if best else None, "candidates": verdicts,
-                               "installed": today, "left_out": list(left_out), "summary": summary}
+                               "installed": today, "left_out": list(left_out), "summary": summary,
+                               "n_cavities": n_records,
+                               "total_forward_power_w": best["forward_power_w"] * n_records if best else None}
     return by_margin
+
+
+def recommend_per_record(rows, projection_rows, safety):
+    """Per margin and record, the weight that cavity needs (the passing one of least forward power under its own
+    excitation times the safety factor), or what it lacks; and the forward power of the string so equipped."""
+    power = {(r["weight_g"], r["margin"]): r for r in projection_rows}
+    at = [r for r in rows if r["scale"] == safety]
+    out = {}
+    for m in sorted({r["margin"] for r in projection_rows}):
+        per = {}
+        for record in sorted({r["record"] for r in at}):
+            verdicts, best = _judge([r for r in at if r["record"] == record], power, m, safety)
+            if best is not None:
+                summary = (f"{record}: the {best['weight_g']:g} g damper, {best['forward_power_w']:.4g} W forward "
+                           f"(within its {best['loaded_bandwidth_hz']:.3g} Hz bandwidth at {safety:g} times the "
+                           "excitation)")
+            else:
+                near = min(verdicts, key=lambda v: (v["over_bandwidth_fraction"], v["uncontrolled_fraction"]))
+                summary = (f"{record}: no candidate keeps it locked at {safety:g} times its excitation; the nearest, "
+                           f"{near['weight_g']:g} g, {near['why'].split(' in ')[0]}: it needs a heavier damper or a "
+                           "wider bandwidth")
+            per[record] = {"recommended_g": best["weight_g"] if best else None,
+                           "forward_power_w": best["forward_power_w"] if best else None, "summary": summary,
+                           "candidates": verdicts}
+        decided = [v for v in per.values() if v["recommended_g"] is not None]
+        out[f"{m:g}"] = {"margin": m, "safety_factor": safety, "records": per,
+                         "total_forward_power_w": sum(v["forward_power_w"] for v in decided) if decided else None,
+                         "without_a_weight": [k for k, v in per.items() if v["recommended_g"] is None]}
+    return out
 
 
 def _summary(best, today, margin, safety):
