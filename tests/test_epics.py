@@ -103,6 +103,7 @@ def test_acquired_records_equal_the_served_samples(ioc, tmp_path, capsys):
         np.testing.assert_array_equal(x, np.loadtxt(src))
         assert attrs["sample_rate_hz"] == 1000.0 and attrs["pv"] == f"T:{name}:PHASE_ERR" and attrs["egu"] == "V"
         assert attrs["k_v_per_rad"] == 1.0 and not attrs["incomplete"] and json.loads(attrs["gaps"]) == []
+        assert attrs["server"].startswith("127.0.0.1:") and attrs["host"]
         assert attrs["last_timestamp"] - attrs["first_timestamp"] == pytest.approx(59.999, abs=1e-6)
     acquired = _mic_json(capsys, *files.values())
     for rec in acquired:

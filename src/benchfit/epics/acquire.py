@@ -93,6 +93,15 @@ def _units(pv):
     return units.decode("latin-1") if isinstance(units, bytes) else str(units or "")
 
 
+def _server(pv):
+    """host:port of the server the PV's channel is on ("" where caproto does not say)."""
+    try:
+        host, port = pv.circuit_manager.circuit.address
+    except (AttributeError, TypeError, ValueError):
+        return ""
+    return f"{host}:{port}"
+
+
 def acquire(pvs, seconds, out_dir, *, sample_rate_hz=None, rate_pv=None, k_v_per_rad=None, k_pv=None,
             timeout=5.0, no_gaps=False, progress=None, warn=None):
     """Record ``seconds`` of each PV in ``pvs`` into ``out_dir``; returns an :class:`Acquisition`.
@@ -138,8 +147,7 @@ def acquire(pvs, seconds, out_dir, *, sample_rate_hz=None, rate_pv=None, k_v_per
                 warn(f"PV {name} is a scalar: one sample per update at {sample_rate_hz:g} Hz is too slow for a "
                      f"mechanical mode above {sample_rate_hz / 2:g} Hz")
             records.append(Acquired(name, _units(pv), float(sample_rate_hz), scalar, BufferJoiner(sample_rate_hz),
-                                    server=str(getattr(pv.circuit_manager, "circuit", None) and
-                                               pv.circuit_manager.circuit.address or "")))
+                                    server=_server(pv)))
         result = Acquisition(records, out_dir, None, k_v_per_rad, float(seconds))
         try:
             _record(by_name, result, timeout, no_gaps, progress)
