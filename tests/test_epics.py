@@ -187,14 +187,21 @@ def test_a_disconnect_keeps_the_record_so_far_flagged_incomplete(ioc, tmp_path, 
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
-def test_sigterm_writes_the_record_so_far_and_leaves_nothing_half_written(ioc, tmp_path):
+def _default_sigint():
+    # a suite started in the background inherits SIGINT ignored: give the command what a terminal gives it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_writes_the_record_so_far_and_leaves_nothing_half_written(ioc, tmp_path, sig):
+    """SIGTERM, or Ctrl-C: the record so far is written and closed, flagged incomplete, exit 1."""
     ioc("--wait-for-client", "--speed", "1")  # real time: the acquisition is caught in its middle
     out = tmp_path / "acq"
     proc = subprocess.Popen([sys.executable, "-m", "benchfit.cli", "acquire", "--pv", "T:cav1:PHASE_ERR", "--seconds",
                              "60", "--out", str(out), "--sample-rate-hz", "1000", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     time.sleep(4.0)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 1 and "interrupted" in err and "Traceback" not in err, err
     x, attrs = _read(out / "T_cav1_PHASE_ERR.h5")
