@@ -364,12 +364,13 @@ def _decision_section(op, fitjson):
         rows.append((f"one weight for every cavity, margin {key}", rec["summary"]
                      + (f"; {rec['n_cavities']} cavities, {total:.4g} W forward in all" if total else "")))
     for key, per in (op.get("decision_per_record") or {}).items():
+        for record, v in per["records"].items():
+            rows.append((f"{record} its own weight, margin {key}", v["summary"].split(": ", 1)[-1]))
         total = per["total_forward_power_w"]
-        text = "; ".join(v["summary"] for v in per["records"].values())
         if total is not None:
-            text += (f". {total:.4g} W forward in all for the cavities with a weight"
-                     + (f" ({', '.join(per['without_a_weight'])} without)" if per["without_a_weight"] else ""))
-        rows.append((f"each cavity its own weight, margin {key}", text))
+            rows.append((f"each cavity its own weight, margin {key}", f"{total:.4g} W forward in all for the cavities "
+                         "with a weight" + (f" ({', '.join(per['without_a_weight'])} without one)"
+                                            if per["without_a_weight"] else "")))
     closure = op["closure"]
     sure = [f"{op['rows'][0]['n_realisations'] if op['rows'] else 0} Monte Carlo realisations per weight and scale",
             f"closure on the installed damper holds for {sum(c['within'] for c in closure)} of {len(closure)} "
