@@ -35,7 +35,7 @@ from benchfit.config import load_config
 from benchfit.errors import ConfigError
 from benchfit.fits.damper import DamperFit
 from benchfit.ingest import read_table
-from benchfit.operation.whatif import RESULTS_REVISION as OPERATION_REVISION
+from benchfit.operation import RESULTS_REVISION as OPERATION_REVISION
 from benchfit.results import CampaignResult, DamperOffResult
 from benchfit.stages import analysis, steps
 

@@ -35,9 +35,6 @@ from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predic
 from benchfit.pools import process_pool
 from benchfit.projection.weights import mu_n_per_kg
 
-#: bumped whenever the what-if's results change for the same inputs and settings, so that a run made before is
-#: not reused for them (2: the mode checks, the closure always at scale 1, the per-cavity decision)
-RESULTS_REVISION = 2
 #: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
 NEAR_SLIP = 0.5
 #: bins of the detuning histograms under the measured excitation
