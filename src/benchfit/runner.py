@@ -386,7 +386,6 @@ class FinishedRun:
         return (f"the fit in {self.path} is not determined by its data ({why[0]}"
                 + (f"; and {len(why) - 1} more" if len(why) > 1 else "") + "): these numbers are for diagnosis only")
 
-
     def live_config(self, table_names=()):
         """The run's config read again from its file, for the data files it names (operate reads the online
         records), refused unless its settings are the run's and each file in ``table_names`` is the one the run

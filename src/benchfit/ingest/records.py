@@ -33,7 +33,7 @@ def sample_rate(table, rec_settings):
     return float(given)
 
 
-#: samples a record needs for a spectrum (as microphonics.analysis.analyse_record)
+#: samples a record needs for a spectrum (here and in microphonics.analysis: decimate, analyse_record)
 MIN_RECORD_SAMPLES = 64
 
 

@@ -21,6 +21,7 @@ from scipy import signal
 
 from benchfit.calibration import DetectorCalibration
 from benchfit.errors import InputError
+from benchfit.ingest.records import MIN_RECORD_SAMPLES
 from benchfit.microphonics.gaussianity import gaussianity, peak_kind
 
 
@@ -149,9 +150,9 @@ def decimate(x, factor):
     factor = int(factor)
     if factor < 1:
         raise InputError(f"decimation factor must be >= 1, got {factor}")
-    if x.size // factor < 64:
-        raise InputError(f"decimating {x.size} samples by {factor} leaves {x.size // factor}: at least 64 are "
-                         "needed for a spectrum")
+    if x.size // factor < MIN_RECORD_SAMPLES:
+        raise InputError(f"decimating {x.size} samples by {factor} leaves {x.size // factor}: at least "
+                         f"{MIN_RECORD_SAMPLES} are needed for a spectrum")
     try:
         while factor > 1:
             divisors = [k for k in range(min(factor, 10), 1, -1) if factor % k == 0]
@@ -221,8 +222,8 @@ def analyse_record(name, phase_v, sample_rate_hz, detector: DetectorCalibration,
         except InputError as exc:
             raise InputError(f"{name}: {exc}") from None
         fs /= decimation
-    if det.size < 64:
-        raise InputError(f"{name}: {det.size} samples, at least 64 needed for a spectrum")
+    if det.size < MIN_RECORD_SAMPLES:
+        raise InputError(f"{name}: {det.size} samples, at least {MIN_RECORD_SAMPLES} needed for a spectrum")
     if not np.ptp(det) > 0:
         raise InputError(f"{name}: the record is constant ({det[0]:g} Hz in all {det.size} samples): a dead "
                          "channel, nothing to analyse")

@@ -278,10 +278,11 @@ def _judge(at, power, m, safety):
         if v is best:
             v["why"] = "recommended: the least forward power of the weights that keep the loop locked"
         elif not v["passes"]:
-            v["why"] = (f"loses lock: beyond its half-bandwidth {100 * v['over_bandwidth_fraction']:.2g} % of the "
-                        f"time (at most {100 * LOCK_LOSS_MAX:g} %)" if v["over_bandwidth_fraction"] > LOCK_LOSS_MAX
-                        else f"not controlled {100 * v['uncontrolled_fraction']:.2g} % of the time")
-            v["why"] += f" in {v['worst_record']} ({v['worst_dim']}D) at {safety:g} times the measured excitation"
+            v["lacks"] = (f"loses lock: beyond its half-bandwidth {100 * v['over_bandwidth_fraction']:.2g} % of the "
+                          f"time (at most {100 * LOCK_LOSS_MAX:g} %)" if v["over_bandwidth_fraction"] > LOCK_LOSS_MAX
+                          else f"not controlled {100 * v['uncontrolled_fraction']:.2g} % of the time")
+            v["why"] = (f"{v['lacks']} in {v['worst_record']} ({v['worst_dim']}D) at {safety:g} times the measured "
+                        "excitation")
         else:
             v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
                         f"{best['forward_power_w']:.4g} W")
@@ -331,17 +332,15 @@ def recommend_per_record(rows, projection_rows, safety):
         for record in sorted({r["record"] for r in at}):
             verdicts, best = _judge([r for r in at if r["record"] == record], power, m, safety)
             if best is not None:
-                summary = (f"{record}: the {best['weight_g']:g} g damper, {best['forward_power_w']:.4g} W forward "
-                           f"(within its {best['loaded_bandwidth_hz']:.3g} Hz bandwidth at {safety:g} times the "
-                           "excitation)")
+                verdict = (f"the {best['weight_g']:g} g damper, {best['forward_power_w']:.4g} W forward (within its "
+                           f"{best['loaded_bandwidth_hz']:.3g} Hz bandwidth at {safety:g} times the excitation)")
             else:
                 near = min(verdicts, key=lambda v: (v["over_bandwidth_fraction"], v["uncontrolled_fraction"]))
-                summary = (f"{record}: no candidate keeps it locked at {safety:g} times its excitation; the nearest, "
-                           f"{near['weight_g']:g} g, {near['why'].split(' in ')[0]}: it needs a heavier damper or a "
-                           "wider bandwidth")
+                verdict = (f"no candidate keeps it locked at {safety:g} times its excitation; the nearest, "
+                           f"{near['weight_g']:g} g, {near['lacks']}: it needs a heavier damper or a wider bandwidth")
             per[record] = {"recommended_g": best["weight_g"] if best else None,
-                           "forward_power_w": best["forward_power_w"] if best else None, "summary": summary,
-                           "candidates": verdicts}
+                           "forward_power_w": best["forward_power_w"] if best else None, "verdict": verdict,
+                           "summary": f"{record}: {verdict}", "candidates": verdicts}
         decided = [v for v in per.values() if v["recommended_g"] is not None]
         out[f"{m:g}"] = {"margin": m, "safety_factor": safety, "records": per,
                          "total_forward_power_w": sum(v["forward_power_w"] for v in decided) if decided else None,

@@ -365,7 +365,7 @@ def _decision_section(op, fitjson):
                      + (f"; {rec['n_cavities']} cavities, {total:.4g} W forward in all" if total else "")))
     for key, per in (op.get("decision_per_record") or {}).items():
         for record, v in per["records"].items():
-            rows.append((f"{record} its own weight, margin {key}", v["summary"].split(": ", 1)[-1]))
+            rows.append((f"{record} its own weight, margin {key}", v["verdict"]))
         total = per["total_forward_power_w"]
         if total is not None:
             rows.append((f"each cavity its own weight, margin {key}", f"{total:.4g} W forward in all for the cavities "
