@@ -125,3 +125,7 @@ operation:                     # each candidate under the excitation the online 
   realisations: 4              # few, to keep the example quick; 20 is the default
   scales: [1, 5]
   seed: 1
+
+rf:                            # the RF loop under each candidate's detuning (docs/rf_loop.md)
+  amplifier_max_w: 300         # the cavity's amplifier
+  realisations: 2              # of operation.realisations, at the safety factor: few, to keep the example quick

@@ -135,7 +135,9 @@ def _records(n, seconds=20.0, rms=3.0):
 def test_fast_path_agrees_with_the_exact_loop_saturated_and_not():
     """The linear response plus exact stretches gives the exact loop's figures, with headroom and in saturation."""
     det = _records(1)[0]
-    for pmax in (1e6, 170.0, 135.0):
+    # unlimited; saturating at the peaks; often; always (below the on-tune power: the linear response must still be
+    # the unlimited loop's)
+    for pmax in (1e6, 170.0, 135.0, 100.0):
         loop = make_loop(RFC, settings(), QL, 1000.0, amplifier_max_w=pmax)
         ex = fp.exact_response(det, loop).summary(1.0, 0.01, 0.005)
         fa = fp.fast_response(det, loop, phase_lim_rad=math.radians(1.0))
@@ -146,7 +148,7 @@ def test_fast_path_agrees_with_the_exact_loop_saturated_and_not():
         assert sf["saturation_fraction"] == pytest.approx(ex["saturation_fraction"], rel=0.01, abs=1e-6)
         assert sf["amplitude_error_rms"] == pytest.approx(ex["amplitude_error_rms"], rel=0.01, abs=1e-5)
         assert sf["episodes"] == ex["episodes"]
-        if pmax < 1e3:
+        if 100.0 < pmax < 1e3:
             assert 0 < fa.exact_fraction < 1
 
 

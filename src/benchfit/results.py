@@ -105,7 +105,7 @@ class CampaignResult:
     fit_json: dict | None = None
     projection_rows: list | None = None
     microphonics: dict | None = None
-    operation: dict | None = None  # the operation what-if (operation.json), when configured
+    operation: dict | None = None  # the what-if (operation.json; "loop": operation_loop.json), when configured
     run_dir: Path | None = None
     stages: dict = field(default_factory=dict)
     #: record name -> RecordAnalysis computed elsewhere (a batch workflow's per-record stage)
@@ -123,6 +123,17 @@ class CampaignResult:
         rows = self.projection_rows
         cols = [c for c in PROJECTION_COLUMNS if rows and c in rows[0]]
         return pd.DataFrame(rows)[cols] if rows else pd.DataFrame(columns=PROJECTION_COLUMNS)
+
+    @property
+    def operation_loop(self):
+        """The RF loop under each candidate (``operation_loop.csv``: one row per record, weight, dim and loaded Q) as
+        a DataFrame, or None when the campaign has no ``rf`` section."""
+        loop = (self.operation or {}).get("loop")
+        if loop is None:
+            return None
+        from benchfit.operation.loop import LOOP_COLUMNS
+
+        return pd.DataFrame(loop["rows"]).reindex(columns=list(LOOP_COLUMNS))
 
     @property
     def determined(self):

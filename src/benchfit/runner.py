@@ -42,7 +42,7 @@ from benchfit.stages import analysis, steps
 ANALYSIS_FILES = ("ingest.json", "calibration.json", "damper_off.json", "damper_fit.json", "fit.json")
 PROJECT_FILES = ("projection.csv", "projection.json")
 MICROPHONICS_FILES = ("microphonics.json", "microphonics.csv")
-OPERATION_FILES = ("operation.json", "operation.csv")
+OPERATION_FILES = ("operation.json", "operation.csv", "operation_loop.json", "operation_loop.csv")
 REPORT_FILES = ("report.html", "report.md")
 DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
 
@@ -130,7 +130,8 @@ def stage_keys(cfg, input_hashes):
     if s.get("microphonics"):
         keys["microphonics"] = _key("microphonics", k_project, s["microphonics"], records)
         if s.get("operation"):
-            keys["operation"] = _key("operation", OPERATION_REVISION, keys["microphonics"], s["operation"])
+            keys["operation"] = _key("operation", OPERATION_REVISION, keys["microphonics"], s["operation"],
+                                     s.get("rf"))
     last = keys.get("operation", keys.get("microphonics", k_project))
     keys["report"] = _key("report", last, s["report"], s["campaign"], input_hashes.get("truth"))
     return keys
@@ -540,9 +541,15 @@ def _stage_microphonics(d: Path, res, log):
 def _write_operation(d: Path, res):
     """operation.json (excitation per record, every prediction, the closure, the margins) and operation.csv
     (one row per record, weight, dim and scale)."""
-    doc = res.operation
+    doc = dict(res.operation)
+    loop = doc.pop("loop", None)
     _write_json(d / "operation.json", doc)
     _write_csv(d / "operation.csv", pd.DataFrame(doc["rows"]))
+    if loop is not None:  # the RF loop (rf: section): operation_loop.json and .csv, one row per record, weight, dim, Q
+        from benchfit.operation.loop import LOOP_COLUMNS
+
+        _write_json(d / "operation_loop.json", loop)
+        _write_csv(d / "operation_loop.csv", pd.DataFrame(loop["rows"]).reindex(columns=list(LOOP_COLUMNS)))
 
 
 def _stage_operation(d: Path, res, log):
@@ -636,6 +643,8 @@ def _load_stage(prev: Path, stage, res):
         res.microphonics = json.loads((prev / "microphonics.json").read_text())
     elif stage == "operation":
         res.operation = json.loads((prev / "operation.json").read_text())
+        if (prev / "operation_loop.json").is_file():
+            res.operation["loop"] = json.loads((prev / "operation_loop.json").read_text())
 
 
 STAGES = ("analysis", "project", "microphonics", "operation", "report")

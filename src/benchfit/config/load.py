@@ -462,9 +462,37 @@ def _cross_checks(ctx, s, data):
         ctx.fail(["constants", "p", "value"], "expected p > eps (no physical slip-onset amplitude otherwise)")
     if s.get("operation") and not s.get("microphonics"):
         ctx.fail(["operation"], "needs microphonics.records: the what-if infers the excitation from the online records")
+    if s.get("rf"):
+        _check_rf(ctx, s, data)
     cav = s["cavity"]
     mic = s.get("microphonics")
     if mic and mic["loaded_q"] is None and cav["operating_loaded_q"] is None:
         ctx.fail(["microphonics", "loaded_q"], "needed for online records (or give cavity.operating_loaded_q)")
     if cav["operating_loaded_q"] is not None and cav["q0"] is not None and cav["operating_loaded_q"] >= cav["q0"]:
         ctx.fail(["cavity", "operating_loaded_q"], "expected a loaded Q below q0")
+
+
+def _check_rf(ctx, s, data):
+    """The RF loop's settings against the cavity they run on (rfloop.settings.problems), each on its key's line."""
+    from benchfit.projection.rf import q0_from_cavity_power
+    from benchfit.rfloop.settings import LoopSettings, RFCavity, problems
+
+    rf_data = data.get("rf") if isinstance(data.get("rf"), dict) else {}
+    if not s.get("operation"):
+        ctx.fail(["rf"], "needs an operation section: the loop runs on the what-if's detuning realisations")
+    qr = s["rf"]["loaded_q_range"]
+    if qr is not None and len(qr) != 2:
+        ctx.fail(["rf", "loaded_q_range"], f"expected [low, high], got {len(qr)} numbers", rf_data, "loaded_q_range")
+    cav = s["cavity"]
+    q_op = (s.get("microphonics") or {}).get("loaded_q") or cav["operating_loaded_q"]
+    if qr is None and q_op is None:
+        ctx.fail(["rf", "loaded_q_range"], "needed when there is no cavity.operating_loaded_q to search around")
+    q0 = cav["q0"] if cav["q0"] is not None else float(q0_from_cavity_power(cav["v_acc_v"], cav["p_cavity_w"],
+                                                                            cav["r_over_q_ohm"]))
+    rfc = RFCavity(cav["f_r_hz"], cav["v_acc_v"], cav["r_over_q_ohm"], q0)
+    for key, msg in problems(rfc, LoopSettings.from_settings(s["rf"], q_op)):
+        ctx.fail(["rf", key], msg, rf_data, key)
+    n_mc = s["operation"]["realisations"]
+    if s["rf"]["realisations"] > n_mc:
+        ctx.fail(["rf", "realisations"], f"expected at most operation.realisations ({n_mc}), got "
+                 f"{s['rf']['realisations']}", rf_data, "realisations")

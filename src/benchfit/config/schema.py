@@ -244,6 +244,38 @@ CAMPAIGN = Section("a bench campaign", {
         "weights_g": Field("list[number]", "weights to predict (default: projection.candidates_g); the installed "
                            "weight is always added", unit="g", minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),
     }, extra={"only_when_given": True}),
+    "rf": Section("the RF loop under each candidate's detuning: the cavity envelope, a PI controller with a delay, "
+                  "an amplifier with a power limit (docs/rf_loop.md; needs operation)", {
+        "amplifier_max_w": Field("number", "the amplifier's saturated forward power", required=True, unit="W",
+                                 exclusive_minimum=0.0, maximum=1.0e9),
+        "kp": Field("number", "proportional gain on the complex field error (dimensionless; closed-loop bandwidth "
+                    "about kp times the half-bandwidth)", default=100.0, minimum=0.0, maximum=1.0e6),
+        "ki": Field("number", "integral gain: u = 1 + kp e + ki * integral(e dt)", default=1.0e4, unit="1/s",
+                    minimum=0.0, maximum=1.0e9),
+        "loop_delay_s": Field("number", "loop latency, measured field to drive (rounded to whole loop steps)",
+                              default=2.0e-6, unit="s", minimum=0.0, maximum=1.0),
+        "loop_sample_rate_hz": Field("number", "the controller's update rate in the simulation", default=1.0e5,
+                                     unit="Hz", minimum=1.0e3, maximum=1.0e8),
+        "lock_loss": Section("lock is lost when the phase or the amplitude error stays beyond its limit for longer "
+                             "than hold_s", {
+            "phase_deg": Field("number", "phase error limit", default=1.0, unit="deg", exclusive_minimum=0.0,
+                               maximum=180.0),
+            "amplitude_rel": Field("number", "amplitude error limit (relative to the set point)", default=0.01,
+                                   exclusive_minimum=0.0, maximum=1.0),
+            "hold_s": Field("number", "how long an error may stay beyond its limit", default=0.005, unit="s",
+                            minimum=0.0, maximum=60.0),
+        }),
+        "lorentz_hz_per_mv2": Field("number", "Lorentz-force detuning coefficient K_L (detuning -K_L V^2, the tuner "
+                                    "holding the set point on tune; 0 = off)", default=0.0, unit="Hz/MV^2",
+                                    minimum=-1.0e4, maximum=1.0e4),
+        "loaded_q_range": Field("list[number]", "[low, high] loaded Q searched for the least amplifier power "
+                                "(default: a factor 4 either side of cavity.operating_loaded_q)",
+                                exclusive_minimum=0.0, maximum=1.0e13),
+        "loaded_q_points": Field("integer", "log-spaced loaded Q values of the search before its refinement",
+                                 default=5, minimum=1, maximum=50),
+        "realisations": Field("integer", "the Monte Carlo realisations at the safety factor the loop runs on (the "
+                              "first ones; at most operation.realisations)", default=4, minimum=1, maximum=10000),
+    }, extra={"only_when_given": True}),
     "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
 })
 # the sweep list is a list of tables

@@ -21,7 +21,7 @@ With ``hist_edges_hz``, the detuning histogram pooled over the realisations (a d
 """
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -71,10 +71,14 @@ class Prediction:
     uncontrolled_fraction: float
     over_bandwidth_fraction: dict = field(default_factory=dict)  # margin -> fraction
     histogram: dict | None = None  # {"edges_hz", "density", "outside_fraction"}: pooled over the realisations
+    #: the first realisations' detuning records (Hz), when asked for (the RF loop runs on them); not in the row
+    detunings: list | None = None
+    #: whether each of those realisations stayed stuck throughout (its detuning is then the linear stuck response)
+    stuck: list | None = None
 
     def to_row(self):
-        d = asdict(self)
-        d.pop("histogram")
+        d = {f.name: getattr(self, f.name) for f in fields(self)
+             if f.name not in ("histogram", "detunings", "stuck")}
         for m, v in d.pop("over_bandwidth_fraction").items():
             d[f"over_bandwidth_fraction_m{m:g}"] = v
         return d
@@ -88,12 +92,13 @@ def white_force(s0_n2_per_hz, fs, n, rng):
 
 def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, seconds, *, half_bandwidths_hz,
                    scale=1.0, realisations=20, seed=1, background_hz2_per_hz=0.0, dim=1, hist_edges_hz=None,
-                   rtol_2d=RTOL_2D):
+                   rtol_2d=RTOL_2D, keep_detunings=0):
     """The Monte Carlo for one weight (see the module docstring). ``half_bandwidths_hz``: margin -> the loaded
     half-bandwidth f_r / (2 Q_L) the detuning must stay within. ``background_hz2_per_hz``: the record's
     broadband detuning beside the mode (the mode fit's flat background), which no damper changes: added to
     every realisation as white noise of that one-sided density, unscaled. ``dim``: 1, or 2 (two independent force
-    components of density s0 each)."""
+    components of density s0 each). ``keep_detunings``: return the first so many realisations' detuning records
+    (``Prediction.detunings``, for the RF loop) and whether each stayed stuck."""
     if not (weight_g > 0 and mu_n_n > 0):
         raise InputError(f"weight and mu N must be > 0, got {weight_g} g, {mu_n_n} N")
     if not (scale > 0 and math.isfinite(scale)):
@@ -115,6 +120,7 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
     counts = None if edges is None else np.zeros(edges.size - 1)
     outside = 0
     kappa = system.kappa_contact
+    loop_dets, loop_stuck = [], []
     for k in range(realisations):
         if dim == 1:
             rng = np.random.default_rng([int(seed), k])
@@ -137,6 +143,9 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
         det = d_cold * u
         if background_hz2_per_hz > 0:
             det = det + rng.standard_normal(n) * math.sqrt(background_hz2_per_hz * fs / 2.0)
+        if k < keep_detunings:
+            loop_dets.append(det)
+            loop_stuck.append(bool(r.slip_fraction == 0.0))
         a = np.abs(det)
         rms.append(float(np.sqrt(np.mean(det**2))))
         p99.append(float(np.percentile(a, 99)))
@@ -159,7 +168,8 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
                       rms_hi_hz=float(np.percentile(rms, 97.5)), p99_hz=float(np.median(p99)),
                       peak_hz=float(np.median(peak)), slip_fraction=float(np.median(slip)),
                       slip_fraction_hi=float(np.percentile(slip, 97.5)), uncontrolled_fraction=float(np.median(unc)),
-                      over_bandwidth_fraction={m: float(np.median(v)) for m, v in over.items()}, histogram=hist)
+                      over_bandwidth_fraction={m: float(np.median(v)) for m, v in over.items()}, histogram=hist,
+                      detunings=loop_dets or None, stuck=loop_stuck or None)
 
 
 def excitation_margins(predictions, threshold=0.01):

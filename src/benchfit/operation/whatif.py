@@ -31,6 +31,7 @@ from benchfit.operation.excitation import (
     fit_mode,
     force_psd,
 )
+from benchfit.operation.loop import LoopCase, loop_summary, run_loop_cases
 from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
 from benchfit.pools import process_pool
 from benchfit.projection.weights import mu_n_per_kg
@@ -60,8 +61,10 @@ def cold_system(cfg, dfit, const, damper_off, rise):
 
 
 def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, dims=(1,),
-            progress=None, workers=None):
+            progress=None, workers=None, loop=None):
     """Predictions for every (record, weight, scale, dim); ``records``: (name, detuning Hz, fs, analysis or None).
+    ``loop``: (RFCavity, LoopSettings, realisations) to run the RF loop on each weight's detuning at the safety factor
+    (:mod:`benchfit.rfloop`): the result then has ``"loop"`` (:func:`loop_summary`).
 
     Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "histograms": [...],
     "measured_histograms": {...}, "recommendation": {...}, "assumptions": ...}``.
@@ -144,12 +147,18 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     jobs = []
     for (name, _det, fs, _), w, sc, dim in tasks:
         s0, seconds, system, bg, _ = inferred[name]
+        keep = min(loop[2], realisations) if loop is not None and sc == safety else 0
         jobs.append(_Job(system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
-                         realisations, seed, bg, dim, edges[name] if sc == 1.0 else None))
+                         realisations, seed, bg, dim, edges[name] if sc == 1.0 else None, keep))
     by_record = {(name, dim): [] for name, *_ in used for dim in dims}
     histograms = []
-    for ((name, det, _fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
+    loop_cases = []
+    design_q = {(r["weight_g"], r["margin"]): r["loaded_q"] for r in rows_p}
+    for ((name, det, fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
         rows.append({"record": name, **pr.to_row()})
+        if pr.detunings:
+            loop_cases.append(LoopCase(name, w, dim, fs, pr.detunings, all(pr.stuck),
+                                       {m: design_q[(w, m)] for m in margins}))
         by_record[(name, dim)].append(pr)
         if pr.histogram is not None:
             histograms.append({"record": name, "weight_g": w, "dim": dim, **pr.histogram})
@@ -180,7 +189,11 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     else:
         what = (" and ".join(f"{d}D" for d in dims) + " stick-slip with the fitted elastic (Jenkins) contact, "
                 f"kappa_contact = {cold.kappa_contact:.3g}")
-    return {"excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
+    extra = {}
+    if loop is not None:
+        results = run_loop_cases(loop_cases, loop[0], loop[1], workers)
+        extra["loop"] = loop_summary(results, loop[0], loop[1], safety, float(installed))
+    return {**extra, "excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,
             "decision_common": decision, "decision_per_record": per_record,
@@ -211,12 +224,14 @@ class _Job(NamedTuple):
     background: float
     dim: int
     edges: object
+    keep_detunings: int = 0  # at the safety factor when the RF loop runs: the realisations it runs on
 
 
 def _job(j):
     return predict_weight(j.system, j.weight_g, j.mu_n, j.s0, j.fs, j.seconds, half_bandwidths_hz=j.half,
                           scale=j.scale, realisations=j.realisations, seed=j.seed,
-                          background_hz2_per_hz=j.background, dim=j.dim, hist_edges_hz=j.edges)
+                          background_hz2_per_hz=j.background, dim=j.dim, hist_edges_hz=j.edges,
+                          keep_detunings=j.keep_detunings)
 
 
 def _run_jobs(jobs, workers, progress):
@@ -359,3 +374,4 @@ def _summary(best, today, margin, safety):
         text += (f", against {today['forward_power_w']:.4g} W with today's {today['weight_g']:g} g "
                  f"({today['loaded_bandwidth_hz']:.3g} Hz bandwidth)")
     return text
+

@@ -7,10 +7,13 @@ headroom: the phase error and the drive quadrature are the detuning convolved wi
 the interpolation between detuning samples included), from the steady state at the first sample as the exact loop
 starts; the drive that holds the amplitude is then |u|^2 = 1 + (w - phi)^2. Wherever that demand comes within GUARD
 of the amplifier's limit it runs the exact kernel instead, from the linear state a little before, until the exact
-phase error is back on the linear one (within SETTLE_TOL of the lock-loss phase limit over a settling stretch).
+phase and amplitude errors are back on the linear ones (within SETTLE_TOL of the lock-loss limits over a settling
+stretch).
 Both return a :class:`LoopTrace`; tests/test_rfloop.py checks the fast one against the exact one, saturated and not.
 """
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -22,15 +25,18 @@ from benchfit.rfloop import cavity as cav
 from benchfit.rfloop import kernel
 from benchfit.rfloop.settings import Loop
 
-#: the fast path runs the exact loop wherever the linear demand |u|^2 exceeds (1 - GUARD) u_max^2
-GUARD = 0.05
+#: the fast path runs the exact loop wherever the linear demand |u|^2 exceeds (1 - GUARD) u_max^2 (the linear
+#: demand is within ~1e-3 of the exact one where nothing saturates: tests/test_rfloop.py)
+GUARD = 0.005
 #: the exact stretch ends once its phase error has stayed within this share of the lock-loss phase limit of the
 #: linear one for a settling stretch
-SETTLE_TOL = 1e-3
+SETTLE_TOL = 0.01
 #: a stretch tested on its own starts after a gap of at least this many settling chunks without demand near the limit
 MERGE_CHUNKS = 3
 #: the phase limit the settling tolerance refers to when none is given (rad)
 DEFAULT_PHASE_LIMIT = math.radians(1.0)
+#: the amplitude limit likewise (relative)
+DEFAULT_AMP_LIMIT = 0.01
 #: the detuning impulse (rad/s) whose exact response gives the linear one
 IMPULSE = 1e-3
 
@@ -148,10 +154,12 @@ def impulse_response(loop: Loop, n_max):
     det = np.zeros(k + 1)
     det[1] = IMPULSE
     out = np.zeros((k + 1, kernel.N_OUT))
+    loop = dataclasses.replace(loop, u_max=math.inf)  # the linear loop: the amplifier never limits it
     _run(det, loop, 0, k + 1, np.array([1.0 + 0j, 0j]), np.full(loop.delay_steps + 1, 1.0 + 0j), 0, out)
     return out[1:, kernel.PHASE] / IMPULSE, out[1:, kernel.QUADRATURE] / IMPULSE
 
 
+@functools.lru_cache(maxsize=256)
 def _slowest_time_constant(loop: Loop):
     roots = cav.characteristic_roots(loop.w_half, loop.kp, loop.ki, loop.dt, loop.delay_steps)
     r = float(np.max(np.abs(roots)))
@@ -175,7 +183,8 @@ def linear_response(det_hz, loop: Loop, impulse=None):
     return Linear(phase, quad)
 
 
-def fast_response(det_hz, loop: Loop, *, linear=None, phase_lim_rad=DEFAULT_PHASE_LIMIT, stop_at_loss=None):
+def fast_response(det_hz, loop: Loop, *, linear=None, phase_lim_rad=DEFAULT_PHASE_LIMIT, amp_lim=DEFAULT_AMP_LIMIT,
+                  stop_at_loss=None):
     """The loop over the record: the linear response where the amplifier has headroom, the exact kernel around every
     stretch where the demand comes within GUARD of its limit (see the module docstring). ``linear``: the record's
     :func:`linear_response` at this loop, when already computed (it does not depend on the amplifier).
@@ -203,21 +212,21 @@ def fast_response(det_hz, loop: Loop, *, linear=None, phase_lim_rad=DEFAULT_PHAS
         return LoopTrace(out, loop, 0.0)
     # the settling stretch: the slowest closed-loop time constant, a few times over (at least the cavity's)
     chunk, pre = _stretch_constants(loop)
-    tol = SETTLE_TOL * phase_lim_rad
+    tol = (SETTLE_TOL * phase_lim_rad, SETTLE_TOL * amp_lim)
     if stop_at_loss is not None:
         # a yes/no on lock: the stretches of highest demand first, each from its own linear start
-        ph, am, hold = stop_at_loss
-        starts = near[np.r_[True, np.diff(near) > pre + chunk]]
-        peaks = [float(demand[a:b + 1].max()) for a, b in zip(starts, np.r_[near[np.flatnonzero(
-            np.diff(near) > pre + chunk)], near[-1]], strict=True)]
+        split = np.diff(near) > MERGE_CHUNKS * chunk + pre
+        starts = near[np.r_[True, split]]
+        lasts = near[np.r_[split, True]]
+        peaks = [float(demand[a:b + 1].max()) for a, b in zip(starts, lasts, strict=True)]
         exact = 0
         for k in np.argsort(peaks)[::-1]:
             a = max(0, int(starts[k]) - pre)
-            b = _settle(det_w, loop, lin, near, a, n, chunk, tol, out)
+            b, lost = _settle(det_w, loop, lin, near, a, n, chunk, tol, out, rule=stop_at_loss,
+                              min_end=int(lasts[k]) + 1)
             exact += b - a
-            if lock_loss_episodes(out[a:b, kernel.PHASE_MAX], out[a:b, kernel.AMPLITUDE_MAX], loop.fs_det,
-                                  math.radians(ph), am, hold):
-                return LoopTrace(out, loop, exact / n, stopped=True)
+            if lost:
+                return LoopTrace(out, loop, min(1.0, exact / n), stopped=True)
         return LoopTrace(out, loop, min(1.0, exact / n))
     exact = 0
     pos = 0
@@ -232,31 +241,49 @@ def fast_response(det_hz, loop: Loop, *, linear=None, phase_lim_rad=DEFAULT_PHAS
 
 
 def _settle(det_w, loop, lin, near, start, n, chunk, tol, out, rule=None, min_end=0):
-    """Step the loop exactly from the linear state at ``start``, a chunk at a time, into ``out``, until a chunk with
-    no demand near the limit in which the phase error stayed within ``tol`` of the linear one and the amplitude
-    error within ``tol``; returns where it stopped. With ``rule`` (phase_deg, amplitude_rel, hold_s) it stops as
-    well once the stretch has lost lock, and returns (end, lost). It does not stop before ``min_end``."""
+    """Step the loop exactly from the linear state at ``start``, a chunk at a time, into ``out``, until a chunk in
+    which the amplifier never clipped, the phase error stayed within ``tol[0]`` of the linear one and the amplitude
+    error within ``tol[1]`` (from there on the exact loop is the linear one until the demand nears the limit again);
+    returns where it stopped. With ``rule`` (phase_deg, amplitude_rel, hold_s) it stops as well once the stretch
+    has lost lock, and returns (end, lost). It does not stop before ``min_end``."""
     state, ring = _linear_state(lin, loop, start)
     step = start * loop.m
     cur = start
     lost = False
+    run = 0  # consecutive intervals out of the lock limits at the end of the last chunk
+    if rule is not None:
+        ph_lim, am_lim, need = math.radians(rule[0]), rule[1], rule[2] * loop.fs_det
     while cur < n:
         end = min(n, cur + chunk)
         seg = out[cur:end]
         step = _run(det_w, loop, cur, end, state, ring, step, seg)
-        if rule is not None and lock_loss_episodes(out[start:end, kernel.PHASE_MAX],
-                                                   out[start:end, kernel.AMPLITUDE_MAX], loop.fs_det,
-                                                   math.radians(rule[0]), rule[1], rule[2]):
-            lost = True
-            cur = end
-            break
-        still = near[(near >= cur) & (near < end)]
-        if end >= min_end and still.size == 0 and np.max(np.abs(seg[:, kernel.PHASE] - lin.phase[cur:end])) < tol \
-                and np.max(seg[:, kernel.AMPLITUDE_MAX]) < tol:
+        if rule is not None:
+            bad = (seg[:, kernel.PHASE_MAX] > ph_lim) | (seg[:, kernel.AMPLITUDE_MAX] > am_lim)
+            lost, run = _extends_past(bad, run, need)
+            if lost:
+                cur = end
+                break
+        if end >= min_end and not seg[:, kernel.SATURATED].any() \
+                and np.max(np.abs(seg[:, kernel.PHASE] - lin.phase[cur:end])) < tol[0] \
+                and np.max(seg[:, kernel.AMPLITUDE_MAX]) < tol[1]:
             cur = end
             break
         cur = end
     return (cur, lost) if rule is not None else cur
+
+
+def _extends_past(bad, run, need):
+    """Whether a stretch out of limits, carried over (``run`` intervals) into ``bad``, lasts longer than ``need``
+    intervals somewhere; and the run length at its end."""
+    if not bad.any():
+        return False, 0
+    edges = np.diff(np.r_[0, bad.astype(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    lengths = ends - starts
+    if starts[0] == 0:
+        lengths[0] += run
+    tail = int(lengths[-1]) if ends[-1] == bad.size else 0
+    return bool(np.any(lengths > need)), tail
 
 
 def _stretch_constants(loop):
@@ -300,7 +327,8 @@ def stretch_loses_lock(det_hz, loop: Loop, lin: Linear, index, rule, scratch, ph
     after = near[pos:]
     breaks = np.flatnonzero(np.diff(after) > 1)
     last = int(after[breaks[0]]) if breaks.size else int(after[-1])
-    end, lost = _settle(det_w, loop, lin, near, start, n, chunk, SETTLE_TOL * phase_lim_rad, scratch[:n], rule,
+    end, lost = _settle(det_w, loop, lin, near, start, n, chunk, (SETTLE_TOL * phase_lim_rad, SETTLE_TOL * rule[1]),
+                        scratch[:n], rule,
                         min_end=last + 1)
     return lost, (start, end)
 

@@ -7,7 +7,7 @@ one loaded Q and amplifier limit: the rms errors, the forward power's mean, 99.9
 saturation, and the lock losses per hour with their exact 95 % interval. :func:`power_needed` bisects the amplifier
 limit to the least that loses lock nowhere in the simulated time (a rate below the Monte Carlo's reach,
 ``reach_per_hour``: the upper 95 % bound of a Poisson rate with no event seen); :func:`best_loaded_q` takes it over
-a log-spaced grid of ``loaded_q_range`` and refines the least by golden section.
+a log-spaced grid of ``loaded_q_range`` and refines the least at the vertex of a parabola through it.
 """
 
 import math
@@ -27,8 +27,9 @@ from benchfit.rfloop.settings import LoopSettings, RFCavity, make_loop
 
 #: the amplifier power needed is bisected to this relative width
 POWER_RTOL = 0.005
-#: the best loaded Q is refined to this relative width (in log Q_L)
-Q_RTOL = 0.02
+#: a stretch whose linear demand stays this far (relative) below the limit cannot saturate: the linear demand is
+#: within ~1e-3 of the exact one (tests/test_rfloop.py), and the lock with no saturation is checked at the start
+SATURATION_MARGIN = 0.01
 
 
 class Realisations:
@@ -69,7 +70,8 @@ class Realisations:
         _, lins = self.linear(loaded_q)
         loop = make_loop(self.rfc, self.s, loaded_q, self.fs, amplifier_max_w=amplifier_max_w)
         for det, lin in zip(self.dets, lins, strict=True):
-            yield fast_response(det, loop, linear=lin, phase_lim_rad=math.radians(self.s.lock_phase_deg))
+            yield fast_response(det, loop, linear=lin, phase_lim_rad=math.radians(self.s.lock_phase_deg),
+                                amp_lim=self.s.lock_amplitude_rel)
 
     def loses_lock(self, loaded_q, amplifier_max_w):
         """Whether any realisation loses lock: the one of highest demand first, each stopped at its first loss."""
@@ -77,7 +79,7 @@ class Realisations:
         loop = make_loop(self.rfc, self.s, loaded_q, self.fs, amplifier_max_w=amplifier_max_w)
         rule = (self.s.lock_phase_deg, self.s.lock_amplitude_rel, self.s.hold_s)
         for k in sorted(range(len(lins)), key=lambda k: -float(lins[k].demand.max())):
-            tr = fast_response(self.dets[k], loop, linear=lins[k], phase_lim_rad=math.radians(rule[0]),
+            tr = fast_response(self.dets[k], loop, linear=lins[k], phase_lim_rad=math.radians(rule[0]), amp_lim=rule[1],
                                stop_at_loss=rule)
             if tr.stopped or tr.summary(*rule)["lock_losses"]:
                 return True
@@ -134,6 +136,11 @@ def _histogram(p, bins=50):
     return {"edges_w": edges.tolist(), "density": (c / (p.size * np.diff(edges))).tolist()}
 
 
+def floor_w(real: Realisations, loaded_q):
+    """Below the power that holds (1 - the amplitude limit) of the field on tune, lock is surely lost."""
+    return real.linear(loaded_q)[0].p1_w * (1.0 - real.s.lock_amplitude_rel) ** 2
+
+
 def power_needed(real: Realisations, loaded_q, rtol=POWER_RTOL):
     """The least amplifier power (W) at which no realisation loses lock at this loaded Q, to ``rtol``; None when
     no power does (the loop's gain alone cannot hold the errors within the lock limits), with the reason.
@@ -161,8 +168,7 @@ def power_needed(real: Realisations, loaded_q, rtol=POWER_RTOL):
             held[k].append(span)
         return lost
 
-    # below the power that holds (1 - the amplitude limit) of the field on tune, lock is surely lost
-    power = loop0.p1_w * (1.0 - s.lock_amplitude_rel) ** 2
+    power = floor_w(real, loaded_q)
     tests = 0
     while True:
         u_max = math.sqrt(power / loop0.p1_w)
@@ -170,6 +176,8 @@ def power_needed(real: Realisations, loaded_q, rtol=POWER_RTOL):
                       reverse=True)
         raised = False
         for peak, k, idx in runs:
+            if peak < (1.0 - SATURATION_MARGIN) * u_max**2:
+                break  # this stretch and every later one never reaches the limit: nothing saturates there
             if any(a <= idx < b for a, b in held[k]):
                 continue  # within a stretch that held at a lower power
             tests += 1
@@ -194,31 +202,76 @@ def power_needed(real: Realisations, loaded_q, rtol=POWER_RTOL):
             return power, f"{tests} stretch tests"
 
 
-def best_loaded_q(real: Realisations, qtol=Q_RTOL):
-    """The loaded Q in the settings' range needing the least amplifier power to keep lock, and that power: a
-    log-spaced grid of ``loaded_q_points``, then golden section around its least. Returns (best Q or None, power or
-    None, [(Q, power or None)] of every Q tried)."""
+def best_loaded_q(real: Realisations):
+    """The loaded Q in the settings' range needing the least amplifier power to keep lock, and that power: the
+    power needed at ``loaded_q_points`` log-spaced values (those whose floor, :func:`floor_w`, is above the least
+    found are skipped: they cannot need less), then at the vertex of the parabola (in log Q_L) through
+    the least and its neighbours (the curve is flat there: the vertex's power is within a fraction of a percent of
+    the least). Returns (best Q or None, power or None, [(Q, power or None)] of every Q tried)."""
     lo, hi = real.s.loaded_q_range
     grid = np.geomspace(lo, hi, real.s.loaded_q_points) if hi > lo else np.array([lo])
     tried = {}
+    # from the narrowest bandwidth down: a loaded Q whose on-tune power alone, at the field the amplitude limit
+    # allows, exceeds the least need found so far cannot do better (lock is surely lost below that floor)
+    for q in sorted(map(float, grid), reverse=True):
+        found = [p for p in tried.values() if p is not None]
+        if found and floor_w(real, q) >= min(found):
+            continue
+        tried[q] = power_needed(real, q)[0]
 
     def need(q):
-        if q not in tried:
-            tried[q] = power_needed(real, q)[0]
         return math.inf if tried[q] is None else tried[q]
 
-    vals = [need(float(q)) for q in grid]
-    k = int(np.argmin(vals))
-    if not math.isfinite(vals[k]):
+    qs = sorted(tried)
+    k = int(np.argmin([need(q) for q in qs]))
+    if not math.isfinite(need(qs[k])):
         return None, None, sorted(tried.items())
-    a = math.log(grid[max(0, k - 1)])
-    b = math.log(grid[min(grid.size - 1, k + 1)])
-    g = (math.sqrt(5) - 1) / 2
-    while b - a > qtol:
-        c, d = b - g * (b - a), a + g * (b - a)
-        if need(math.exp(c)) <= need(math.exp(d)):
-            b = d
-        else:
-            a = c
-    best = min(tried, key=lambda q: need(q))
+    if 0 < k < len(qs) - 1 and all(math.isfinite(need(q)) for q in qs[k - 1:k + 2]):
+        x = np.log(qs[k - 1:k + 2])
+        y = np.array([need(q) for q in qs[k - 1:k + 2]])
+        c2, c1, _ = np.polyfit(x, y, 2)
+        if c2 > 0:
+            q = float(np.exp(-c1 / (2 * c2)))
+            if qs[k - 1] < q < qs[k + 1] and q not in tried:
+                tried[q] = power_needed(real, q)[0]
+    best = min(tried, key=need)
     return best, tried[best], sorted(tried.items())
+
+
+def design_rows(real: Realisations, design_qls):
+    """At each design loaded Q (``design_qls``: {margin: Q_L}, the projection's bandwidth for the damper), the
+    operator's figures with the settings' amplifier and the amplifier power needed to keep lock."""
+    rows, hists, episode = [], {}, None
+    for m, q in sorted(design_qls.items()):
+        p, why = power_needed(real, q)
+        row, hist, ep = _figures_row(real, q, f"margin {m:g}", float(m), p, why)
+        rows.append(row)
+        hists[row["role"]] = hist
+        episode = episode or ep
+    return rows, hists, episode
+
+
+def _figures_row(real, q, role, margin, power, why):
+    f = figures(real, q)
+    hist = f.pop("power_histogram")
+    ep = f.pop("episode")
+    row = {"role": role, "margin": margin, **f, "power_needed_w": power,
+           "power_needed_note": why if power is None else ""}
+    return row, hist, (None if ep is None else {"role": role, "loaded_q": float(q), **ep})
+
+
+def assess(real: Realisations, design_qls, search=None):
+    """The loop under one excitation: :func:`design_rows`, and the least-power loaded Q of the settings' range with
+    its figures. ``search``: :func:`best_loaded_q`'s result when already found (for identical detuning). Returns a
+    dict (rows, best_loaded_q, amplifier_power_needed_w, the search, the first lock-loss episode seen, the
+    forward-power histograms)."""
+    best_q, best_p, tried = search if search is not None else best_loaded_q(real)
+    rows, hists, episode = design_rows(real, design_qls)
+    if best_q is not None:
+        row, hist, ep = _figures_row(real, best_q, "least power", None, best_p, "")
+        rows.append(row)
+        hists[row["role"]] = hist
+        episode = episode or ep
+    return {"rows": rows, "best_loaded_q": best_q, "amplifier_power_needed_w": best_p,
+            "search": [[q, p] for q, p in tried], "episode": episode, "power_histograms": hists,
+            "simulated_hours": real.hours, "reach_per_hour": real.reach_per_hour()}

@@ -82,6 +82,21 @@ def compute_microphonics(result, log=None):
     return result
 
 
+def loop_of(cfg, settings=None):
+    """(RFCavity, LoopSettings, realisations) of the config's ``rf`` section (``settings``: an rf dict instead), or
+    None when it has none."""
+    rf_settings = settings if settings is not None else cfg.settings.get("rf")
+    if not rf_settings:
+        return None
+    from benchfit.rfloop.settings import LoopSettings, RFCavity
+    from benchfit.stages.analysis import cavity
+
+    c = cavity(cfg)
+    q_op = (cfg.settings.get("microphonics") or {}).get("loaded_q") or cfg.settings["cavity"]["operating_loaded_q"]
+    return (RFCavity(c.f_r_hz, c.v_acc_v, c.r_over_q_ohm, c.q0), LoopSettings.from_settings(rf_settings, q_op),
+            int(rf_settings["realisations"]))
+
+
 def compute_operation(result, log=None):
     """Each candidate under the excitation of every online record (``operation``); needs the microphonics."""
     from benchfit.operation.whatif import operate
@@ -98,12 +113,16 @@ def compute_operation(result, log=None):
     weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
     doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
                   realisations=op["realisations"], seed=op["seed"], dims=op["dims"],
-                  progress=progress_callback("operation", result.quiet), workers=result.workers)
+                  progress=progress_callback("operation", result.quiet), workers=result.workers,
+                  loop=loop_of(cfg))
     result.operation = doc
     bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
     for e in doc["excitation"]:
         if not e.get("mode_accepted", True):
             log.info(f"operation: {e['record']}: {e['unreliable_because'][0]}")
+    if doc.get("loop"):
+        for line in doc["loop"]["summary"]:
+            log.info(f"operation (RF loop): {line}")
     ok = [c["record"] for c in doc["closure"] if c["within"]]
     log.info(f"operation: {len(doc['rows'])} predictions ({len(recs)} records); closure on the installed damper "
              f"holds for {len(ok)} of {len(doc['closure'])}"
