@@ -39,9 +39,10 @@ def paper():
     return dict(PAPER)
 
 
-def _copy_example(folder, operation=False, contact=False):
+def _copy_example(folder, operation=False, contact=False, loop=False):
     """The example campaign in ``folder`` with a fast report; without its operation what-if (a few seconds of
-    Monte Carlo) unless ``operation``, and with the rigid contact (no contact comparison) unless ``contact``."""
+    Monte Carlo) unless ``operation``, without its RF loop (as many again) unless ``loop``, and with the rigid
+    contact (no contact comparison) unless ``contact``."""
     shutil.copytree(ROOT / "bench_configs" / "example_106mhz", folder / "example_106mhz")
     cfg = folder / "camp.yaml"
     text = EXAMPLE.read_text().replace("simulate_master_curve: true", "simulate_master_curve: false")
@@ -49,6 +50,10 @@ def _copy_example(folder, operation=False, contact=False):
     if not contact:
         assert "  contact: auto" in text, "the example campaign compares the contacts"
         text = text.replace("  contact: auto", "  contact: rigid")
+    if not (operation and loop):
+        head, sep, _ = text.partition("\nrf:")
+        assert sep, "the example campaign has an rf section"
+        text = head + "\n"
     if not operation:
         head, sep, _ = text.partition("\noperation:")
         assert sep, "the example campaign has an operation section"
@@ -63,7 +68,7 @@ def finished_example_run(tmp_path_factory):
     from benchfit.cli import main
 
     folder = tmp_path_factory.mktemp("finished")
-    cfg = _copy_example(folder, operation=True, contact=True)
+    cfg = _copy_example(folder, operation=True, contact=True, loop=True)
     assert main(["run", str(cfg), "--quiet"]) == 0
     return folder / "runs" / "camp" / "run-001"
 

@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 from benchfit.cli.common import bounded_float, bounded_int, print_json
-from benchfit.errors import ConfigError, ParameterError
+from benchfit.errors import ConfigError, InputError, ParameterError
 from benchfit.ranges import SEED_RANGE, WEIGHT_RANGE_G
 
 
@@ -25,6 +25,12 @@ def register(sub):
     p.add_argument("--seed", type=bounded_int(*SEED_RANGE), default=1)
     p.add_argument("--out", help="also write the rows as this CSV file (not inside a run directory: a finished "
                                  "run is read-only)")
+    p.add_argument("--loop", action="store_true", help="run the RF loop under each candidate at the safety factor "
+                   "(the run's rf: section; without one, --amplifier-max-w and the schema's defaults)")
+    p.add_argument("--amplifier-max-w", type=bounded_float(0.0, 1e9, low_inclusive=False), default=None,
+                   help="with --loop: the amplifier's limit (W), instead of the run's rf.amplifier_max_w")
+    p.add_argument("--loop-realisations", type=bounded_int(1, 10000), default=None,
+                   help="with --loop: realisations the loop runs on (default: the run's rf.realisations, or 4)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=operate)
@@ -64,11 +70,12 @@ def operate(args):
     out = _out_path(args.out) if args.out else None
     if not run.determined:
         raise ParameterError(f"{args.run_dir}: {run.caveat()}; no operation prediction from it")
+    loop = _loop(run, args)
     recs = _records(run, args.records)
     weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
     doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
                   args.scales, realisations=args.realisations, seed=args.seed, dims=args.dim,
-                  progress=progress_callback("operation", args.quiet))
+                  progress=progress_callback("operation", args.quiet), loop=loop)
     if out is not None:
         import os
 
@@ -89,6 +96,33 @@ def operate(args):
         sys.stderr.write(f"benchfit operate: warning: {e['record']}: the excitation inference is unreliable: "
                          f"{'; '.join(e['unreliable_because'])}\n")
     return 1 if bad else 0
+
+
+def _loop(run, args):
+    """The RF loop --loop asks for: the run's rf section, --amplifier-max-w and --loop-realisations over it (or over
+    the schema's defaults when it has none), checked against the run's cavity as the config loader checks it."""
+    if not args.loop:
+        if args.amplifier_max_w is not None or args.loop_realisations is not None:
+            raise ParameterError("--amplifier-max-w and --loop-realisations go with --loop")
+        return None
+    from benchfit.config.schema import section_defaults
+    from benchfit.rfloop.settings import problems
+    from benchfit.stages.steps import loop_of
+
+    rf = dict(run.cfg.settings.get("rf") or section_defaults("rf"))
+    if args.amplifier_max_w is not None:
+        rf["amplifier_max_w"] = args.amplifier_max_w
+    if rf.get("amplifier_max_w") is None:
+        raise ParameterError(f"--loop: {args.run_dir} has no rf section: give --amplifier-max-w W")
+    if args.loop_realisations is not None:
+        rf["realisations"] = args.loop_realisations
+    try:
+        loop = loop_of(run.cfg, rf)
+    except InputError as exc:
+        raise ParameterError(f"--loop: {exc}") from None
+    for key, msg in problems(loop[0], loop[1]):
+        raise ParameterError(f"--loop: rf.{key}: {msg}")
+    return loop
 
 
 def _out_path(text):
@@ -137,4 +171,19 @@ def _print(doc):
     for key, per in (doc.get("decision_per_record") or {}).items():
         for v in per["records"].values():
             print(f"decision per cavity, margin {key}: {v['summary']}")
+    loop = doc.get("loop")
+    if loop:
+        st = loop["settings"]
+        print(f"RF loop at {loop['safety_factor']:g} times the excitation (amplifier {st['amplifier_max_w']:g} W, "
+              f"kp {st['kp']:g}, ki {st['ki']:g} 1/s): amplifier power needed to keep lock, per cavity, damper and "
+              "margin (worst dimension)")
+        for name, per in loop["per_record"].items():
+            for w, v in per.items():
+                needs = ", ".join(f"margin {m}: " + ("none holds" if p is None else f"{p:.4g} W")
+                                  for m, p in v["power_needed_by_margin"].items())
+                best = ("no loaded Q holds lock" if v["best_loaded_q"] is None else
+                        f"least {v['amplifier_power_needed_w']:.4g} W at Q_L {v['best_loaded_q']:.3g}")
+                print(f"  {name} {w} g{'' if v['stuck'] else ' (slips)'}: {needs}; {best}")
+        for line in loop["summary"]:
+            print(f"RF loop decision: {line}")
     print(doc["assumptions"])

@@ -304,3 +304,12 @@ def default_of(*keypath):
     for k in keypath:
         node = node.fields[k]
     return node.default
+
+
+def section_defaults(name):
+    """A section's keys with their schema defaults (nested sections likewise), for a section the config did not
+    give: ``section_defaults("rf")``. Required keys come out as None."""
+    def fill(sec):
+        return {k: fill(v) if isinstance(v, Section) else v.default for k, v in sec.fields.items()}
+
+    return fill(CAMPAIGN.fields[name])

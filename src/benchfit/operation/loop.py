@@ -90,7 +90,7 @@ def run_loop_cases(cases, rfc, settings, workers=None):
     return [(c.record, c.weight_g, c.dim, c.stuck, r) for c, r in zip(cases, results, strict=True)]
 
 
-def loop_summary(results, rfc, settings, safety, installed_g):
+def loop_summary(results, rfc, settings, safety, installed_g, realisations=None):
     """operation_loop.json: the rows of operation_loop.csv; per record and weight the best loaded Q and the power
     needed there, and at each margin's design loaded Q (the worst dimension); per record and margin the damper
     needing the least amplifier, against today's; and per weight and margin the worst record's need (one weight in
@@ -133,7 +133,7 @@ def loop_summary(results, rfc, settings, safety, installed_g):
             needed.append({"weight_g": w, "margin": m, "amplifier_power_needed_w": None if unmet else worst[1],
                            "worst_record": worst[0], "no_power_holds_lock_in": unmet, "installed": w == installed_g})
     return {"rows": rows, "per_record": per_record, "decision_per_record": decisions,
-            "needed_per_weight": needed, "settings": settings.to_dict(),
+            "needed_per_weight": needed, "settings": {**settings.to_dict(), "realisations": realisations},
             "cavity": {"f_r_hz": rfc.f_r_hz, "v_acc_v": rfc.v_acc_v, "r_over_q_ohm": rfc.r_over_q_ohm, "q0": rfc.q0,
                        "dissipation_w": rfc.dissipation_w()},
             "safety_factor": safety, "installed_weight_g": installed_g, "episode": episode,

@@ -192,7 +192,8 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     extra = {}
     if loop is not None:
         results = run_loop_cases(loop_cases, loop[0], loop[1], workers)
-        extra["loop"] = loop_summary(results, loop[0], loop[1], safety, float(installed))
+        extra["loop"] = loop_summary(results, loop[0], loop[1], safety, float(installed),
+                                     realisations=min(loop[2], realisations))
     return {**extra, "excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,

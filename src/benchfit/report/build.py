@@ -157,6 +157,21 @@ def build_report(d: Path, res, log):
         job("op_scan", "operation_scan", op_scan, (9.0, 3.0 * len(names)), cost=0.5 + 0.3 * len(names),
             wspace=0.25, hspace=0.5)
 
+    loop = (op or {}).get("loop")
+    if loop and loop.get("power_histograms"):
+        loop_names = sorted({h["record"] for h in loop["power_histograms"]})[:4]
+
+        def loop_power(fig):
+            for i, name in enumerate(loop_names):
+                figures.loop_power_histogram(fig.add_subplot((len(loop_names) + 1) // 2, 2, i + 1), loop, name)
+
+        job("loop_power", "loop_forward_power", loop_power, (9.0, 3.4 * ((len(loop_names) + 1) // 2)),
+            cost=0.5 + 0.3 * len(loop_names), wspace=0.25, hspace=0.45)
+    if loop and loop.get("episode"):
+        job("loop_episode", "loop_lock_loss", lambda fig: figures.loop_episode(
+            fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2), loop["episode"], loop["settings"]["amplifier_max_w"]),
+            (9.0, 5.0), hspace=0.35)
+
     figs, computed = render(jobs, d, with_data=True)
     doc = _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online, computed.get("ellipse"),
                     res.operation)
@@ -186,6 +201,8 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     sections = []
     if operation and operation.get("recommendation"):
         sections.append(_decision_section(operation, fitjson))
+    if operation and operation.get("loop"):
+        sections += _loop_sections(operation["loop"], figs)
     head = [("campaign", s["campaign"]["name"]), ("cavity", s["campaign"]["cavity_id"]),
             ("notes", s["campaign"]["notes"]), ("config", str(cfg.path)), ("benchfit", __version__),
             ("fit model", fitjson["model"]),
@@ -385,6 +402,52 @@ def _decision_section(op, fitjson):
     return (f"Decision: the damper to machine ({dims} operation what-if)", None, rows)
 
 
+def _loop_sections(loop, figs):
+    """The RF loop: the amplifier power each damper needs to keep lock, per cavity, first; then its figures."""
+    weights = sorted({float(w) for per in loop["per_record"].values() for w in per})
+    margins = sorted({m for per in loop["per_record"].values() for v in per.values()
+                      for m in v["power_needed_by_margin"]}, key=float)
+    installed = loop["installed_weight_g"]
+    head = ("cavity", "margin") + tuple(f"{w:g} g{' (today)' if w == installed else ''}" for w in weights) \
+        + ("decision",)
+    rows = [head]
+    for name, per in loop["per_record"].items():
+        for m in margins:
+            cells = []
+            for w in weights:
+                v = per.get(f"{w:g}")
+                p = None if v is None else v["power_needed_by_margin"].get(m)
+                cells.append("" if v is None else ("no power holds lock" if p is None else
+                                                   f"{p:.4g} W" + ("" if v["stuck"] else " (slips)")))
+            dec = loop["decision_per_record"][name][m]
+            rows.append((name, m, *cells, dec["summary"].split(": ", 1)[-1]))
+    s = loop["settings"]
+    reach = loop.get("reach_per_hour")
+    minutes = loop["rows"][0]["simulated_hours"] * 60 if loop["rows"] else 0.0
+    rows.append(("how sure", "", *([""] * len(weights)),
+                 f"the power at which no lock loss occurs in the simulated time ({minutes:.3g} min per case: a rate "
+                 f"below {reach:.3g} per hour at 95 %), bisected to 0.5 %; a damper marked (slips) leaves the linear "
+                 "detuning its design bandwidth assumes" if reach else ""))
+    rows.append(("loop", "", *([""] * len(weights)),
+                 f"PI on the complex field error, kp {s['kp']:g}, ki {s['ki']:g} 1/s, delay {s['loop_delay_s']:g} s at "
+                 f"{s['loop_sample_rate_hz']:g} Hz; amplifier {s['amplifier_max_w']:g} W; lock lost beyond "
+                 f"{s['lock_loss']['phase_deg']:g} deg or {100 * s['lock_loss']['amplitude_rel']:g} % for longer "
+                 f"than {1e3 * s['lock_loss']['hold_s']:g} ms; each damper at its design loaded Q (the projection's "
+                 f"bandwidth), {loop['safety_factor']:g} times the measured excitation"))
+    out = [("Amplifier power needed, per damper (the RF loop simulated)", "loop_power" if "loop_power" in figs
+            else None, rows)]
+    b_rows = [("cavity", "weight (g)", "least-power Q_L", "amplifier power there (W)", "Q_L searched")]
+    for name, per in loop["per_record"].items():
+        for w, v in per.items():
+            dims = max(v["by_dim"], key=lambda e: e["dim"])
+            b_rows.append((name, w, _fmt(v["best_loaded_q"], 3) if v["best_loaded_q"] else "none holds lock",
+                           _fmt(v["amplifier_power_needed_w"]) if v["amplifier_power_needed_w"] else "",
+                           ", ".join(f"{q:.3g}" for q, _ in dims["search"])))
+    out.append(("RF loop: the loaded Q that needs the least amplifier, per cavity and damper (worst dimension)",
+                "loop_episode" if "loop_episode" in figs else None, b_rows))
+    return out
+
+
 def _operation_sections(op):
     """The operation what-if: the excitation per record, the closure, every weight at each scale, the limits."""
     out = []
@@ -536,7 +599,8 @@ def _md(text):
 _FIGNAMES = {"calibration": "calibration", "damper_off": "damper_off", "response": "response_curves",
              "weights": "max_detuning_vs_weight", "master": "master_curve", "online": "microphonics",
              "choice": "damper_choice", "ellipse": "elliptical_path", "frequency_sweeps": "frequency_sweeps",
-             "op_hist": "operation_histograms", "op_scan": "operation_scan"}
+             "op_hist": "operation_histograms", "op_scan": "operation_scan", "loop_power": "loop_forward_power",
+             "loop_episode": "loop_lock_loss"}
 
 
 def _figname(key):

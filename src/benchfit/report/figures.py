@@ -340,3 +340,42 @@ def survey_panel(ax_hist, ax_psd, rec, f_cold=None):
     for ax in (ax_hist, ax_psd):
         ax.tick_params(labelsize=6)
     return ax_hist, ax_psd
+
+
+def loop_power_histogram(ax, loop, record):
+    """The forward power's distribution under the RF loop, per weight at its design loaded Q (the first margin;
+    the worst dimension computed), with the amplifier's limit."""
+    hists = [h for h in loop["power_histograms"] if h["record"] == record and h["role"].startswith("margin")]
+    if not hists:
+        return ax
+    role = sorted({h["role"] for h in hists})[0]
+    dim = max(h["dim"] for h in hists)
+    for i, h in enumerate(sorted((h for h in hists if h["role"] == role and h["dim"] == dim),
+                                 key=lambda h: h["weight_g"])):
+        ax.stairs(h["density"], h["edges_w"], color=f"C{i}", lw=1.2, label=f"{h['weight_g']:g} g")
+    ax.axvline(loop["settings"]["amplifier_max_w"], color="k", ls=":", lw=1, label="amplifier limit")
+    ax.set_yscale("log")
+    ax.set_xlabel("forward power (W)")
+    ax.set_ylabel("probability density (1/W)")
+    ax.set_title(f"{record}: forward power at each damper's Q_L ({role}, {dim}D)")
+    ax.legend(fontsize=7)
+    return ax
+
+
+def loop_episode(ax_phase, ax_power, episode, amplifier_w):
+    """A lock-loss episode: the phase and amplitude errors and the forward power around it."""
+    import numpy as np
+
+    t = episode["t0_s"] + np.arange(len(episode["phase_deg"])) / episode["fs_hz"]
+    ax_phase.plot(t, episode["phase_deg"], lw=1, label="phase error (deg)")
+    ax_phase.plot(t, 100 * np.asarray(episode["amplitude_error"]), lw=1, label="amplitude error (%)")
+    ax_phase.axvspan(episode["start_s"], episode["end_s"], color="C3", alpha=0.15, label="out of lock")
+    ax_phase.set_ylabel("error")
+    ax_phase.legend(fontsize=7)
+    ax_phase.set_title(f"{episode['record']}, {episode['weight_g']:g} g ({episode['dim']}D), Q_L "
+                       f"{episode['loaded_q']:.3g}: a lock loss (realisation {episode['realisation']})")
+    ax_power.plot(t, episode["forward_power_w"], lw=1, color="C2")
+    ax_power.axhline(amplifier_w, color="k", ls=":", lw=1)
+    ax_power.set_xlabel("time (s)")
+    ax_power.set_ylabel("forward power (W)")
+    return ax_phase
