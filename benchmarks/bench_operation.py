@@ -1,0 +1,147 @@
+"""Benchmark: the operation what-if with and without the RF loop, and the loop's fast path against exact stepping.
+
+Run: python benchmarks/bench_operation.py [--repeat N] [--json]
+
+- ``loop_over_mechanics``: the example's operation stage with its rf: section, minus the same stage without it,
+  over the stage without it (the mechanical Monte Carlo): what the RF loop adds, in units of the mechanics. Each
+  repeat is a ``benchfit run --force`` in a fresh process with every CPU; the stage times come from the manifest.
+- ``fast_over_exact``: one 60 s record of a stuck mode (3 Hz rms) at the example's operating loaded Q with the
+  amplifier at 150 W (saturating at the peaks): the fast path (linear response plus exact stretches) against
+  stepping the whole record exactly, in the same process.
+- ``kernel_over_solve_ivp``: the exact stepper against scipy's ``solve_ivp`` (RK45, rtol 1e-8) integrating the
+  open cavity's envelope equation over 2 s of the same detuning, in the same process, with their largest field
+  difference.
+Prints medians; ``--json`` adds one JSON object, last.
+"""
+
+import argparse
+import json
+import math
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _stage_seconds(cfg, tmp):
+    subprocess.run([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--force", "--quiet"], check=True,
+                   capture_output=True, env=dict(os.environ))
+    run = sorted((tmp / "runs" / cfg.stem).glob("run-*"))[-1]
+    return json.loads((run / "manifest.json").read_text())["stages"]["operation"]["wall_s"]
+
+
+def _campaign_ratio(repeat):
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp / "example_106mhz")
+        text = (ROOT / "bench_configs" / "example_106mhz.yaml").read_text().replace("../runs", "runs")
+        with_loop = tmp / "with_loop.yaml"
+        with_loop.write_text(text)
+        head, sep, _ = text.partition("\nrf:")
+        assert sep, "the example has an rf section"
+        without = tmp / "without_loop.yaml"
+        without.write_text(head + "\n")
+        _stage_seconds(without, tmp)  # kernels compiled, exact responses cached
+        _stage_seconds(with_loop, tmp)
+        mech, full = [], []
+        for _ in range(repeat):
+            mech.append(_stage_seconds(without, tmp))
+            full.append(_stage_seconds(with_loop, tmp))
+    m, f = statistics.median(mech), statistics.median(full)
+    return {"operation_without_loop_s": m, "operation_with_loop_s": f, "loop_over_mechanics": (f - m) / m}
+
+
+def _record(seconds, fs=1000.0, rms=3.0, seed=1):
+    from scipy import signal
+
+    w0 = 2 * math.pi * 95.0
+    b, a, _ = signal.cont2discrete(([w0**2], [1, 2 * 0.005 * w0, w0**2]), 1 / fs, method="bilinear")
+    x = signal.lfilter(b.ravel(), a, np.random.default_rng(seed).standard_normal(int(seconds * fs)))
+    return x / np.std(x) * rms
+
+
+def _loop_figures(repeat):
+    from scipy.integrate import solve_ivp
+
+    from benchfit.rfloop import fastpath as fp
+    from benchfit.rfloop import kernel
+    from benchfit.rfloop.settings import LoopSettings, RFCavity, make_loop
+
+    rfc = RFCavity(106e6, 1e6, 472.0, 1e12 / (7 * 472.0))
+    s = LoopSettings(amplifier_max_w=150.0, kp=100.0, ki=1e4, loop_delay_s=2e-6, loop_sample_rate_hz=1e5,
+                     lock_phase_deg=1.0, lock_amplitude_rel=0.01, hold_s=0.005, lorentz_hz_per_mv2=0.0,
+                     loaded_q_range=(1.25e6, 2e7), loaded_q_points=5)
+    det = _record(60.0)
+    loop = make_loop(rfc, s, 5e6, 1000.0)
+    fp.exact_response(det[:10], loop)  # compiled
+    exact, fast = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        ex = fp.exact_response(det, loop)
+        exact.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fa = fp.fast_response(det, loop)
+        fast.append(time.perf_counter() - t0)
+    p_ex = ex.summary(1.0, 0.01, 0.005)["forward_power_p999_w"]
+    p_fa = fa.summary(1.0, 0.01, 0.005)["forward_power_p999_w"]
+    # the open cavity (no feedback, u = 1) over 2 s: the kernel against solve_ivp on the same interpolated detuning
+    short = det[:2000]
+    open_loop = make_loop(rfc, LoopSettings(**{**s.__dict__, "kp": 0.0, "ki": 0.0, "loop_delay_s": 0.0}), 5e6, 1000.0)
+    t_det = np.arange(short.size) / 1000.0
+
+    def rhs(t, y):
+        dw = 2 * math.pi * np.interp(t, t_det, short)
+        v = y[0] + 1j * y[1]
+        dv = -(open_loop.w_half - 1j * dw) * v + open_loop.w_half
+        return [dv.real, dv.imag]
+
+    kern, ivp = [], []
+    for _ in range(repeat):
+        out = np.zeros((short.size, kernel.N_OUT))
+        t0 = time.perf_counter()
+        kernel.run_loop(2 * math.pi * short, 0, short.size, open_loop.m, open_loop.dt, open_loop.w_half, 0.0, 0.0,
+                        0, math.inf, 0.0, np.array([1.0 + 0j, 0j]), np.full(1, 1.0 + 0j), 0, out)
+        kern.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        sol = solve_ivp(rhs, (0.0, t_det[-1]), [1.0, 0.0], t_eval=t_det, rtol=1e-8, atol=1e-10, max_step=1e-3)
+        ivp.append(time.perf_counter() - t0)
+    v_k = (1 + out[:, kernel.AMPLITUDE]) * np.exp(1j * out[:, kernel.PHASE])
+    v_i = sol.y[0] + 1j * sol.y[1]
+    return {"exact_60s_s": statistics.median(exact), "fast_60s_s": statistics.median(fast),
+            "fast_over_exact": statistics.median(fast) / statistics.median(exact),
+            "p999_fast_vs_exact_rel": abs(p_fa - p_ex) / p_ex,
+            "kernel_2s_s": statistics.median(kern), "solve_ivp_2s_s": statistics.median(ivp),
+            "kernel_over_solve_ivp": statistics.median(kern) / statistics.median(ivp),
+            "kernel_vs_solve_ivp_max_field_diff": float(np.max(np.abs(v_k - v_i)))}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true", help="also print one JSON object with the figures, last")
+    args = ap.parse_args()
+    figures = _loop_figures(args.repeat)
+    figures.update(_campaign_ratio(args.repeat))
+    print(f"example operation stage: {figures['operation_without_loop_s']:.1f} s without the RF loop, "
+          f"{figures['operation_with_loop_s']:.1f} s with it: the loop adds {figures['loop_over_mechanics']:.2f} x "
+          "the mechanical Monte Carlo (medians)")
+    print(f"60 s record, saturating at the peaks: fast path {figures['fast_60s_s']:.3f} s, exact stepping "
+          f"{figures['exact_60s_s']:.3f} s (ratio {figures['fast_over_exact']:.3f}); 99.9 % forward power agrees "
+          f"within {figures['p999_fast_vs_exact_rel']:.1e}")
+    print(f"open cavity, 2 s: exact stepper {figures['kernel_2s_s']:.4f} s, solve_ivp RK45 {figures['solve_ivp_2s_s']:.3f}"
+          f" s (ratio {figures['kernel_over_solve_ivp']:.3f}); largest field difference "
+          f"{figures['kernel_vs_solve_ivp_max_field_diff']:.1e}")
+    if args.json:
+        print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()
