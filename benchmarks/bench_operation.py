@@ -136,8 +136,8 @@ def main():
     print(f"60 s record, saturating at the peaks: fast path {figures['fast_60s_s']:.3f} s, exact stepping "
           f"{figures['exact_60s_s']:.3f} s (ratio {figures['fast_over_exact']:.3f}); 99.9 % forward power agrees "
           f"within {figures['p999_fast_vs_exact_rel']:.1e}")
-    print(f"open cavity, 2 s: exact stepper {figures['kernel_2s_s']:.4f} s, solve_ivp RK45 {figures['solve_ivp_2s_s']:.3f}"
-          f" s (ratio {figures['kernel_over_solve_ivp']:.3f}); largest field difference "
+    print(f"open cavity, 2 s: exact stepper {figures['kernel_2s_s']:.4f} s, solve_ivp RK45 "
+          f"{figures['solve_ivp_2s_s']:.3f} s (ratio {figures['kernel_over_solve_ivp']:.3f}); largest field difference "
           f"{figures['kernel_vs_solve_ivp_max_field_diff']:.1e}")
     if args.json:
         print(json.dumps(figures))
