@@ -176,7 +176,7 @@ def _print(doc):
         st = loop["settings"]
         print(f"RF loop at {loop['safety_factor']:g} times the excitation (amplifier {st['amplifier_max_w']:g} W, "
               f"kp {st['kp']:g}, ki {st['ki']:g} 1/s): amplifier power needed to keep lock, per cavity, damper and "
-              "margin (worst dimension)")
+              "margin")
         for name, per in loop["per_record"].items():
             for w, v in per.items():
                 needs = ", ".join(f"margin {m}: " + ("none holds" if p is None else f"{p:.4g} W")

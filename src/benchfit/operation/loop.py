@@ -90,7 +90,7 @@ def run_loop_cases(cases, rfc, settings, workers=None):
     return [(c.record, c.weight_g, c.dim, c.stuck, r) for c, r in zip(cases, results, strict=True)]
 
 
-def loop_summary(results, rfc, settings, safety, installed_g, realisations=None):
+def loop_summary(results, rfc, settings, safety, installed_g, realisations=None, verdicts=None):
     """operation_loop.json: the rows of operation_loop.csv; per record and weight the best loaded Q and the power
     needed there, and at each margin's design loaded Q (the worst dimension); per record and margin the damper
     needing the least amplifier, against today's; and per weight and margin the worst record's need (one weight in
@@ -122,7 +122,9 @@ def loop_summary(results, rfc, settings, safety, installed_g, realisations=None)
                             "amplifier_power_needed_w": res["amplifier_power_needed_w"], "search": res["search"],
                             "simulated_hours": res["simulated_hours"], "reach_per_hour": res["reach_per_hour"]}
                            for dim, _, res in entries]}
-        decisions[name] = _record_decision(name, per_record[name], margins, installed_g, safety)
+        decisions[name] = _record_decision(name, per_record[name], margins, installed_g, safety,
+                                           {m: (verdicts or {}).get((name, m)) for m in margins},
+                                           settings.amplifier_max_w)
     needed = []
     for w in sorted({r[1] for r in results}):
         for m in margins:
@@ -146,28 +148,34 @@ def _need_at(res, margin):
     return next(r["power_needed_w"] for r in res["rows"] if r["margin"] == margin)
 
 
-def _record_decision(name, by_weight, margins, installed_g, safety):
-    """Per margin, the damper needing the least amplifier power in this cavity among those that stay stuck (a
-    slipping damper's detuning leaves its design bandwidth's assumptions), and today's need."""
+def _record_decision(name, by_weight, margins, installed_g, safety, verdicts, amplifier_w):
+    """Per margin, the damper needing the least amplifier power to keep lock in this cavity among those the Monte
+    Carlo passes there (``verdicts``: margin -> {weight: passes}, or None to take every weight whose loop holds),
+    and what it saves against today's."""
     out = {}
     today = by_weight.get(f"{installed_g:g}")
     for m in margins:
         key = f"{m:g}"
-        ok = [(float(w), v) for w, v in by_weight.items() if v["stuck"] and v["power_needed_by_margin"][key]]
+        ok_mc = verdicts.get(m)
+        ok = [(float(w), v) for w, v in by_weight.items() if v["power_needed_by_margin"][key] is not None
+              and (ok_mc is None or ok_mc.get(float(w), False))]
         if not ok:
-            out[key] = {"margin": m, "weight_g": None, "power_needed_w": None,
-                        "summary": f"{name}, margin {m:g}: no candidate stays stuck and holds lock at {safety:g} "
-                                   "times the measured excitation"}
+            out[key] = {"margin": m, "weight_g": None, "power_needed_w": None, "saving_vs_installed_w": None,
+                        "summary": f"{name}, margin {m:g}: no candidate to size the amplifier for: none both keeps "
+                                   f"its detuning within its bandwidth (the Monte Carlo's verdict) and holds lock at "
+                                   f"some amplifier power at {safety:g} times the measured excitation"}
             continue
         w, v = min(ok, key=lambda x: (x[1]["power_needed_by_margin"][key], x[0]))
         p = v["power_needed_by_margin"][key]
         text = (f"{name}, margin {m:g}: the {w:g} g damper needs {p:.4g} W of amplifier to keep lock at "
                 f"{safety:g} times the measured excitation")
+        if p > amplifier_w:
+            text += f" (more than the {amplifier_w:g} W amplifier)"
         saving = None
         if today is not None and w != installed_g and today["power_needed_by_margin"][key] is not None:
             saving = today["power_needed_by_margin"][key] - p
             text += (f", {saving:.3g} W less than today's {installed_g:g} g "
                      f"({today['power_needed_by_margin'][key]:.4g} W)")
         out[key] = {"margin": m, "weight_g": w, "power_needed_w": p, "saving_vs_installed_w": saving,
-                    "summary": text}
+                    "within_amplifier": p <= amplifier_w, "summary": text}
     return out

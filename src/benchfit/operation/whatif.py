@@ -147,7 +147,10 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     jobs = []
     for (name, _det, fs, _), w, sc, dim in tasks:
         s0, seconds, system, bg, _ = inferred[name]
-        keep = min(loop[2], realisations) if loop is not None and sc == safety else 0
+        # the loop runs on the highest dimension computed: in 2D a stuck damper's detuning along the record's
+        # direction is the 1D one (the directions decouple), and a slipping one's is the larger (the friction is
+        # shared): 1D adds nothing to the loop's verdict but its cost
+        keep = min(loop[2], realisations) if loop is not None and sc == safety and dim == dims[-1] else 0
         jobs.append(_Job(system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
                          realisations, seed, bg, dim, edges[name] if sc == 1.0 else None, keep))
     by_record = {(name, dim): [] for name, *_ in used for dim in dims}
@@ -192,8 +195,10 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     extra = {}
     if loop is not None:
         results = run_loop_cases(loop_cases, loop[0], loop[1], workers)
+        verdicts = {(rec, float(m)): {c["weight_g"]: c["passes"] for c in v["candidates"]}
+                    for m, per in per_record.items() for rec, v in per["records"].items()}
         extra["loop"] = loop_summary(results, loop[0], loop[1], safety, float(installed),
-                                     realisations=min(loop[2], realisations))
+                                     realisations=min(loop[2], realisations), verdicts=verdicts)
     return {**extra, "excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,

@@ -426,8 +426,10 @@ def _loop_sections(loop, figs):
     minutes = loop["rows"][0]["simulated_hours"] * 60 if loop["rows"] else 0.0
     rows.append(("how sure", "", *([""] * len(weights)),
                  f"the power at which no lock loss occurs in the simulated time ({minutes:.3g} min per case: a rate "
-                 f"below {reach:.3g} per hour at 95 %), bisected to 0.5 %; a damper marked (slips) leaves the linear "
-                 "detuning its design bandwidth assumes" if reach else ""))
+                 f"below {reach:.3g} per hour at 95 %), bisected to 0.5 %, each damper at its design loaded Q; "
+                 "the decision takes the dampers the Monte Carlo passes in that cavity (detuning within their "
+                 "bandwidth, motion controlled); (slips): the damper slipped in the loop's realisations"
+                 if reach else ""))
     rows.append(("loop", "", *([""] * len(weights)),
                  f"PI on the complex field error, kp {s['kp']:g}, ki {s['ki']:g} 1/s, delay {s['loop_delay_s']:g} s at "
                  f"{s['loop_sample_rate_hz']:g} Hz; amplifier {s['amplifier_max_w']:g} W; lock lost beyond "
@@ -443,7 +445,7 @@ def _loop_sections(loop, figs):
             b_rows.append((name, w, _fmt(v["best_loaded_q"], 3) if v["best_loaded_q"] else "none holds lock",
                            _fmt(v["amplifier_power_needed_w"]) if v["amplifier_power_needed_w"] else "",
                            ", ".join(f"{q:.3g}" for q, _ in dims["search"])))
-    out.append(("RF loop: the loaded Q that needs the least amplifier, per cavity and damper (worst dimension)",
+    out.append(("RF loop: the loaded Q that needs the least amplifier, per cavity and damper",
                 "loop_episode" if "loop_episode" in figs else None, b_rows))
     return out
 

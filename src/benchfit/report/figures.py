@@ -357,7 +357,7 @@ def loop_power_histogram(ax, loop, record):
     ax.set_yscale("log")
     ax.set_xlabel("forward power (W)")
     ax.set_ylabel("probability density (1/W)")
-    ax.set_title(f"{record}: forward power at each damper's Q_L ({role}, {dim}D)")
+    ax.set_title(f"{record}: forward power ({role}, {dim}D)", fontsize=10)
     ax.legend(fontsize=7)
     return ax
 
