@@ -209,3 +209,30 @@ def test_physically_wrong_settings_are_named(change, key):
 
 def test_default_like_settings_have_no_problem():
     assert problems(RFC, settings()) == []
+
+
+def test_lorentz_detuning_shifts_the_saturated_field_to_its_fixed_point():
+    """Lorentz-force detuning, the tuner holding the set point on tune: at the set point it detunes nothing (the
+    unsaturated loop holds the closed-form power); with the amplifier too weak the field sags, the cavity detunes by
+    -K_L V_acc^2 (|V|^2 - 1), and the field settles where |V| = u_max / |1 - i delta_omega(|V|) / omega_half|."""
+    from scipy.optimize import brentq
+
+    k_l = 5.0  # Hz/MV^2
+    f_half = RFC.f_r_hz / (2 * QL)
+    det_hz = 0.5 * f_half
+    s = settings(lorentz_hz_per_mv2=k_l)
+    free = make_loop(RFC, s, QL, 1000.0)
+    tr = fp.exact_response(np.r_[0.0, np.full(2000, det_hz)], free)
+    want = rf.forward_power_w(RFC.v_acc_v, RFC.r_over_q_ohm, RFC.q0, QL, RFC.f_r_hz, det_hz)
+    assert tr.forward_power_w()[-1] == pytest.approx(want, rel=1e-3)
+    weak = make_loop(RFC, s, QL, 1000.0, amplifier_max_w=0.8 * want)
+    tr = fp.exact_response(np.r_[0.0, np.full(3000, det_hz)], weak)
+    lfd = -2 * math.pi * k_l * (RFC.v_acc_v / 1e6) ** 2
+
+    def gap(r):
+        return r - weak.u_max / abs(1 - 1j * (2 * math.pi * det_hz + lfd * (r * r - 1)) / weak.w_half)
+
+    r = brentq(gap, 0.1, 1.0)
+    assert 1.0 + tr.out[-1, kernel.AMPLITUDE] == pytest.approx(r, rel=1e-3)
+    # and not the field without Lorentz detuning: the effect is resolved
+    assert abs(r - float(cav.saturated_field(weak.u_max, 2 * math.pi * det_hz, weak.w_half))) > 0.01
