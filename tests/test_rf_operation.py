@@ -117,3 +117,16 @@ def test_operate_loop_from_a_finished_run(finished_example_run, capsys):
     assert len(err.splitlines()) == 1 and "rf.amplifier_max_w" in err and "dissipation" in err
     assert main(args + ["--amplifier-max-w", "400"]) == 2
     assert "go with --loop" in capsys.readouterr().err
+
+
+def test_the_regime_reads_the_what_if_where_there_is_one(finished_example_run):
+    """The bench curve places cav4 in stick from its peak alone; the what-if's installed damper slips there: the
+    report's online table and summary say so, and the run log names it."""
+    from benchfit.operation.regime import whatif_regimes
+
+    doc = json.loads((finished_example_run / "operation.json").read_text())
+    regimes = whatif_regimes(doc)
+    assert regimes["cav4"].startswith("slips") and regimes["cav1"].startswith("stick")
+    html = (finished_example_run / "report.html").read_text()
+    assert "slips in cav4" in html
+    assert "installed damper under the measured excitation: cav4: slips" in (finished_example_run / "run.log").read_text()

@@ -333,7 +333,7 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
             ("exact minus analytic along u", f"{du:+.4g} ({du / ellipse.da:+.2f} dA)"),
         ]))
     if online:
-        sections += _online_sections(online, figs, superseded=bool(operation))
+        sections += _online_sections(online, figs, superseded=bool(operation), operation=operation)
     if operation:
         sections += _operation_sections(operation)
     if truth is not None:
@@ -500,8 +500,13 @@ def _operation_sections(op):
     return out
 
 
-def _online_sections(online, figs=None, superseded=False):
-    """The online records; the single-mode damper choice only where no operation what-if replaces it."""
+def _online_sections(online, figs=None, superseded=False, operation=None):
+    """The online records; the single-mode damper choice only where no operation what-if replaces it. Where the
+    what-if ran, the regime is its simulation of the installed damper under the record's excitation (the bench
+    curve's placement, from the peak detuning alone, beside it)."""
+    from benchfit.operation.regime import whatif_regimes
+
+    sim = whatif_regimes(operation)
     head = ("record", "duration (s)", "rms (Hz)", "Gaussian sigma (Hz)", "peak (Hz)", "99.9 % (Hz)",
             "small-angle error at peak (%)", "main peak (Hz)", "regime", "margin to slip onset")
     rows = [head]
@@ -509,11 +514,15 @@ def _online_sections(online, figs=None, superseded=False):
         pk = r["peaks"][0]["freq_hz"] if r["peaks"] else None
         rows.append((r["name"], _fmt(r["duration_s"]), _fmt(r["rms_hz"]), _fmt(r["sigma_hz"]), _fmt(r["peak_hz"]),
                      _fmt(r["p999_hz"]), _fmt(r["small_angle_error_at_peak_pct"], 3), _fmt(pk, 5),
-                     r["placement"]["regime"], _fmt(r["placement"]["margin_to_slip_onset"], 3)))
+                     (f"{sim[r['name']]}; bench curve: {r['placement']['regime']}" if r["name"] in sim
+                      else r["placement"]["regime"]), _fmt(r["placement"]["margin_to_slip_onset"], 3)))
     s = online["summary"]
     c = online["cold_frequency"]
     ch = online["damper_choice"]
-    summary = [("records", str(s["n_records"])), ("mean rms detuning (Hz)", _fmt(s["mean_rms_hz"])),
+    slipping = [f"{k} ({v.split(' (')[0]})" for k, v in sorted(sim.items()) if v.startswith("slips")]
+    regime = ([("installed damper under the measured excitation (what-if)",
+                "slips in " + ", ".join(slipping) if slipping else "stuck in every record")] if sim else [])
+    summary = [("records", str(s["n_records"])), *regime, ("mean rms detuning (Hz)", _fmt(s["mean_rms_hz"])),
                ("mean Gaussian sigma (Hz)", _fmt(s["mean_sigma_hz"])),
                ("installed damper (g)", f"{s['installed_weight_g']:g}"),
                ("its slip-onset detuning (Hz)", _fmt(s["slip_onset_detuning_hz"])),

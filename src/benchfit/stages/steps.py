@@ -120,6 +120,11 @@ def compute_operation(result, log=None):
     for e in doc["excitation"]:
         if not e.get("mode_accepted", True):
             log.info(f"operation: {e['record']}: {e['unreliable_because'][0]}")
+    from benchfit.operation.regime import whatif_regimes
+
+    slipping = [f"{k}: {v}" for k, v in sorted(whatif_regimes(doc).items()) if v.startswith("slips")]
+    log.info("operation: the installed damper under the measured excitation: "
+             + ("; ".join(slipping) if slipping else "stuck in every record"))
     if doc.get("loop"):
         for line in doc["loop"]["summary"]:
             log.info(f"operation (RF loop): {line}")
