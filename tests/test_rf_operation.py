@@ -130,3 +130,16 @@ def test_the_regime_reads_the_what_if_where_there_is_one(finished_example_run):
     html = (finished_example_run / "report.html").read_text()
     assert "slips in cav4" in html
     assert "installed damper under the measured excitation: cav4: slips" in (finished_example_run / "run.log").read_text()
+
+
+def test_no_record_with_the_mode_runs_the_loop_on_nothing_and_says_so(tmp_path, capsys):
+    from tests.test_hostile_operation import _one_record_campaign, _white
+
+    cfg = _one_record_campaign(tmp_path, _white())
+    cfg.write_text(cfg.read_text() + "\nrf:\n  amplifier_max_w: 300\n  realisations: 1\n")
+    assert main(["run", str(cfg), "--quiet"]) == 1
+    run = tmp_path / "runs" / "camp" / "run-001"
+    df = pd.read_csv(run / "operation_loop.csv")
+    assert df.empty and tuple(df.columns) == LOOP_COLUMNS
+    assert json.loads((run / "operation_loop.json").read_text())["per_record"] == {}
+    assert "not run: no record" in (run / "report.html").read_text()

@@ -404,6 +404,10 @@ def _decision_section(op, fitjson):
 
 def _loop_sections(loop, figs):
     """The RF loop: the amplifier power each damper needs to keep lock, per cavity, first; then its figures."""
+    if not loop["rows"]:
+        return [("Amplifier power needed, per damper (the RF loop simulated)", None,
+                 [("RF loop", "not run: no record's excitation was determined (see the operation's excitation "
+                              "checks), so there is no detuning to run it on")])]
     weights = sorted({float(w) for per in loop["per_record"].values() for w in per})
     margins = sorted({m for per in loop["per_record"].values() for v in per.values()
                       for m in v["power_needed_by_margin"]}, key=float)
