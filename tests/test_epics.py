@@ -225,3 +225,38 @@ def test_buffers_joined_and_split():
     assert [round(g["time"], 6) for g in j.gaps] == [10.2, 10.4]
     assert "missing" in j.gaps[0]["reason"] and "repeated" in j.gaps[1]["reason"]
     assert [x.size for _, x in j.trimmed(0.45)] == [200, 100, 50]
+
+
+def test_the_disconnect_race_inside_caproto_is_not_an_acquisition_failure():
+    """caproto's search-retry thread may send on the socket its disconnect just closed: that EBADF, in that thread
+    during our disconnect, is swallowed; another thread's exception still reaches the excepthook."""
+    import threading
+
+    from caproto._utils import CaprotoNetworkError
+
+    from benchfit.epics.acquire import _disconnect
+
+    seen = []
+
+    class FakeContext:
+        def __init__(self, name, exc):
+            self.name, self.exc = name, exc
+
+        def disconnect(self):
+            def boom():
+                raise self.exc
+
+            th = threading.Thread(target=boom, name=self.name)
+            th.start()
+            th.join()
+
+    previous = threading.excepthook
+    threading.excepthook = lambda args: seen.append((args.thread.name, type(args.exc_value).__name__))
+    try:
+        _disconnect(FakeContext("retry", CaprotoNetworkError("[Errno 9] Bad file descriptor while sending 56 bytes")))
+        assert seen == []
+        _disconnect(FakeContext("retry", ValueError("something else")))
+        _disconnect(FakeContext("worker", CaprotoNetworkError("[Errno 9] Bad file descriptor")))
+        assert seen == [("retry", "ValueError"), ("worker", "CaprotoNetworkError")]
+    finally:
+        threading.excepthook = previous

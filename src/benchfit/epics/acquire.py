@@ -162,7 +162,31 @@ def acquire(pvs, seconds, out_dir, *, sample_rate_hz=None, rate_pv=None, k_v_per
         _write(result)
         return result
     finally:
+        _disconnect(ctx)
+
+
+def _disconnect(ctx):
+    """Disconnect the Channel Access context. Inside caproto, the broadcaster's search-retry thread can send on the
+    UDP socket its own disconnect has just closed (it reads the socket, the disconnect closes it, the send fails
+    with EBADF): that error, raised in that thread while this disconnect joins it, is the shutdown's own race, not
+    a failure of the acquisition, and is not passed on. Any other thread's exception is."""
+    import threading
+
+    from caproto._utils import CaprotoNetworkError
+
+    previous = threading.excepthook
+
+    def hook(args):
+        if (args.thread is not None and args.thread.name == "retry"
+                and isinstance(args.exc_value, CaprotoNetworkError) and "Bad file descriptor" in str(args.exc_value)):
+            return
+        previous(args)
+
+    threading.excepthook = hook
+    try:
         ctx.disconnect()
+    finally:
+        threading.excepthook = previous
 
 
 def _record(by_name, result, timeout, no_gaps, progress):
