@@ -474,8 +474,7 @@ def _cross_checks(ctx, s, data):
 
 def _check_rf(ctx, s, data):
     """The RF loop's settings against the cavity they run on (rfloop.settings.problems), each on its key's line."""
-    from benchfit.projection.rf import q0_from_cavity_power
-    from benchfit.rfloop.settings import LoopSettings, RFCavity, problems
+    from benchfit.rfloop.settings import from_campaign, problems
 
     rf_data = data.get("rf") if isinstance(data.get("rf"), dict) else {}
     if not s.get("operation"):
@@ -487,10 +486,7 @@ def _check_rf(ctx, s, data):
     q_op = (s.get("microphonics") or {}).get("loaded_q") or cav["operating_loaded_q"]
     if qr is None and q_op is None:
         ctx.fail(["rf", "loaded_q_range"], "needed when there is no cavity.operating_loaded_q to search around")
-    q0 = cav["q0"] if cav["q0"] is not None else float(q0_from_cavity_power(cav["v_acc_v"], cav["p_cavity_w"],
-                                                                            cav["r_over_q_ohm"]))
-    rfc = RFCavity(cav["f_r_hz"], cav["v_acc_v"], cav["r_over_q_ohm"], q0)
-    for key, msg in problems(rfc, LoopSettings.from_settings(s["rf"], q_op)):
+    for key, msg in problems(*from_campaign(s)):
         ctx.fail(["rf", key], msg, rf_data, key)
     n_mc = s["operation"]["realisations"]
     if s["rf"]["realisations"] > n_mc:

@@ -22,6 +22,14 @@ def q0_from_cavity_power(v_acc_v, p_cavity_w, r_over_q_ohm):
     return scalar_or_array(v**2 / (check_positive("p_cavity_w", p_cavity_w) * check_positive("r_over_q", r_over_q_ohm)))
 
 
+def q0_of(cavity_settings):
+    """Q0 of a validated ``cavity:`` section: its ``q0``, else from ``p_cavity_w`` at ``v_acc_v``."""
+    c = cavity_settings
+    if c["q0"] is not None:
+        return float(c["q0"])
+    return float(q0_from_cavity_power(c["v_acc_v"], c["p_cavity_w"], c["r_over_q_ohm"]))
+
+
 def required_bandwidth_hz(max_detuning_hz, margin):
     """Full loaded bandwidth whose half-width covers df_max (1 + margin)."""
     df = check_nonnegative("max_detuning_hz", max_detuning_hz)

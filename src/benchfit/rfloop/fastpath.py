@@ -79,13 +79,15 @@ def lock_loss_episodes(phase_max, amp_max, fs, phase_lim_rad, amp_lim, hold_s):
     """Lock is lost when the phase or the amplitude error stays beyond its limit for longer than ``hold_s``: the
     (start, end) sample indices of each such episode (one per stretch out of limits, however long). The errors
     are the largest within each sample interval, so an episode's length is resolved to one interval."""
-    out = (np.asarray(phase_max) > phase_lim_rad) | (np.asarray(amp_max) > amp_lim)
-    if not out.any():
-        return []
-    edges = np.diff(np.r_[0, out.astype(np.int8), 0])
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    starts, ends = _runs((np.asarray(phase_max) > phase_lim_rad) | (np.asarray(amp_max) > amp_lim))
     need = hold_s * fs
     return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True) if (b - a) > need]
+
+
+def _runs(mask):
+    """The stretches where a boolean array is true: (start indices, end indices, exclusive)."""
+    edges = np.diff(np.r_[0, np.asarray(mask).astype(np.int8), 0])
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
 def rate_per_hour(count, hours, level=0.95):
@@ -277,8 +279,7 @@ def _extends_past(bad, run, need):
     intervals somewhere; and the run length at its end."""
     if not bad.any():
         return False, 0
-    edges = np.diff(np.r_[0, bad.astype(np.int8), 0])
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    starts, ends = _runs(bad)
     lengths = ends - starts
     if starts[0] == 0:
         lengths[0] += run
@@ -297,11 +298,8 @@ def stretches(lin: Linear, u_max):
     """The stretches where the linear demand comes within GUARD of the limit: [(start, end, peak index, peak)]."""
     demand = lin.demand
     mask = demand > (1.0 - GUARD) * u_max**2
-    if not mask.any():
-        return []
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
     out = []
-    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+    for a, b in zip(*_runs(mask), strict=True):
         k = a + int(np.argmax(demand[a:b]))
         out.append((int(a), int(b), int(k), float(demand[k])))
     return out

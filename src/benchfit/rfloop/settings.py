@@ -68,6 +68,21 @@ class RFCavity:
         return cav.cavity_dissipation_w(self.v_acc_v, self.r_over_q_ohm, self.q0)
 
 
+def from_campaign(settings, rf_settings=None):
+    """(RFCavity, LoopSettings) of a validated campaign's settings dict (``rf_settings``: an rf dict in place of its
+    own): Q0 from ``cavity.q0`` or its dissipation, the loaded Q range around the operating loaded Q
+    (``microphonics.loaded_q``, else ``cavity.operating_loaded_q``). The config loader and the operation stage both
+    read them here."""
+    from benchfit.projection.rf import q0_of
+
+    c = settings["cavity"]
+    q0 = q0_of(c)
+    q_op = (settings.get("microphonics") or {}).get("loaded_q") or c["operating_loaded_q"]
+    rf = rf_settings if rf_settings is not None else settings["rf"]
+    return (RFCavity(c["f_r_hz"], c["v_acc_v"], c["r_over_q_ohm"], float(q0)),
+            LoopSettings.from_settings(rf, q_op))
+
+
 @dataclass(frozen=True)
 class Loop:
     """The discrete loop at one loaded Q, for detuning sampled at ``fs_det``: what the kernel takes."""

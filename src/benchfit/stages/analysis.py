@@ -235,8 +235,7 @@ def cavity(cfg: CampaignConfig):
     Cavity
     """
     c = cfg.settings["cavity"]
-    q0 = c["q0"] if c["q0"] is not None else rf.q0_from_cavity_power(c["v_acc_v"], c["p_cavity_w"], c["r_over_q_ohm"])
-    return Cavity(f_r_hz=c["f_r_hz"], v_acc_v=c["v_acc_v"], r_over_q_ohm=c["r_over_q_ohm"], q0=float(q0),
+    return Cavity(f_r_hz=c["f_r_hz"], v_acc_v=c["v_acc_v"], r_over_q_ohm=c["r_over_q_ohm"], q0=rf.q0_of(c),
                   present_forward_power_w=c["present_forward_power_w"])
 
 

@@ -88,13 +88,9 @@ def loop_of(cfg, settings=None):
     rf_settings = settings if settings is not None else cfg.settings.get("rf")
     if not rf_settings:
         return None
-    from benchfit.rfloop.settings import LoopSettings, RFCavity
-    from benchfit.stages.analysis import cavity
+    from benchfit.rfloop.settings import from_campaign
 
-    c = cavity(cfg)
-    q_op = (cfg.settings.get("microphonics") or {}).get("loaded_q") or cfg.settings["cavity"]["operating_loaded_q"]
-    return (RFCavity(c.f_r_hz, c.v_acc_v, c.r_over_q_ohm, c.q0), LoopSettings.from_settings(rf_settings, q_op),
-            int(rf_settings["realisations"]))
+    return (*from_campaign(cfg.settings, rf_settings), int(rf_settings["realisations"]))
 
 
 def compute_operation(result, log=None):
