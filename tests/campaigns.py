@@ -179,3 +179,64 @@ def elastic_campaign(kappa, seed, rel=0.02):
         omega1_config=Prior(om_c * 1.01, 0.01 * om_c, "configured eps, p"),
         eps=Prior(TRUTH.eps, 0.1 * TRUTH.eps),
     )
+
+
+# -- frequency sweeps up and down at a partial-slip drive and at 0.94 q3 for two weights (issue 32): the drive
+#    where the response is steep, and the direction that must not matter (the steady state is unique)
+SWEEP_WEIGHTS = (85.0, 60.0)
+SWEEP_Q_OF_Q3 = (None, 0.94)  # None: the centre of the damping-effective range
+
+
+def sweep_drives():
+    """[(q, omegas)] of the frequency sweeps: the partial-slip drive and 0.94 q3, across each drive's peak."""
+    from benchfit.simulate import peak_over_frequency
+
+    t = model.thresholds(TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2)
+    out = []
+    for f in SWEEP_Q_OF_Q3:
+        q = float(np.sqrt(t["q1"] * t["q3"])) if f is None else f * t["q3"]
+        pk = peak_over_frequency(TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2, q)
+        out.append((q, np.linspace(pk.omega * 0.95, pk.omega * 1.04, 19)))
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def sweep_exact():
+    """The noise-free frequency sweeps: {(weight, q index, direction): (drive V, omegas, amplitudes)}."""
+    from benchfit.simulate import frequency_sweep
+
+    out = {}
+    for j, (q, oms) in enumerate(sweep_drives()):
+        for direction in ("up", "down"):
+            rs = frequency_sweep(TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2, q, oms, direction=direction)
+            assert all(r.converged for r in rs)
+            for w in SWEEP_WEIGHTS:
+                out[(w, j, direction)] = (q * TRUTH.d_w_hz(w) / TRUTH.gain_hz_per_v(), oms,
+                                          np.array([r.amplitude for r in rs]))
+    return out
+
+
+def sweep_campaign(seed, rel=0.01):
+    """DamperData: every weight's peak-tracked drive sweep and, for SWEEP_WEIGHTS, frequency sweeps up and down
+    at each of sweep_drives(); returns (data, the noise-free truth of each frequency sweep by table name)."""
+    from benchfit.fits.damper import SweepInfo, join_sweeps
+
+    rng = np.random.default_rng(seed)
+    base = campaign(seed, rel=rel)
+    f0 = TRUTH.f0_hz()
+    truth = {}
+    weights = []
+    for w, peak in zip(TRUTH.weights_g, base.weights, strict=True):
+        curves = [dataclasses.replace(peak, table=f"peak_{w:g}g", sweeps=(SweepInfo("peak", f"peak_{w:g}g"),),
+                                      lines=np.arange(np.asarray(peak.drive_v).size) + 2.0)]
+        for (w2, j, direction), (drive, oms, a) in sweep_exact().items():
+            if w2 != w:
+                continue
+            table = f"fsweep_{w:g}g_{j}_{direction}"
+            df = TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
+            curves.append(WeightCurve(w, np.full(oms.size, drive), df, rel * df, freq_hz=oms * f0, table=table,
+                                      sweeps=(SweepInfo("frequency", table, direction=direction, drive_v=drive),),
+                                      omega=oms, lines=np.arange(oms.size) + 2.0))
+            truth[table] = (w, drive, oms, a)
+        weights.append(join_sweeps(curves) if len(curves) > 1 else curves[0])
+    return dataclasses.replace(base, weights=weights), truth

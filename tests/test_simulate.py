@@ -266,9 +266,10 @@ def test_peak_search_reaches_a_sharp_top_its_refinement_jumped_past():
 
 
 @pytest.mark.parametrize("shape, q, band, message", [
-    # the scan's first point does not converge: the next converged point is the highest, and the branch rises below
+    # the scan's first point once did not converge (Newton; the time march finds it now) and the branch rises below
+    # it: the maximum sits near the scan's start
     ((0.025953443727937165, 0.15877018621926703, 0.0007935473797210698, 0.0049275860232119925), 0.6144733924577547,
-     (1.04, 1.10), "maximum below the start of the scan"),
+     (1.04, 1.10), "maximum near the start of the scan"),
     # two humps 0.016 apart, the lower-frequency one sampled 0.05 % lower and 0.3 % higher refined
     ((0.09345772425007719, 0.16572572763584992, 0.0027926129759959168, 0.009491051718558142), 0.8068918098975071,
      (1.02, 1.06), "the higher of two humps"),

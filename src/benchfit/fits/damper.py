@@ -918,19 +918,34 @@ def _a1_stderr(res):
     return float(math.sqrt(max(grad @ res.covar @ grad, 0.0)))
 
 
-def _compare(free: FitResult, prop: FitResult, data):
-    """Is the plateau proportional to the weight (Fig. 12)? Chi-square and AIC of both fits."""
-    chi_f, chi_p = free.chisqr, prop.chisqr
-    n = free.n_used
+def _compare(free: FitResult, prop: FitResult, data, kind="analytic"):
+    """Is the plateau proportional to the weight (Fig. 12)? Both fits' chi-square against the determination
+    gate's noise model (the chain's noise and the ``kind`` model's form allowance,
+    :func:`benchfit.fits.gate.noise_model_chisqr`, the free fit's outliers left out of both) and their AIC
+    (chi-square + 2 k, the noise known): proportional is consistent unless the free fit's AIC is lower by more
+    than 2. Judged against the fits' own scatter instead, the few-tenths-of-a-percent systematics of an exact
+    model read as significant on precise data (a proportional truth was called "not proportional")."""
     k_f, k_p = free.nvarys, prop.nvarys
-    aic_f = n * math.log(chi_f / n) + 2 * k_f
-    aic_p = n * math.log(chi_p / n) + 2 * k_p
+    mask = free.extra.get("outlier_mask")
+    got_f, got_p = gate.noise_model_chisqr(data, free, kind, mask), gate.noise_model_chisqr(data, prop, kind, mask)
     ratios = [d / (w.weight_g * 1e-3) for d, w in zip(free.extra["d_w_hz"], data.weights, strict=True)]
     spread = float(np.std(ratios) / np.mean(ratios))
-    verdict = ("consistent with proportional to the weight" if aic_p <= aic_f + 2 else
-               "not proportional to the weight (the free fit is clearly better)")
-    return {"chisqr_free": chi_f, "chisqr_proportional": chi_p, "aic_free": aic_f, "aic_proportional": aic_p,
-            "d_per_kg_by_weight": ratios, "d_per_kg_spread_rel": spread, "verdict": verdict}
+    out = {"chisqr_free": free.chisqr, "chisqr_proportional": prop.chisqr,
+           "d_per_kg_by_weight": ratios, "d_per_kg_spread_rel": spread}
+    if got_f is not None and got_p is not None:
+        chi_f, chi_p = got_f[0], got_p[0]
+        aic_f, aic_p = chi_f + 2 * k_f, chi_p + 2 * k_p
+        out.update({"chisqr_free_noise_model": chi_f, "chisqr_proportional_noise_model": chi_p,
+                    "noise_model": f"chain noise and the {kind} model's {100 * gate.SIGMA_MODEL[kind]:g} % form "
+                                   "allowance (the determination gate's)"})
+    else:  # no log residuals: the fits' own chi-square (scatter-scaled)
+        n = free.n_used
+        aic_f = n * math.log(free.chisqr / n) + 2 * k_f
+        aic_p = n * math.log(prop.chisqr / n) + 2 * k_p
+    out.update({"aic_free": aic_f, "aic_proportional": aic_p,
+                "verdict": ("consistent with proportional to the weight" if aic_p <= aic_f + 2 else
+                            "not proportional to the weight (the free fit is clearly better)")})
+    return out
 
 
 def exact_shape_parameters(fit: FitResult, eps):

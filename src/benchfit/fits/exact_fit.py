@@ -213,6 +213,13 @@ def refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=N
 
             out.extra["slip_onset_q"] = elastic_model.slip_onset(*direct.shape, kappa)["q1"]
         out.extra["frequency_sweeps"] = _frequency_sweep_curves(data, g_fit, d_fit, amps, gains)
+        bad, n_direct = exact_sweeps.account_points(data, tables, direct.shape, g_fit, d_fit, kappa)
+        out.extra["unconverged_points"] = bad
+        out.extra["points_solved_directly"] = n_direct
+        if bad:
+            out.warnings.append(f"{len(bad)} model value(s) could not be trusted at the fitted parameters "
+                                f"(fit.json unconverged_points), e.g. {bad[0]['table']} line {bad[0]['line']}: "
+                                f"{bad[0]['reason']}")
         for lab in exact_sweeps.outside_grid(data, tables, g_fit, d_fit):
             out.warnings.append(f"{lab}: the fitted drive left the tabulated exact response (extrapolated); "
                                 f"the analytic start was far off")
@@ -220,7 +227,7 @@ def refit_exact(data: DamperData, fit: DamperFit, workers, contact=None, start=N
 
     exact_free, lin = result(False, lin0)
     exact_prop = result(True, lin)[0] if fit.proportional is not None else None
-    comparison = _compare(exact_free, exact_prop, data) if exact_prop is not None else {}
+    comparison = _compare(exact_free, exact_prop, data, "exact") if exact_prop is not None else {}
     ident = dict(fit.identifiability)
     ident["model"] = ("exact: every parameter refitted against the simulated steady states (the shape through the "
                       "response linear about the fitted shape); the analytic fit is kept as 'analytic_free' for "

@@ -12,10 +12,17 @@ xi2), so that only q = g V / D_w moves with the fitted parameters:
 
 Each response is tabulated once on a grid in q and interpolated monotonically in log-log
 (PCHIP); the grid spans a factor of 3 either side of the start values, and a fitted q outside it
-is reported (:func:`outside_grid`). The tables are cached on disk by their inputs
+is reported (:func:`outside_grid`). The grid is refined where the response is steep in q
+(:func:`refine`): each interval's midpoint is solved and compared with the interpolation without it,
+and an interval whose error is above REFINE_TOL in log A is halved again, until every interval passes
+or is narrower than MIN_LOG_STEP (near the stability boundary q3 the response rises by orders of
+magnitude within a few percent of q; 17 fixed levels missed the direct solve there by up to a factor
+2). Each interval keeps its last error estimate (:attr:`Tabulated.interval_error`), so a point read
+from an interval that never passed is known. The tables are cached on disk by their inputs
 (:mod:`benchfit.simulate.cache`).
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,19 +33,50 @@ from benchfit.simulate.cache import cached
 
 #: the tabulated grid spans this factor either side of the starting q
 GRID_SPAN = 3.0
+#: an interval is refined while its midpoint's interpolation error exceeds this in log A (0.1 %)
+REFINE_TOL = 1e-3
+#: intervals narrower than this in log q are not refined further
+MIN_LOG_STEP = 2e-3
+#: at most this many levels in one table
+MAX_LEVELS = 160
+#: only intervals within this factor of the start drives are refined (a fitted drive rarely moves further from
+#: the analytic start; above the stability boundary the response jumps between branches at every frequency, and
+#: refining there would spend the levels where no point lies)
+REFINE_SPAN = 1.6
+#: refinement passes at most
+MAX_PASSES = 12
 
 
 @dataclass
 class Tabulated:
-    """log A(q) on a grid of log q (one column per point when the sweep has several frequencies)."""
+    """log A(q) on a grid of log q (one column per point when the sweep has several frequencies).
+
+    ``interval_error``: for each interval of the grid, the refinement's last estimate of the interpolation's
+    error in log A there (NaN: not estimated); ``filled``: levels where the simulator did not converge and
+    log A was interpolated from its neighbours (per column)."""
 
     log_q: np.ndarray
     log_a: np.ndarray  # (n_q,) or (n_q, n_points)
     kind: str
     label: str
+    interval_error: np.ndarray | None = None
+    filled: np.ndarray | None = None
 
     def __post_init__(self):
         self._f = PchipInterpolator(self.log_q, self.log_a, axis=0, extrapolate=True)
+
+    def log_at(self, log_q):
+        """log A at the levels ``log_q`` (rows), by this table's interpolation."""
+        return self._f(np.asarray(log_q, float))
+
+    def error_at(self, q):
+        """The interpolation error estimate (log A) of the interval holding each q; inf outside the grid."""
+        lq = np.log(np.atleast_1d(np.asarray(q, float)))
+        if self.interval_error is None:
+            return np.full(lq.size, np.nan)
+        i = np.clip(np.searchsorted(self.log_q, lq) - 1, 0, self.log_q.size - 2)
+        out = np.asarray(self.interval_error, float)[i]
+        return np.where((lq < self.log_q[0] - 1e-9) | (lq > self.log_q[-1] + 1e-9), np.inf, out)
 
     def __call__(self, q):
         q = np.asarray(q, float)
@@ -53,17 +91,72 @@ class Tabulated:
 
 
 def _fill(log_q, amps, label):
-    """Non-converged entries interpolated along q from the converged ones; too few converged is an error."""
+    """Non-converged entries interpolated along q from the converged ones; too few converged is an error.
+    Returns (log A, the mask of filled entries)."""
     a = np.array(amps, float)
     cols = a.reshape(a.shape[0], -1)
+    bad = ~(np.isfinite(cols) & (cols > 0))
     for j in range(cols.shape[1]):
-        ok = np.isfinite(cols[:, j]) & (cols[:, j] > 0)
+        ok = ~bad[:, j]
         if ok.sum() < 4:
             raise ComputationError(f"exact steady states did not converge for the {label} "
                                    f"({int(ok.sum())} of {ok.size} drive levels)")
         if not ok.all():
             cols[~ok, j] = np.exp(np.interp(log_q[~ok], log_q[ok], np.log(cols[ok, j])))
-    return np.log(cols.reshape(a.shape))
+    return np.log(cols.reshape(a.shape)), bad.reshape(a.shape)
+
+
+def _log_or_nan(a):
+    a = np.asarray(a, float)
+    return np.where(np.isfinite(a) & (a > 0), np.log(np.where(a > 0, a, 1.0)), np.nan)
+
+
+def refine(grid, solve, span=None, tol=REFINE_TOL, min_log_step=MIN_LOG_STEP, max_levels=MAX_LEVELS):
+    """Levels q and amplitudes A (one row per level) of a response tabulated on ``grid`` and refined where
+    PCHIP in log-log misses it: ``solve(qs)`` gives the amplitudes at drives qs (rows; NaN where a level did not
+    converge); ``span`` (lo, hi): only intervals overlapping it are refined, the others keep an infinite estimate.
+    Each pass solves the midpoint (in log q) of every interval still open, compares it with the
+    interpolation through the levels without it (the error estimate of that interval) and closes the
+    intervals whose estimate is at most ``tol``; an open interval is halved. Returns (q, A, the last error
+    estimate of each interval of the final grid: a closed one's, or for an interval narrower than
+    ``min_log_step`` or left when ``max_levels`` was reached, its parent's)."""
+    lq = np.log(np.asarray(grid, float))
+    la = _log_or_nan(solve(np.exp(lq)))
+    la = la.reshape(lq.size, -1)
+    err = np.full(lq.size - 1, np.inf)
+    open_ = np.ones(lq.size - 1, bool)
+    if span is not None:
+        open_ = (lq[1:] > math.log(span[0])) & (lq[:-1] < math.log(span[1]))
+    for _ in range(MAX_PASSES):
+        todo = np.flatnonzero(open_ & (np.diff(lq) > 2 * min_log_step))
+        if todo.size > max_levels - lq.size:  # the worst first, within the budget
+            todo = np.sort(todo[np.argsort(-err[todo], kind="stable")][:max(max_levels - lq.size, 0)])
+        if todo.size == 0:
+            break
+        mids = 0.5 * (lq[todo] + lq[todo + 1])
+        got = _log_or_nan(solve(np.exp(mids))).reshape(mids.size, -1)
+        pred = np.full_like(got, np.nan)
+        for j in range(la.shape[1]):
+            ok = np.isfinite(la[:, j])
+            if ok.sum() >= 2:
+                pred[:, j] = PchipInterpolator(lq[ok], la[ok, j], extrapolate=True)(mids)
+        diff = np.abs(pred - got)
+        e = np.where(np.isfinite(diff).all(axis=1), np.nanmax(np.where(np.isfinite(diff), diff, 0), axis=1), np.inf)
+        # each interval tested splits in two; both halves inherit its estimate and stay open while it is above tol
+        tested = dict(zip(todo.tolist(), e.tolist(), strict=True))
+        child_err, child_open = [], []
+        for i in range(lq.size - 1):
+            if i in tested:
+                child_err += [tested[i]] * 2
+                child_open += [tested[i] > tol] * 2
+            else:
+                child_err.append(err[i])
+                child_open.append(open_[i])
+        new_lq = np.concatenate([lq, mids])
+        order = np.argsort(new_lq, kind="stable")
+        lq, la = new_lq[order], np.concatenate([la, got])[order]
+        err, open_ = np.array(child_err), np.array(child_open, bool)
+    return np.exp(lq), np.exp(la), err
 
 
 def _amp(r):
@@ -83,14 +176,24 @@ def fixed_frequency_curve(shape, q_points, omega, direction, label, per_decade=1
     q_points = np.asarray(q_points, float)
     lo, hi = q_points.min() / GRID_SPAN, q_points.max() * GRID_SPAN
     grid = np.geomspace(lo, hi, max(int(per_decade * np.log10(hi / lo)) + 1, 8))
-    def solve():
-        return {"amplitude": [_amp(r) for r in drive_sweep_at_frequency(*shape, grid, omega, direction=direction,
-                                                                        kappa_contact=kappa_contact)]}
 
-    amps = cached("fixed_frequency", _contact_key({"shape": shape, "q": grid, "omega": omega, "direction": direction},
-                                                  kappa_contact), solve)
-    lq = np.log(grid)
-    return Tabulated(lq, _fill(lq, amps["amplitude"], label), "fixed", label)
+    def levels(qs):
+        return np.array([_amp(r) for r in drive_sweep_at_frequency(*shape, qs, omega, direction=direction,
+                                                                   kappa_contact=kappa_contact)])
+
+    def solve():
+        q, a, err = refine(grid, levels, span=(q_points.min() / REFINE_SPAN, q_points.max() * REFINE_SPAN))
+        return {"q": q, "amplitude": a[:, 0], "interval_error": err}
+
+    got = cached("fixed_frequency", _contact_key({"shape": shape, "q": grid, "omega": omega, "direction": direction},
+                                                 kappa_contact), solve)
+    return _tabulated(got, "fixed", label)
+
+
+def _tabulated(got, kind, label):
+    lq = np.log(np.asarray(got["q"], float))
+    la, filled = _fill(lq, got["amplitude"], label)
+    return Tabulated(lq, la, kind, label, interval_error=np.asarray(got["interval_error"], float), filled=filled)
 
 
 def frequency_sweep_table(shape, q0, omegas, direction, label, n=17, kappa_contact=None):
@@ -99,15 +202,17 @@ def frequency_sweep_table(shape, q0, omegas, direction, label, n=17, kappa_conta
 
     grid = q0 * np.geomspace(1.0 / GRID_SPAN, GRID_SPAN, n)
 
-    def solve():
-        return {"amplitude": [[_amp(r) for r in frequency_sweep(*shape, float(q), omegas, direction=direction,
-                                                                kappa_contact=kappa_contact)]
-                              for q in grid]}
+    def levels(qs):
+        return np.array([[_amp(r) for r in frequency_sweep(*shape, float(q), omegas, direction=direction,
+                                                           kappa_contact=kappa_contact)] for q in qs])
 
-    amps = cached("frequency_sweep", _contact_key({"shape": shape, "q": grid, "omega": np.asarray(omegas, float),
-                                                   "direction": direction}, kappa_contact), solve)
-    lq = np.log(grid)
-    return Tabulated(lq, _fill(lq, amps["amplitude"], label), "frequency", label)
+    def solve():
+        q, a, err = refine(grid, levels, span=(q0 / REFINE_SPAN, q0 * REFINE_SPAN))
+        return {"q": q, "amplitude": a, "interval_error": err}
+
+    got = cached("frequency_sweep", _contact_key({"shape": shape, "q": grid, "omega": np.asarray(omegas, float),
+                                                  "direction": direction}, kappa_contact), solve)
+    return _tabulated(got, "frequency", label)
 
 
 def weight_models(data, shape, peak_amp, g0, d0, kappa_contact=None):
@@ -181,3 +286,68 @@ def outside_grid(data, tables, g, d_w):
         if tab.outside(g * np.asarray(w.drive_v, float)[idx] / d_w[k]):
             out.append(tab.label)
     return out
+
+
+#: a model value read from an interval whose error estimate is above this (log A, 0.5 %), or next to a level
+#: that did not converge, is solved directly after the fit (:func:`account_points`)
+POINT_TOL = 5e-3
+
+
+def _suspect(tab, q):
+    """Per point of a table read at drive(s) q: (suspect mask, reason) from its interval's error estimate and
+    its bracketing levels' convergence. A frequency sweep's points share one q (one column each)."""
+    lq = np.log(np.atleast_1d(np.asarray(q, float)))
+    est = tab.error_at(np.exp(lq))
+    i = np.clip(np.searchsorted(tab.log_q, lq) - 1, 0, tab.log_q.size - 2)
+    if tab.kind == "frequency":
+        n = tab.log_a.shape[1]
+        est = np.full(n, est[0])
+        filled = (tab.filled[i[0]] | tab.filled[i[0] + 1]) if tab.filled is not None else np.zeros(n, bool)
+    else:
+        filled = (tab.filled[i] | tab.filled[i + 1]) if tab.filled is not None else np.zeros(lq.size, bool)
+    return (est > POINT_TOL) | filled, est, filled
+
+
+def account_points(data, tables, shape, g, d_w, kappa_contact=None):
+    """Every tabulated model value at the fitted drives accounted for: a point read from an interval whose
+    error estimate is above POINT_TOL or next to a level that did not converge is solved directly at the
+    fitted shape ``shape`` and drive. Returns (the points that still cannot be trusted, as
+    ``{"table", "line", "x", "reason"}``: the direct solve did not converge, or differs from the model value
+    by more than POINT_TOL; the number of points solved directly)."""
+    from benchfit.simulate import drive_sweep_at_frequency, frequency_sweep
+
+    bad, solved = [], 0
+    for (k, s_idx), tab in tables:
+        w = data.weights[k]
+        idx = np.flatnonzero(w.sweep_of_point() == s_idx)
+        if idx.size == 0:
+            continue
+        q = g * np.asarray(w.drive_v, float)[idx] / d_w[k]
+        suspect, est, filled = _suspect(tab, q)
+        if not suspect.any():
+            continue
+        model = np.atleast_1d(tab(q))
+        sweep = w.sweep_list()[s_idx]
+        om = np.asarray(w.omega, float)[idx] if w.omega is not None else None
+        if tab.kind == "frequency":
+            res = frequency_sweep(*shape, float(q[0]), om, direction=sweep.direction, kappa_contact=kappa_contact)
+        else:
+            res = drive_sweep_at_frequency(*shape, q, float(np.median(om)), direction=sweep.direction,
+                                           kappa_contact=kappa_contact)
+        solved += int(suspect.sum())
+        lines = w.lines[idx] if w.lines is not None else idx + 1
+        xs = (np.asarray(w.freq_hz, float)[idx] if (tab.kind == "frequency" and w.freq_hz is not None)
+              else np.asarray(w.drive_v, float)[idx])
+        for j in np.flatnonzero(suspect):
+            why = ("next to a drive level where the simulator did not converge" if filled[j] else
+                   f"interpolated across drive with an error estimate of {est[j]:.2%}")
+            a = _amp(res[j])
+            if not np.isfinite(a):
+                reason = f"{why}; the direct solve did not converge either ({res[j].message})"
+            elif abs(math.log(model[j] / a)) > POINT_TOL:
+                reason = f"{why}; the direct solve differs from the model value by {model[j] / a - 1:+.2%}"
+            else:
+                continue
+            bad.append({"table": sweep.table or w.table, "line": int(lines[j]), "x": float(xs[j]),
+                        "x_unit": "Hz" if tab.kind == "frequency" else "V", "reason": reason})
+    return bad, solved

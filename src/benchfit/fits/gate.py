@@ -23,6 +23,10 @@ model claims about the data. Every check is recorded, passed or not, with the nu
 - ``repeats_agree``: each repeated drive sweep, with its fitted gain factor, follows the weight's
   shared curve (reduced chi-square at most 4 on its own points).
 - ``finite``: every reported value and standard error is finite.
+- ``model_values`` (exact fits): every model value at the fitted parameters is accounted for; a value read
+  from a tabulated sweep where the interpolation's error estimate is large, or next to a level the simulator
+  did not converge at, is solved directly, and those that still cannot be trusted are listed (``fit.json``
+  ``unconverged_points``); more than MAX_UNCONVERGED fail the gate.
 - ``outliers``: points beyond 4 sigma of the data's own robust noise are listed (``fit.json``
   ``outliers``) and left out of the checks above; more than 10 % of a sweep is not a glitch.
 
@@ -43,6 +47,8 @@ OFF_SCATTER_MAX = 0.2
 STICK_SLOPE_TOL = 0.25
 PLATEAU_SLOPE_MAX = 0.5
 MAX_OUTLIER_SHARE = 0.1
+#: model values that could not be trusted (fit.json unconverged_points) the gate lets pass
+MAX_UNCONVERGED = 3
 
 
 def _check(name, passed, detail, weight_g=None):
@@ -92,6 +98,23 @@ def chain_noise(data):
 
     return (per_point(data.off_detuning_err_hz, data.off_detuning_hz),
             [per_point(w.detuning_err_hz, w.detuning_hz) for w in data.weights])
+
+
+def noise_model_chisqr(data, fit, kind, outlier_mask=None):
+    """(chi-square, points) of ``fit``'s log residuals against the gate's noise model (the chain's noise and
+    the ``kind`` model's form allowance, SIGMA_MODEL), leaving out the listed outliers (``outlier_mask``, by
+    default the fit's own); None when the fit has no log residuals."""
+    lr = fit.extra.get("log_residuals")
+    if lr is None:
+        return None
+    sm = SIGMA_MODEL[kind]
+    keep_off, keep_w = _kept_points(data, outlier_mask if outlier_mask is not None else fit.extra.get("outlier_mask"))
+    s_off, s_w = chain_noise(data)
+    parts = [((np.asarray(lr["off"]) ** 2) / (s_off**2 + sm**2))[keep_off]]
+    parts += [((np.asarray(r) ** 2) / (s**2 + sm**2))[keep]
+              for r, s, keep in zip(lr["weights"], s_w, keep_w, strict=True)]
+    z2 = np.concatenate(parts)
+    return float(np.sum(z2)), int(z2.size)
 
 
 def evaluate(data, fit, regimes, kind):
@@ -247,6 +270,16 @@ def evaluate(data, fit, regimes, kind):
     checks.append(_check("finite", not bad and not missing,
                          "every value and standard error finite" if not (bad or missing) else
                          "not finite: " + ", ".join(bad + [f"{k} (no standard error)" for k in missing])))
+
+    # -- every model value accounted for (the exact fit's tabulated sweeps)
+    unconverged = fit.extra.get("unconverged_points")
+    if unconverged is not None:
+        n = len(unconverged)
+        checks.append(_check("model_values", n <= MAX_UNCONVERGED,
+                             f"{fit.extra.get('points_solved_directly', 0)} point(s) solved directly; "
+                             + ("every model value accounted for" if n == 0 else
+                                f"{n} could not be trusted (fit.json unconverged_points; at most "
+                                f"{MAX_UNCONVERGED} allowed)")))
 
     failed = [c for c in checks if not c["passed"]]
     return {

@@ -155,6 +155,13 @@ def _solve(job):
                   master_omega=np.asarray(curve["omega"], float), sweeps=sweeps)
 
 
+def _on_levels(log_q, values, new_log_q):
+    """``values`` given on the levels ``log_q`` (rows), read on ``new_log_q`` (PCHIP; the same levels: as is)."""
+    if log_q.shape == new_log_q.shape and np.array_equal(log_q, new_log_q):
+        return values
+    return PchipInterpolator(log_q, values, axis=0, extrapolate=True)(new_log_q)
+
+
 class LinearResponse:
     """log A linear in the shape parameters about ``centre`` (slopes from ``slopes``: {name: (step, Tables at
     centre + step)}); :meth:`at` gives the amplitude functions the fit's residual takes."""
@@ -170,7 +177,8 @@ class LinearResponse:
             h, tab = slopes[n]
             ok &= np.isfinite(tab.master_la)
             self.d_master[n] = (tab.master_la - centre.master_la) / h
-            self.d_sweeps[n] = [(b.log_a - a.log_a) / h for (_, a), (_, b) in
+            # each shape's table has its own refined grid: the stepped one is read on the centre's levels
+            self.d_sweeps[n] = [(b.log_at(a.log_q) - a.log_a) / h for (_, a), (_, b) in
                                 zip(centre.sweeps, tab.sweeps, strict=True)]
         if ok.sum() < 10:
             raise ComputationError("exact master curve: too few converged levels for the full-shape fit "
@@ -188,7 +196,11 @@ class LinearResponse:
             centre = model.tables(theta)
             out = cls.__new__(cls)
             out.centre, out.names, out.slope_tables = centre, list(names), reuse.slope_tables
-            out.d_master, out.d_sweeps = reuse.d_master, reuse.d_sweeps
+            out.d_master = reuse.d_master
+            # each shape's sweep tables have their own refined levels: the slopes read on the new centre's
+            out.d_sweeps = {n: [_on_levels(old.log_q, dj, new.log_q) for (_, old), (_, new), dj in
+                                zip(reuse.centre.sweeps, centre.sweeps, d, strict=True)]
+                            for n, d in reuse.d_sweeps.items()}
             out.ok = reuse.ok & np.isfinite(centre.master_la)
             out._last = None
             return out
@@ -220,7 +232,8 @@ class LinearResponse:
         out = []
         for j, (key, tab) in enumerate(self.centre.sweeps):
             la = tab.log_a + sum(self.d_sweeps[n][j] * dt[n] for n in self.names)
-            out.append((key, exact_sweeps.Tabulated(tab.log_q, la, tab.kind, tab.label)))
+            out.append((key, exact_sweeps.Tabulated(tab.log_q, la, tab.kind, tab.label,
+                                                    interval_error=tab.interval_error, filled=tab.filled)))
         return out
 
     def at(self, data, theta):
@@ -236,7 +249,8 @@ class LinearResponse:
     def error_against(self, direct: Tables, theta, q_lo, q_hi):
         """The largest |log A| difference between this response at ``theta`` and the direct solve ``direct``
         there: the master curve on the grid levels within the data's drives [q_lo, q_hi], every sweep table
-        on its whole grid."""
+        on its levels within them where the direct table's own interpolation error estimate is below a tenth
+        of CHECK_TOL (the direct table is read there between its levels)."""
         lq = self.centre.log_q
         ok = self.ok & np.isfinite(direct.master_la)
         inside = ok & (lq >= math.log(q_lo) - 0.25) & (lq <= math.log(q_hi) + 0.25)
@@ -244,5 +258,9 @@ class LinearResponse:
         la = self.centre.master_la + sum(self.d_master[n] * dt[n] for n in self.names)
         err = float(np.max(np.abs(la[inside] - direct.master_la[inside]))) if inside.any() else 0.0
         for (_, a), (_, b) in zip(self.sweep_tables(theta), direct.sweeps, strict=True):
-            err = max(err, float(np.max(np.abs(a.log_a - b.log_a))))
+            near = (a.log_q >= math.log(q_lo) - 0.25) & (a.log_q <= math.log(q_hi) + 0.25)
+            near &= b.error_at(np.exp(a.log_q)) <= 0.1 * CHECK_TOL
+            diff = np.abs(a.log_a - b.log_at(a.log_q))
+            if near.any():
+                err = max(err, float(np.max(diff[near])))
         return err

@@ -329,6 +329,9 @@ def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):
         "outliers": list(fit.extra.get("outliers") or []),
         "repeats": _repeats_json(fit, dfit.gate),
         "frequency_sweeps": list(fit.extra.get("frequency_sweeps") or []),
+        # exact fits: the tabulated model values that could not be trusted at the fitted parameters (None: analytic)
+        "unconverged_points": fit.extra.get("unconverged_points"),
+        "points_solved_directly": fit.extra.get("points_solved_directly"),
         "proportional_fit": ({"d_per_kg_hz": dfit.proportional.params["d_per_kg"].to_dict(),
                               "redchi": dfit.proportional.redchi} if dfit.proportional else None),
         "comparison": {k: v for k, v in dfit.comparison.items() if k not in ("analytic_free", "rigid_free")},

@@ -29,7 +29,10 @@ import numpy as np
 #: 7: the search's refinement continues from the nearest orbit solved (in shorter steps where Newton cannot jump),
 #:    brackets with converged neighbours, follows a maximum at the scan's first point down, refines a second hump;
 #:    the tracker walks for new humps from 0.13 * 4/pi (0.15)
-SOLVER_REVISION = 7
+#: 8: a steady state Newton cannot reach is found by a time march and polished (never left unconverged); the
+#:    fixed-frequency and frequency-sweep tables refine their drive grid where interpolation misses the response
+#:    (and keep each interval's error estimate)
+SOLVER_REVISION = 8
 
 
 def cache_dir() -> Path:

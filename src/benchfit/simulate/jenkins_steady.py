@@ -14,7 +14,7 @@ from benchfit.model import elastic as elastic_model
 from benchfit.model.validation import check_nonnegative, check_params, check_positive
 from benchfit.simulate.jenkins import ElasticSystem
 from benchfit.simulate.pieces import SystemParams
-from benchfit.simulate.steady import SteadyState
+from benchfit.simulate.steady import SteadyState, with_fallback
 
 FRICTION_LAW = "elastic Coulomb contact (Jenkins element, event-driven)"
 
@@ -36,7 +36,8 @@ def stuck_steady_state(prm: SystemParams, kappa, stuck=None):
     return SteadyState(q=prm.q, omega=w, amplitude=abs(U), peak=abs(U), phase=math.atan2(U.imag, U.real),
                        regime="stick", slip_fraction=0.0, events_per_period=0, converged=True, residual=0.0,
                        iterations=0, floquet_max=math.nan, friction_law=FRICTION_LAW,
-                       message=f"closed form (contact force {abs(F):.4g} of mu N)", state0=state, t_section=0.0)
+                       message=f"closed form (contact force {abs(F):.4g} of mu N)", state0=state, t_section=0.0,
+                       path="closed form")
 
 
 def _start(prm: SystemParams, stuck, amplitude_guess):
@@ -48,10 +49,29 @@ def _start(prm: SystemParams, stuck, amplitude_guess):
 
 
 def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_section=0.0, tol=1e-10, max_iter=40,
-                 settle_periods=4, verify_periods=2, amplitude_guess=None):
+                 settle_periods=4, verify_periods=2, amplitude_guess=None, fallback=True):
     """Periodic steady state with the elastic contact ``kappa_contact`` = kt / k1 at drive q and frequency
     omega; ``x0`` (5 states) and ``t_section`` seed it (continuation), else the stuck state scaled to
-    ``amplitude_guess`` (default: the rigid analytic maximum response) settles ``settle_periods`` first."""
+    ``amplitude_guess`` (default: the rigid analytic maximum response) settles ``settle_periods`` first. Where
+    Newton does not converge, ``fallback`` marches from its last iterate and polishes
+    (:func:`benchfit.simulate.steady.with_fallback`)."""
+    if fallback:
+        check_positive("kappa_contact", kappa_contact)
+        system = ElasticSystem(SystemParams(eps, p, xi1, xi2, q, omega), kappa_contact)
+
+        def solve(x_seed, t_seed):
+            if x_seed is None:
+                return steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, x0=x0, t_section=t_section, tol=tol,
+                                    max_iter=max_iter, settle_periods=settle_periods,
+                                    verify_periods=verify_periods, amplitude_guess=amplitude_guess, fallback=False)
+            return steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, x0=x_seed, t_section=t_seed, tol=tol,
+                                max_iter=max(max_iter, 40), verify_periods=verify_periods, fallback=False)
+
+        def advance(t0, w, t1):
+            run = system.propagate(t0, w, t1)
+            return run.w, run.t
+
+        return with_fallback(solve, advance, system.prm.period, tol)
     check_params(eps, p, xi1, xi2)
     check_nonnegative("q", q)
     check_positive("omega", omega)

@@ -10,12 +10,20 @@ unit circle (a stable, hence physical, orbit), and re-propagating it over
 ``verify_periods`` more periods must keep the residual below ``100 * tol``. A point that
 fails either is returned with ``converged=False`` and a message, never as a number to trust.
 
+Where Newton does not converge (a step across a grazing stick-slip event, a basin Newton's damping cannot leave),
+the fallback marches the exact event-driven solver forward from Newton's best iterate until the period map's
+residual is small (:func:`march`), then polishes with Newton from there. For the rigid Coulomb contact and the
+Jenkins contact, both with viscous damping on both masses, the difference of two motions under the same drive
+loses energy monotonically, so the periodic steady state is unique and attracts every start: the march always
+ends on the orbit; it is only slower (the residual falls by about exp(-zeta T) a period). ``SteadyState.path``
+says which way the orbit was found.
+
 The stick regime has a closed form: when the stuck periodic solution (Eq. 3) needs less
 friction than mu N over the whole cycle it *is* the steady state, and no integration is done.
 """
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -26,6 +34,14 @@ from benchfit.simulate.pieces import StickPiece, SystemParams, floquet_radius
 from benchfit.simulate.trajectory import STICK
 
 FRICTION_LAW = "exact Coulomb (event-driven)"
+
+#: the march hands over to Newton once the period map's residual is below this
+MARCH_TOL = 1e-9
+#: and gives up after this many periods (the residual falls by ~exp(-zeta T) a period: at xi1 = 1e-3 about
+#: 3000 periods take it from 1e-2 to 1e-10)
+MARCH_MAX_PERIODS = 20000
+#: periods marched between residual checks
+MARCH_BLOCK = 10
 
 
 @dataclass(frozen=True)
@@ -52,6 +68,8 @@ class SteadyState:
     message: str = ""
     state0: tuple = ()  # state at the section time, for continuation
     t_section: float = 0.0
+    #: how it was found: "closed form", "newton", "march + newton" (the fallback, then polished) or "march"
+    path: str = "newton"
 
     def to_dict(self):
         d = asdict(self)
@@ -78,7 +96,7 @@ def stick_steady_state(prm: SystemParams, stuck=None):
         regime="stick", slip_fraction=0.0, events_per_period=0, converged=True, residual=0.0,
         iterations=0, floquet_max=math.exp(-prm.zeta / (1 + prm.eps) * prm.period),
         message=f"closed form (required friction {f_amp:.4g} of mu N)",
-        state0=_stuck_state(np.asarray(X2).real), t_section=0.0,
+        state0=_stuck_state(np.asarray(X2).real), t_section=0.0, path="closed form",
     )
 
 
@@ -186,13 +204,56 @@ def _shoot(system, t_section, x, tol, max_iter):
     return x, residual, iterations, status, J
 
 
+def march(advance, x, t, period, tol=MARCH_TOL, max_periods=MARCH_MAX_PERIODS):
+    """Integrate forward from state ``x`` at time ``t`` until the period map's residual
+    max|x(t + T) - x(t)| / max(1, max|x|) is at most ``tol`` or ``max_periods`` have passed; ``advance(t0, x, t1)``
+    returns the exact state and time at t1. Returns (x, t, residual, periods), t reduced modulo the period (the
+    drive's phase is all that matters)."""
+    x = np.asarray(x, dtype=float)
+    periods, residual = 0, math.inf
+    while periods < max_periods:
+        x1, t1 = advance(t, x, t + period)
+        periods += 1
+        residual = float(np.max(np.abs(x1 - x))) / max(1.0, float(np.max(np.abs(x1))))
+        x, t = np.asarray(x1, dtype=float), float(t1) % period
+        if residual <= tol:
+            break
+        x, t1 = advance(t, x, t + MARCH_BLOCK * period)
+        x, t = np.asarray(x, dtype=float), float(t1) % period
+        periods += MARCH_BLOCK
+    return x, t, residual, periods
+
+
+def with_fallback(solve, advance, period, tol):
+    """``solve(x0, t_section)`` (a :class:`SteadyState`), and where it does not converge the time march from its
+    best iterate (:func:`march`) and a Newton polish from the marched state: the steady state, its ``path`` saying
+    which way it was found, and when even the march cannot end on a stable periodic orbit, ``converged=False``
+    with both reasons in the message."""
+    first = solve(None, None)
+    if first.converged or not first.state0:
+        return first
+    x, t, residual, periods = march(advance, first.state0, first.t_section, period, min(MARCH_TOL, 10 * tol))
+    if not (residual <= min(MARCH_TOL, 10 * tol)):
+        return replace(first, message=f"{first.message}; the time march from its last iterate did not settle "
+                                       f"(residual {residual:.2e} after {periods} periods)")
+    polished = solve(x, t)
+    note = f"Newton from the cold start: {first.message}; then {periods} periods of time march to residual " \
+           f"{residual:.1e}"
+    if polished.converged:
+        return replace(polished, path="march + newton", iterations=first.iterations + polished.iterations,
+                       message=note)
+    return replace(polished, message=f"{note}; Newton's polish: {polished.message}")
+
+
 def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-10,
-                 max_iter=40, settle_periods=4, verify_periods=2, amplitude_guess=None, kappa_contact=None):
+                 max_iter=40, settle_periods=4, verify_periods=2, amplitude_guess=None, kappa_contact=None,
+                 fallback=True):
     """Periodic steady state of Eq. (2) at drive q and frequency omega.
 
     ``x0`` and ``t_section`` seed the search (continuation from a neighbouring point);
     otherwise the stuck solution scaled to ``amplitude_guess`` (default: the analytic
-    maximum response) is settled for ``settle_periods`` periods first.
+    maximum response) is settled for ``settle_periods`` periods first. Where Newton does not converge,
+    ``fallback`` (default) marches from its best iterate and polishes (:func:`with_fallback`).
     ``kappa_contact`` (kt / k1, finite) makes the contact elastic (:mod:`benchfit.simulate.jenkins_steady`);
     None or infinity is the paper's rigid contact.
     """
@@ -201,7 +262,8 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
 
         return jenkins_steady.steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, x0=x0, t_section=t_section,
                                            tol=tol, max_iter=max_iter, settle_periods=settle_periods,
-                                           verify_periods=verify_periods, amplitude_guess=amplitude_guess)
+                                           verify_periods=verify_periods, amplitude_guess=amplitude_guess,
+                                           fallback=fallback)
     check_params(eps, p, xi1, xi2)
     check_nonnegative("q", q)
     check_positive("omega", omega)
@@ -221,7 +283,33 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
         from benchfit.model import max_response
 
         amplitude_guess = max_response(q, eps, p, xi1, xi2)
+
+    def solve(x_seed, t_seed):
+        if x_seed is None:
+            return _newton(prm, arrays if compiled else None, x0, t_section, tol, max_iter, settle_periods,
+                           verify_periods, amplitude_guess)
+        return _newton(prm, arrays if compiled else None, x_seed, t_seed, tol, max(max_iter, 40), settle_periods,
+                       verify_periods, None)
+
+    if not fallback:
+        return solve(None, None)
+    system = System1D(prm)
+
+    def advance(t0, x, t1):
+        run = backend.propagate(system, t0, x, t1, segments=False)
+        return run.x, run.t
+
+    return with_fallback(solve, advance, period, tol)
+
+
+def _newton(prm, arrays, x0, t_section, tol, max_iter, settle_periods, verify_periods, amplitude_guess):
+    """Newton on the period map from x0 (None: a cold start), by the compiled backend when ``arrays`` (its
+    kernel arrays) are given, else the reference loop: the orbit and its checks, as a SteadyState."""
+    q, omega, period = prm.q, prm.omega, prm.period
+    compiled = arrays is not None
     if compiled:
+        from benchfit.simulate import fast_steady
+
         got = fast_steady.solve(arrays, x0, t_section, tol, max_iter, settle_periods, verify_periods, amplitude_guess)
         x, t_section, residual, iterations, status, floquet = (got["x"], got["t_section"], got["residual"],
                                                                got["iterations"], got["status"], got["floquet"])
