@@ -118,3 +118,15 @@ def _ahead_cpus():
     from benchfit.cpus import available_cpus
 
     return available_cpus()
+
+
+def test_the_issue_32_point_converges_and_says_how(capsys):
+    """Just below the plateau edge of a light tube Newton alone does not converge (issue 32): the command
+    converges there (exit 0) and says the orbit came from the time march; in JSON, its path."""
+    args = ["simulate", "--eps", "0.068", "--p", "0.37", "--xi1", "0.0012195", "--xi2", "0.0065", "--q", "0.3635",
+            "--omega", "1.166"]
+    assert main(args) == 0
+    assert "time march, then Newton" in capsys.readouterr().out
+    assert main([*args, "--json"]) == 0
+    pt = json.loads(capsys.readouterr().out)[0]
+    assert pt["converged"] and pt["path"] == "march + newton" and pt["amplitude"] == pytest.approx(3.8246, rel=1e-4)

@@ -106,7 +106,7 @@ def test_a_frequency_sweep_table_read_at_the_true_drive_is_within_0_1_percent(q_
 
 def test_up_and_down_sweeps_give_the_same_curve():
     """The rigid contact's steady state is unique: a sweep's direction changes nothing but the continuation
-    (docs/fitting.md, 'direction'); up and down agree within 1e-6 at a partial-slip drive and at 0.94 q3."""
+    (docs/guide.md, section 5); up and down agree within 1e-6 at a partial-slip drive and at 0.94 q3."""
     from benchfit.model import instability_drive
 
     for q in (0.152, 0.94 * instability_drive(*SHAPE)):

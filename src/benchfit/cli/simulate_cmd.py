@@ -57,7 +57,7 @@ def compute(args):
         for q in args.q:
             r = steady_state(*prm, q, args.omega)
             out.append(_point(q, r.omega, r.amplitude, r.peak, r.regime, r.converged, r.message,
-                              r.friction_law))
+                              r.friction_law, path=r.path))
         return out
     for r in master_curve(*prm, args.q, workers=args.workers):
         out.append(_point(r.q, r.omega, r.amplitude, r.peak, r.regime, r.converged, r.message,
@@ -65,12 +65,17 @@ def compute(args):
     return out
 
 
-def _point(q, omega, amplitude, peak, regime, converged, message, law):
+def _point(q, omega, amplitude, peak, regime, converged, message, law, path=None):
+    """One point of the output; ``path``: how a steady state was found ("closed form", "newton", "march +
+    newton"), for the steady states at a given frequency."""
     ok = converged and amplitude is not None and math.isfinite(amplitude)
-    return {
+    out = {
         "q": q, "omega": omega, "amplitude": amplitude if ok else None, "peak": peak if ok else None,
         "regime": regime, "converged": bool(ok), "message": message, "friction_law": law,
     }
+    if path is not None:
+        out["path"] = path
+    return out
 
 
 def _write_transient(args, path):
@@ -104,8 +109,9 @@ def run(args):
         print(f"  {'q':>10} {'omega':>10} {'amplitude':>12} {'peak':>12}  regime")
         for pt in out:
             if pt["converged"]:
+                via = " (time march, then Newton)" if pt.get("path") == "march + newton" else ""
                 print(f"  {pt['q']:>10.5g} {pt['omega']:>10.6f} {pt['amplitude']:>12.6g} "
-                      f"{pt['peak']:>12.6g}  {pt['regime']}")
+                      f"{pt['peak']:>12.6g}  {pt['regime']}{via}")
             else:
                 print(f"  {pt['q']:>10.5g}  NOT CONVERGED: {pt['message']}")
         if tr is not None:

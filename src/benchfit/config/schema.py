@@ -159,17 +159,21 @@ CAMPAIGN = Section("a bench campaign", {
                                               default="peak", choices=("peak", "fixed")),
                             "fixed_freq_hz": Field("number", "the drive frequency of a fixed-frequency sweep",
                                                    unit="Hz", exclusive_minimum=0.0, maximum=1.0e5),
-                            "direction": Field("choice", "order the drive was stepped in (the branch a "
-                                               "fixed-frequency sweep follows)", default="up",
-                                               choices=("up", "down"))}),
+                            "direction": Field("choice", "order the drive was stepped in, kept for the record: "
+                                               "with viscous damping on both masses the rigid and the elastic "
+                                               "contact have one steady state, so the direction changes only "
+                                               "the simulator's continuation, not the modelled curve",
+                                               default="up", choices=("up", "down"))}),
         "frequency_sweeps": table("damper-on frequency sweeps at one drive (the nonlinear resonance curve), "
                                   "fitted with the drive sweeps through exact steady states (needs fit.model: exact)",
                                   "frequency_sweep", ("freq_hz", "reading_v", "reading_err_v"), required=False,
                                   with_weight=True, extra_fields={
                                       "drive_v": Field("number", "the drive amplitude of the sweep", required=True,
                                                        unit="V", exclusive_minimum=0.0, maximum=1.0e3),
-                                      "direction": Field("choice", "the order the frequency was stepped in: the "
-                                                         "branch the response follows, and where a jump shows",
+                                      "direction": Field("choice", "the order the frequency was stepped in, kept "
+                                                         "for the record: the steady state is unique (viscous "
+                                                         "damping on both masses), so up and down give one curve; "
+                                                         "a jump between readings is the bench's, not the model's",
                                                          default="up", choices=("up", "down"))}),
     }, required=True),
     "fit": Section("fit settings", {

@@ -56,8 +56,12 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
     Newton does not converge, ``fallback`` marches from its last iterate and polishes
     (:func:`benchfit.simulate.steady.with_fallback`)."""
     if fallback:
+        check_params(eps, p, xi1, xi2)
+        check_nonnegative("q", q)
+        check_positive("omega", omega)
         check_positive("kappa_contact", kappa_contact)
-        system = ElasticSystem(SystemParams(eps, p, xi1, xi2, q, omega), kappa_contact)
+        prm = SystemParams(eps, p, xi1, xi2, q, omega)
+        system = []  # built only when the march needs it
 
         def solve(x_seed, t_seed):
             if x_seed is None:
@@ -68,10 +72,12 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
                                 max_iter=max(max_iter, 40), verify_periods=verify_periods, fallback=False)
 
         def advance(t0, w, t1):
-            run = system.propagate(t0, w, t1)
+            if not system:
+                system.append(ElasticSystem(prm, kappa_contact))
+            run = system[0].propagate(t0, w, t1)
             return run.w, run.t
 
-        return with_fallback(solve, advance, system.prm.period, tol)
+        return with_fallback(solve, advance, prm.period, tol)
     check_params(eps, p, xi1, xi2)
     check_nonnegative("q", q)
     check_positive("omega", omega)

@@ -11,7 +11,7 @@ unit circle (a stable, hence physical, orbit), and re-propagating it over
 fails either is returned with ``converged=False`` and a message, never as a number to trust.
 
 Where Newton does not converge (a step across a grazing stick-slip event, a basin Newton's damping cannot leave),
-the fallback marches the exact event-driven solver forward from Newton's best iterate until the period map's
+the fallback marches the exact event-driven solver forward from Newton's last iterate until the period map's
 residual is small (:func:`march`), then polishes with Newton from there. For the rigid Coulomb contact and the
 Jenkins contact, both with viscous damping on both masses, the difference of two motions under the same drive
 loses energy monotonically, so the periodic steady state is unique and attracts every start: the march always
@@ -68,7 +68,7 @@ class SteadyState:
     message: str = ""
     state0: tuple = ()  # state at the section time, for continuation
     t_section: float = 0.0
-    #: how it was found: "closed form", "newton", "march + newton" (the fallback, then polished) or "march"
+    #: how it was found: "closed form", "newton" or "march + newton" (the fallback: a time march, then Newton)
     path: str = "newton"
 
     def to_dict(self):
@@ -225,10 +225,10 @@ def march(advance, x, t, period, tol=MARCH_TOL, max_periods=MARCH_MAX_PERIODS):
 
 
 def with_fallback(solve, advance, period, tol):
-    """``solve(x0, t_section)`` (a :class:`SteadyState`), and where it does not converge the time march from its
-    best iterate (:func:`march`) and a Newton polish from the marched state: the steady state, its ``path`` saying
-    which way it was found, and when even the march cannot end on a stable periodic orbit, ``converged=False``
-    with both reasons in the message."""
+    """``solve(None, None)`` (Newton from the caller's start, a :class:`SteadyState`), and where it does not
+    converge the time march from its last iterate (:func:`march`) and a Newton polish ``solve(x, t)`` from the
+    marched state: the steady state, its ``path`` saying which way it was found, and when even the march cannot
+    end on a stable periodic orbit, ``converged=False`` with both reasons in the message."""
     first = solve(None, None)
     if first.converged or not first.state0:
         return first
@@ -253,7 +253,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
     ``x0`` and ``t_section`` seed the search (continuation from a neighbouring point);
     otherwise the stuck solution scaled to ``amplitude_guess`` (default: the analytic
     maximum response) is settled for ``settle_periods`` periods first. Where Newton does not converge,
-    ``fallback`` (default) marches from its best iterate and polishes (:func:`with_fallback`).
+    ``fallback`` (default) marches from its last iterate and polishes (:func:`with_fallback`).
     ``kappa_contact`` (kt / k1, finite) makes the contact elastic (:mod:`benchfit.simulate.jenkins_steady`);
     None or infinity is the paper's rigid contact.
     """
@@ -293,10 +293,12 @@ def steady_state(eps, p, xi1, xi2, q, omega, *, x0=None, t_section=0.0, tol=1e-1
 
     if not fallback:
         return solve(None, None)
-    system = System1D(prm)
+    system = []  # built only when the march needs it (Newton converges almost everywhere)
 
     def advance(t0, x, t1):
-        run = backend.propagate(system, t0, x, t1, segments=False)
+        if not system:
+            system.append(System1D(prm))
+        run = backend.propagate(system[0], t0, x, t1, segments=False)
         return run.x, run.t
 
     return with_fallback(solve, advance, period, tol)
