@@ -14,8 +14,8 @@ Each response is tabulated once on a grid in q and interpolated monotonically in
 (PCHIP); the grid spans a factor of 3 either side of the start values, and a fitted q outside it
 is reported (:func:`outside_grid`). The grid is refined where the response is steep in q
 (:func:`refine`): each interval's midpoint is solved and compared with the interpolation without it,
-and an interval whose error is above REFINE_TOL in log A is halved again, until every interval passes
-or is narrower than MIN_LOG_STEP (near the stability boundary q3 the response rises by orders of
+and an interval whose error is above REFINE_TOL in log A is halved again, until every interval passes,
+is narrower than MIN_LOG_STEP or MAX_LEVELS are spent (near the stability boundary q3 the response rises by orders of
 magnitude within a few percent of q; 17 fixed levels missed the direct solve there by up to a factor
 2). Each interval keeps its last error estimate (:attr:`Tabulated.interval_error`), so a point read
 from an interval that never passed is known. The tables are cached on disk by their inputs
@@ -33,12 +33,14 @@ from benchfit.simulate.cache import cached
 
 #: the tabulated grid spans this factor either side of the starting q
 GRID_SPAN = 3.0
-#: an interval is refined while its midpoint's interpolation error exceeds this in log A (0.1 %)
-REFINE_TOL = 1e-3
+#: an interval is halved while its midpoint misses the interpolation through the levels without it by more than
+#: this in log A (0.5 %); the halves' error is far smaller (on issue 32's light tube at a partial-slip drive and at
+#: 0.9 and 0.94 q3: at most 0.04 % at the true drive, benchmarks/bench_sweeps.py)
+REFINE_TOL = 5e-3
 #: intervals narrower than this in log q are not refined further
 MIN_LOG_STEP = 2e-3
 #: at most this many levels in one table
-MAX_LEVELS = 160
+MAX_LEVELS = 96
 #: only intervals within this factor of the start drives are refined (a fitted drive rarely moves further from
 #: the analytic start; above the stability boundary the response jumps between branches at every frequency, and
 #: refining there would spend the levels where no point lies)
@@ -111,7 +113,7 @@ def _log_or_nan(a):
     return np.where(np.isfinite(a) & (a > 0), np.log(np.where(a > 0, a, 1.0)), np.nan)
 
 
-def refine(grid, solve, span=None, tol=REFINE_TOL, min_log_step=MIN_LOG_STEP, max_levels=MAX_LEVELS):
+def refine(grid, solve, span=None, tol=None, min_log_step=None, max_levels=None):
     """Levels q and amplitudes A (one row per level) of a response tabulated on ``grid`` and refined where
     PCHIP in log-log misses it: ``solve(qs)`` gives the amplitudes at drives qs (rows; NaN where a level did not
     converge); ``span`` (lo, hi): only intervals overlapping it are refined, the others keep an infinite estimate.
@@ -119,7 +121,11 @@ def refine(grid, solve, span=None, tol=REFINE_TOL, min_log_step=MIN_LOG_STEP, ma
     interpolation through the levels without it (the error estimate of that interval) and closes the
     intervals whose estimate is at most ``tol``; an open interval is halved. Returns (q, A, the last error
     estimate of each interval of the final grid: a closed one's, or for an interval narrower than
-    ``min_log_step`` or left when ``max_levels`` was reached, its parent's)."""
+    ``min_log_step`` or left when ``max_levels`` was reached, its parent's). The defaults are REFINE_TOL,
+    MIN_LOG_STEP and MAX_LEVELS."""
+    tol = REFINE_TOL if tol is None else tol
+    min_log_step = MIN_LOG_STEP if min_log_step is None else min_log_step
+    max_levels = MAX_LEVELS if max_levels is None else max_levels
     lq = np.log(np.asarray(grid, float))
     la = _log_or_nan(solve(np.exp(lq)))
     la = la.reshape(lq.size, -1)
@@ -164,7 +170,8 @@ def _amp(r):
 
 
 def _contact_key(inputs, kappa_contact):
-    """Cache inputs, with the contact only when it is elastic (so rigid keys stay what they were)."""
+    """Cache inputs with the refinement's settings, and the contact when it is elastic."""
+    inputs = {**inputs, "refine": [REFINE_TOL, MIN_LOG_STEP, MAX_LEVELS, MAX_PASSES, REFINE_SPAN]}
     return inputs if kappa_contact is None else {**inputs, "kappa_contact": float(kappa_contact)}
 
 

@@ -249,8 +249,8 @@ class LinearResponse:
     def error_against(self, direct: Tables, theta, q_lo, q_hi):
         """The largest |log A| difference between this response at ``theta`` and the direct solve ``direct``
         there: the master curve on the grid levels within the data's drives [q_lo, q_hi], every sweep table
-        on its levels within them where the direct table's own interpolation error estimate is below a tenth
-        of CHECK_TOL (the direct table is read there between its levels)."""
+        on its levels within them where the direct table's interval passed its refinement (the direct table is
+        read there between its own levels, within a small fraction of CHECK_TOL)."""
         lq = self.centre.log_q
         ok = self.ok & np.isfinite(direct.master_la)
         inside = ok & (lq >= math.log(q_lo) - 0.25) & (lq <= math.log(q_hi) + 0.25)
@@ -259,7 +259,7 @@ class LinearResponse:
         err = float(np.max(np.abs(la[inside] - direct.master_la[inside]))) if inside.any() else 0.0
         for (_, a), (_, b) in zip(self.sweep_tables(theta), direct.sweeps, strict=True):
             near = (a.log_q >= math.log(q_lo) - 0.25) & (a.log_q <= math.log(q_hi) + 0.25)
-            near &= b.error_at(np.exp(a.log_q)) <= 0.1 * CHECK_TOL
+            near &= b.error_at(np.exp(a.log_q)) <= exact_sweeps.REFINE_TOL
             diff = np.abs(a.log_a - b.log_at(a.log_q))
             if near.any():
                 err = max(err, float(np.max(diff[near])))
