@@ -44,7 +44,8 @@ def test_the_example_passes_every_check(finished_example_run):
     names = {c["check"] for c in gate["checks"]}
     assert names == {"damper_off_linear", "goodness_of_fit", "covariance", "within_bounds", "branches_present",
                      "repeats_agree",
-                     "finite", "outliers"}
+                     "finite", "outliers", "model_values"}
+    assert fit["unconverged_points"] == [] and fit["points_solved_directly"] >= 0
 
 
 def test_lognormal_noise_is_not_a_fit_and_later_commands_warn(campaign, tmp_path, capsys):

@@ -94,10 +94,18 @@ def test_tanh_baseline_agrees_with_exact_solver():
     assert reg.amplitude == pytest.approx(exact.amplitude, rel=2e-3)
 
 
-def test_non_convergence_is_reported_not_hidden():
-    r = steady_state(**PAPER, q=0.15, omega=OM1, max_iter=1, tol=1e-14, settle_periods=0)
+def test_non_convergence_is_reported_not_hidden(monkeypatch):
+    from benchfit.simulate import steady as steady_module
+
+    r = steady_state(**PAPER, q=0.15, omega=OM1, max_iter=1, tol=1e-14, settle_periods=0, fallback=False)
     assert not r.converged
     assert "did not reach" in r.message
+    # with the fallback the march ends on the orbit (tests/test_steady_fallback.py); when its budget is too
+    # short to settle, the point is still reported unconverged, with both reasons
+    monkeypatch.setattr(steady_module, "MARCH_MAX_PERIODS", 5)
+    r = steady_state(**PAPER, q=0.15, omega=OM1, max_iter=1, tol=1e-14, settle_periods=0)
+    assert not r.converged
+    assert "did not reach" in r.message and "time march" in r.message and "did not settle" in r.message
 
 
 def test_2d_circular_drive_full_slip_with_unit_friction():

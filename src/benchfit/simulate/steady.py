@@ -204,11 +204,12 @@ def _shoot(system, t_section, x, tol, max_iter):
     return x, residual, iterations, status, J
 
 
-def march(advance, x, t, period, tol=MARCH_TOL, max_periods=MARCH_MAX_PERIODS):
+def march(advance, x, t, period, tol=MARCH_TOL, max_periods=None):
     """Integrate forward from state ``x`` at time ``t`` until the period map's residual
     max|x(t + T) - x(t)| / max(1, max|x|) is at most ``tol`` or ``max_periods`` have passed; ``advance(t0, x, t1)``
     returns the exact state and time at t1. Returns (x, t, residual, periods), t reduced modulo the period (the
-    drive's phase is all that matters)."""
+    drive's phase is all that matters); ``max_periods`` defaults to MARCH_MAX_PERIODS."""
+    max_periods = MARCH_MAX_PERIODS if max_periods is None else max_periods
     x = np.asarray(x, dtype=float)
     periods, residual = 0, math.inf
     while periods < max_periods:
