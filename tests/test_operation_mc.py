@@ -325,3 +325,26 @@ def test_the_example_decides_per_cavity_and_in_common(finished_example_run):
     assert doc["decision_common"]["0.1"]["recommended_g"] is None  # one weight for all: cav4 still decides
     report = (finished_example_run / "report.md").read_text()
     assert "each cavity its own weight, margin 0.1" in report and "one weight for every cavity" in report
+
+
+def test_the_example_rows_carry_excursions_per_hour_with_intervals(finished_example_run):
+    """operation.csv: per margin the excursions beyond the half-bandwidth per hour with their 95 % interval and
+    how each was estimated (tests/test_excursions.py checks the estimators against a closed form); a row whose
+    damper never slipped uses Rice's formula unless the count is large, and a counted rate is the count over
+    the simulated hours."""
+    import pandas as pd
+
+    table = pd.read_csv(finished_example_run / "operation.csv")
+    margins = [c.removeprefix("over_bandwidth_fraction_m") for c in table if c.startswith("over_bandwidth_fraction_m")]
+    assert margins
+    for m in margins:
+        rate, lo, hi = (table[f"excursions_per_hour{s}_m{m}"] for s in ("", "_lo", "_hi"))
+        method = table[f"excursion_method_m{m}"]
+        assert rate.notna().all() and (lo <= rate + 1e-12).all() and (rate <= hi + 1e-12).all()
+        assert set(method.str.split(" ").str[0]) <= {"counted", "Rice", "tail"}
+        stuck = table.slip_fraction_hi == 0
+        assert method[stuck].isin(["Rice (Gaussian, stuck)", "counted"]).all()
+        assert not method[~stuck].str.startswith("Rice").any()
+        # an excitation five times the measured one: the lightest damper's excursions outnumber the heaviest's
+        at5 = table[(table.scale == 5) & (table.dim == 1)].groupby("weight_g")[f"excursions_per_hour_m{m}"].median()
+        assert at5[45] >= at5[120]

@@ -5,19 +5,22 @@ the event-driven simulator of :mod:`benchfit.simulate`), at the fit's fixed shap
 xi2), so that only q = g V / D_w moves with the fitted parameters:
 
 - a **peak-tracked** drive sweep: the largest response over frequency at q (the master curve);
-- a **fixed-frequency** drive sweep at Omega = f / f0: the steady state at (q, Omega) on the branch
-  the sweep direction follows (continuation in q upwards or downwards);
+- a **fixed-frequency** drive sweep at Omega = f / f0: the steady state at (q, Omega), continued in q
+  upwards or downwards;
 - a **frequency sweep at one drive**: the steady states at its frequencies at one q, continued in
-  the sweep's direction (a jump appears where the bench would see it).
+  the sweep's direction.
+
+With viscous damping on both masses the steady state is unique (rigid and elastic contact alike), so the
+direction changes only the continuation's seeds, not the curve (tests/test_steady_fallback.py).
 
 Each response is tabulated once on a grid in q and interpolated monotonically in log-log
 (PCHIP); the grid spans a factor of 3 either side of the start values, and a fitted q outside it
 is reported (:func:`outside_grid`). The grid is refined where the response is steep in q
 (:func:`refine`): each interval's midpoint is solved and compared with the interpolation without it,
 and an interval whose error is above REFINE_TOL in log A is halved again, until every interval passes,
-is narrower than MIN_LOG_STEP or MAX_LEVELS are spent (near the stability boundary q3 the response rises by orders of
-magnitude within a few percent of q; 17 fixed levels missed the direct solve there by up to a factor
-2). Each interval keeps its last error estimate (:attr:`Tabulated.interval_error`), so a point read
+is narrower than MIN_LOG_STEP or MAX_LEVELS are spent (near the stability boundary q3 the response
+rises by orders of magnitude within a few percent of q; 17 fixed levels missed the direct solve there
+by up to a factor 2). Each interval keeps its last error estimate (:attr:`Tabulated.interval_error`), so a point read
 from an interval that never passed is known. The tables are cached on disk by their inputs
 (:mod:`benchfit.simulate.cache`).
 """
@@ -42,8 +45,8 @@ MIN_LOG_STEP = 2e-3
 #: at most this many levels in one table
 MAX_LEVELS = 96
 #: only intervals within this factor of the start drives are refined (a fitted drive rarely moves further from
-#: the analytic start; above the stability boundary the response jumps between branches at every frequency, and
-#: refining there would spend the levels where no point lies)
+#: the analytic start; above the stability boundary the response rises by orders of magnitude at every frequency,
+#: and refining there would spend the levels where no point lies)
 REFINE_SPAN = 1.6
 #: refinement passes at most
 MAX_PASSES = 12
@@ -54,7 +57,7 @@ class Tabulated:
     """log A(q) on a grid of log q (one column per point when the sweep has several frequencies).
 
     ``interval_error``: for each interval of the grid, the refinement's last estimate of the interpolation's
-    error in log A there (NaN: not estimated); ``filled``: levels where the simulator did not converge and
+    error in log A there (inf: never estimated); ``filled``: levels where the simulator did not converge and
     log A was interpolated from its neighbours (per column)."""
 
     log_q: np.ndarray
@@ -301,8 +304,9 @@ POINT_TOL = 5e-3
 
 
 def _suspect(tab, q):
-    """Per point of a table read at drive(s) q: (suspect mask, reason) from its interval's error estimate and
-    its bracketing levels' convergence. A frequency sweep's points share one q (one column each)."""
+    """Per point of a table read at drive(s) q: (suspect, the interval's error estimate, next to a level that did
+    not converge). A frequency sweep's points share one q (one column each); outside the grid the estimate is
+    inf, so an extrapolated point is suspect too."""
     lq = np.log(np.atleast_1d(np.asarray(q, float)))
     est = tab.error_at(np.exp(lq))
     i = np.clip(np.searchsorted(tab.log_q, lq) - 1, 0, tab.log_q.size - 2)
@@ -355,6 +359,7 @@ def account_points(data, tables, shape, g, d_w, kappa_contact=None):
                 reason = f"{why}; the direct solve differs from the model value by {model[j] / a - 1:+.2%}"
             else:
                 continue
-            bad.append({"table": sweep.table or w.table, "line": int(lines[j]), "x": float(xs[j]),
+            line = int(lines[j]) if np.isfinite(lines[j]) and lines[j] >= 0 else None
+            bad.append({"table": sweep.table or w.table, "line": line, "x": float(xs[j]),
                         "x_unit": "Hz" if tab.kind == "frequency" else "V", "reason": reason})
     return bad, solved

@@ -17,7 +17,10 @@ percentile of |df| and peak; the fraction of time slipping; the fraction of time
 loaded half-bandwidth at each margin (lock-loss risk); and the fraction of time the motion's amplitude
 (|u|, or the radius in 2D) exceeds 1.25 times the plateau amplitude (well past the plateau, where the damper
 no longer limits it: "uncontrolled"). Each is the median over the realisations with the 2.5-97.5 % range.
-With ``hist_edges_hz``, the detuning histogram pooled over the realisations (a density) as well.
+With ``hist_edges_hz``, the detuning histogram pooled over the realisations (a density) as well. And per margin
+the excursions beyond the half-bandwidth per hour, with a 95 % interval, pooled over the realisations: counted
+where they are many, from Rice's formula where the damper stayed stuck (the detuning is Gaussian), else from a
+tail fit (:mod:`benchfit.operation.excursions`).
 """
 
 import math
@@ -26,6 +29,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from benchfit.errors import InputError
+from benchfit.model import stuck_resonance
+from benchfit.operation.excursions import excursion_rates
 from benchfit.simulate.forced import simulate_forced
 from benchfit.simulate.forced2d import simulate_forced_2d
 from benchfit.simulate.jenkins2d import simulate_elastic_2d
@@ -70,6 +75,8 @@ class Prediction:
     slip_fraction_hi: float
     uncontrolled_fraction: float
     over_bandwidth_fraction: dict = field(default_factory=dict)  # margin -> fraction
+    #: margin -> {"rate", "lo", "hi", "method", "events", "hours"}: excursions beyond the half-bandwidth per hour
+    excursions_per_hour: dict = field(default_factory=dict)
     histogram: dict | None = None  # {"edges_hz", "density", "outside_fraction"}: pooled over the realisations
     #: the first realisations' detuning records (Hz), when asked for (the RF loop runs on them); not in the row
     detunings: list | None = None
@@ -81,6 +88,11 @@ class Prediction:
              if f.name not in ("histogram", "detunings", "stuck")}
         for m, v in d.pop("over_bandwidth_fraction").items():
             d[f"over_bandwidth_fraction_m{m:g}"] = v
+        for m, v in d.pop("excursions_per_hour").items():
+            d[f"excursions_per_hour_m{m:g}"] = v["rate"]
+            d[f"excursions_per_hour_lo_m{m:g}"] = v["lo"]
+            d[f"excursions_per_hour_hi_m{m:g}"] = v["hi"]
+            d[f"excursion_method_m{m:g}"] = v["method"]
         return d
 
 
@@ -121,6 +133,7 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
     outside = 0
     kappa = system.kappa_contact
     loop_dets, loop_stuck = [], []
+    records = []
     for k in range(realisations):
         if dim == 1:
             rng = np.random.default_rng([int(seed), k])
@@ -143,6 +156,7 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
         det = d_cold * u
         if background_hz2_per_hz > 0:
             det = det + rng.standard_normal(n) * math.sqrt(background_hz2_per_hz * fs / 2.0)
+        records.append(det)
         if k < keep_detunings:
             loop_dets.append(det)
             loop_stuck.append(bool(r.slip_fraction == 0.0))
@@ -158,6 +172,9 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
             c, _ = np.histogram(det, edges)
             counts += c
             outside += det.size - int(c.sum())
+    mode_hz = stuck_resonance(system.eps, system.p) * system.f1_cold_hz
+    excursions = excursion_rates(records, fs, dict(half_bandwidths_hz), mode_hz, gaussian=max(slip) == 0.0,
+                                 seed=int(seed))
     hist = None
     if edges is not None:
         total = realisations * n
@@ -168,7 +185,8 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
                       rms_hi_hz=float(np.percentile(rms, 97.5)), p99_hz=float(np.median(p99)),
                       peak_hz=float(np.median(peak)), slip_fraction=float(np.median(slip)),
                       slip_fraction_hi=float(np.percentile(slip, 97.5)), uncontrolled_fraction=float(np.median(unc)),
-                      over_bandwidth_fraction={m: float(np.median(v)) for m, v in over.items()}, histogram=hist,
+                      over_bandwidth_fraction={m: float(np.median(v)) for m, v in over.items()},
+                      excursions_per_hour=excursions, histogram=hist,
                       detunings=loop_dets or None, stuck=loop_stuck or None)
 
 

@@ -478,12 +478,14 @@ def _operation_sections(op):
                 c_rows))
     margins = sorted({k for r in op["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
     p_rows = [("record", "weight (g)", "dim", "scale", "rms (Hz)", "99 % (Hz)", "peak (Hz)", "slipping",
-               "uncontrolled") + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)]
+               "uncontrolled") + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)
+              + tuple(f"excursions per hour, margin {m.split('_m')[1]}" for m in margins)]
     for r in op["rows"]:
         p_rows.append((r["record"], f"{r['weight_g']:g}", f"{r.get('dim', 1)}D", f"{r['scale']:g}",
                        f"{_fmt(r['rms_hz'], 3)} ({_fmt(r['rms_lo_hz'], 3)}..{_fmt(r['rms_hi_hz'], 3)})",
                        _fmt(r["p99_hz"], 3), _fmt(r["peak_hz"], 3), f"{100 * r['slip_fraction']:.2g} %",
-                       f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins))
+                       f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins)
+                      + tuple(_excursions(r, m.split("_m")[1]) for m in margins))
     out.append((f"Operation: every weight under the excitation, scaled ({op['rows'][0]['n_realisations']} "
                 "realisations each)" if op["rows"] else "Operation: predictions",
                 "op_scan" if drawn else None, p_rows))
@@ -502,6 +504,20 @@ def _operation_sections(op):
         out.append((f"Operation: why each candidate won or lost (margin {key}, {rec['safety_factor']:g} times the "
                     "measured excitation)", None, r_rows))
     return out
+
+
+def _excursions(row, margin):
+    """"rate (lo..hi) how" of a what-if row's excursions per hour at a margin; a dash for rows made before."""
+    rate = row.get(f"excursions_per_hour_m{margin}")
+    if rate is None:
+        return "-"
+    how = str(row.get(f"excursion_method_m{margin}", "")).split(" ")[0]
+    lo, hi = row[f"excursions_per_hour_lo_m{margin}"], row[f"excursions_per_hour_hi_m{margin}"]
+    small = 1e-6  # below one in 114 years: shown as such, not as a long exponent
+    if hi < small:
+        return f"< {small:g} ({how})"
+    return (f"{_fmt(rate, 2) if rate >= small else f'< {small:g}'} "
+            f"({_fmt(lo, 2) if lo >= small else '0'}..{_fmt(hi, 2)}, {how})")
 
 
 def _online_sections(online, figs=None, superseded=False, operation=None):
