@@ -45,7 +45,7 @@ def test_every_frequency_below_the_plateau_edge_converges_and_equals_a_long_time
             run = backend.propagate(system, t0, x, t1, segments=False)
             return run.x, run.t
 
-        x, t, residual, _ = march(advance, np.zeros(4), 0.0, prm.period, tol=1e-12, max_periods=40000)
+        x, t, residual, _, _ = march(advance, np.zeros(4), 0.0, prm.period, tol=1e-12, max_periods=40000)
         assert residual <= 1e-12
         got = _phase_state(prm, r.state0, r.t_section, t)
         worst = max(worst, float(np.max(np.abs(got - x)) / max(1.0, np.max(np.abs(x)))))
@@ -70,8 +70,25 @@ def test_march_stops_at_its_budget_and_says_so():
         run = backend.propagate(system, t0, x, t1, segments=False)
         return run.x, run.t
 
-    _, _, residual, periods = march(advance, np.zeros(4), 0.0, prm.period, tol=1e-12, max_periods=30)
-    assert periods >= 30 and residual > 1e-12
+    _, _, residual, periods, stalled = march(advance, np.zeros(4), 0.0, prm.period, tol=1e-12, max_periods=30)
+    assert periods >= 30 and residual > 1e-12 and not stalled
+
+
+def test_a_motion_that_never_repeats_stalls_the_march_early():
+    """A quasi-periodic motion (the state turned by an irrational angle every period: no orbit of the drive's
+    period attracts it) keeps its residual: the march says it stalled after a few hundred periods instead of
+    spending its whole budget."""
+    from benchfit.simulate.steady import STALL_PERIODS
+
+    turn = 2 * math.pi * (math.sqrt(5) - 1) / 2
+
+    def advance(t0, x, t1):
+        k = round((t1 - t0) / 1.0)
+        c, s = math.cos(k * turn), math.sin(k * turn)
+        return np.array([c * x[0] - s * x[1], s * x[0] + c * x[1]]), t1
+
+    _, _, residual, periods, stalled = march(advance, np.array([1.0, 0.0]), 0.0, 1.0, tol=1e-9)
+    assert stalled and residual > 0.1 and periods <= STALL_PERIODS + 30
 
 
 def test_the_elastic_contact_falls_back_too():

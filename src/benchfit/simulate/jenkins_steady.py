@@ -63,13 +63,13 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
         prm = SystemParams(eps, p, xi1, xi2, q, omega)
         system = []  # built only when the march needs it
 
-        def solve(x_seed, t_seed):
+        def solve(x_seed, t_seed, iters=None):
             if x_seed is None:
                 return steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, x0=x0, t_section=t_section, tol=tol,
                                     max_iter=max_iter, settle_periods=settle_periods,
                                     verify_periods=verify_periods, amplitude_guess=amplitude_guess, fallback=False)
             return steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, x0=x_seed, t_section=t_seed, tol=tol,
-                                max_iter=max(max_iter, 40), verify_periods=verify_periods, fallback=False)
+                                max_iter=iters or max(max_iter, 40), verify_periods=verify_periods, fallback=False)
 
         def advance(t0, w, t1):
             if not system:
