@@ -348,3 +348,64 @@ def test_the_example_rows_carry_excursions_per_hour_with_intervals(finished_exam
         # an excitation five times the measured one: the lightest damper's excursions outnumber the heaviest's
         at5 = table[(table.scale == 5) & (table.dim == 1)].groupby("weight_g")[f"excursions_per_hour_m{m}"].median()
         assert at5[45] >= at5[120]
+
+
+def _rate_row(w, rate, lo, hi, record="cav1", unc=0.0):
+    return {"record": record, "weight_g": w, "scale": 2.0, "over_bandwidth_fraction_m0.1": 0.0,
+            "uncontrolled_fraction": unc, "p99_hz": 3.0, "dim": 1, "excursions_per_hour_m0.1": rate,
+            "excursions_per_hour_lo_m0.1": lo, "excursions_per_hour_hi_m0.1": hi}
+
+
+def test_the_decision_reads_excursions_per_hour_with_their_intervals():
+    """With excursion rates in the rows a weight passes when every row's 95 % interval is below the limit, fails
+    when one is above it, and is undecided within the precision when one straddles it; an undecided weight
+    cheaper than the recommended one is named, and with none passing the decision is undecided, not 'none'."""
+    from benchfit.operation.whatif import recommend, recommend_per_record
+
+    power = [{"weight_g": w, "margin": 0.1, "forward_power_w": 2.0 * w, "loaded_bandwidth_hz": w / 5}
+             for w in (45, 60, 85, 120)]
+    rows = [_rate_row(45, 0.3, 0.1, 0.9), _rate_row(60, 0.01, 0.002, 0.05), _rate_row(85, 1e-4, 5e-5, 2e-4),
+            _rate_row(120, 1e-9, 1e-10, 1e-8)]
+    rec = recommend(rows, power, 120.0, 2.0, max_rate=0.01)["0.1"]
+    state = {v["weight_g"]: v["state"] for v in rec["candidates"]}
+    assert state == {45: "fails", 60: "undecided", 85: "passes", 120: "passes"}
+    assert rec["recommended_g"] == 85
+    assert "the 60 g damper (120 W) might do" in rec["summary"] and "0.002 .. 0.05 per hour" in rec["summary"]
+    why = {v["weight_g"]: v["why"] for v in rec["candidates"]}
+    assert why[45].startswith("loses lock: 0.3 excursions per hour") and "undecided within the precision" in why[60]
+    # nothing sure: undecided, with the weight that might do
+    undecided = recommend(rows[:2], power, 120.0, 2.0, max_rate=0.01)["0.1"]
+    assert undecided["recommended_g"] is None and undecided["summary"].startswith("undecided within the precision")
+    per = recommend_per_record(rows[:2], power, 2.0, max_rate=0.01)["0.1"]["records"]["cav1"]
+    assert per["recommended_g"] is None and per["verdict"].startswith("undecided within the precision")
+    # an uncontrolled motion fails whatever the rate says
+    rec = recommend([_rate_row(85, 1e-4, 5e-5, 2e-4, unc=0.1)], power, 120.0, 2.0, max_rate=0.01)["0.1"]
+    assert rec["candidates"][0]["state"] == "fails" and "not controlled" in rec["candidates"][0]["why"]
+
+
+def test_a_case_at_the_limit_gives_one_decision_or_says_undecided_for_five_seeds(cold):
+    """The 120 g damper, stuck, with the half-bandwidth set where a long run (8 x 150 s, Rice's formula) puts its
+    excursions at the limit of 0.01 an hour: five short what-ifs (4 x 30 s, other seeds) agree on the verdict or
+    say undecided within the precision."""
+    from benchfit.model import stuck_resonance
+    from benchfit.operation.excursions import excursion_rates
+    from benchfit.operation.whatif import _judge
+
+    ref = predict_weight(cold, 120, MU_N, 2e-7, FS, 150, half_bandwidths_hz={0.1: 9.1}, realisations=8, seed=40,
+                         keep_detunings=8)
+    assert ref.slip_fraction_hi == 0
+    levels = {k: k * ref.rms_hz for k in np.arange(3.0, 6.01, 0.25)}
+    mode = stuck_resonance(cold.eps, cold.p) * cold.f1_cold_hz
+    got = excursion_rates(ref.detunings, FS, levels, mode, gaussian=True)
+    lv = np.array(list(levels.values()))
+    lr = np.log([got[k]["rate"] for k in levels])
+    level = float(np.interp(math.log(0.01), lr[::-1], lv[::-1]))  # the rate falls with the level
+    power = {(120.0, 0.1): {"forward_power_w": 200.0, "loaded_bandwidth_hz": 2 * level}}
+    states = []
+    for seed in range(5):
+        pr = predict_weight(cold, 120, MU_N, 2e-7, FS, 30, half_bandwidths_hz={0.1: level}, realisations=4,
+                            seed=100 + seed)
+        row = {"record": "cav1", **pr.to_row(), "scale": 2.0}
+        states.append(_judge([row], power, 0.1, 2.0, max_rate=0.01)[0][0]["state"])
+    assert len({s for s in states if s != "undecided"}) <= 1, states
+    assert "undecided" in states, states  # at the limit itself, short runs cannot tell

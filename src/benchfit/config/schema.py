@@ -247,6 +247,12 @@ CAMPAIGN = Section("a bench campaign", {
                         exclusive_minimum=0.0, maximum=1000.0),
         "weights_g": Field("list[number]", "weights to predict (default: projection.candidates_g); the installed "
                            "weight is always added", unit="g", minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),
+        "max_excursions_per_hour": Field("number", "the decision's limit on excursions of the detuning beyond the "
+                                         "loaded half-bandwidth, per hour and cavity (0.01: a string of 40 cavities "
+                                         "loses lock about once a day); a weight passes when its 95 % interval is "
+                                         "below it, and is undecided within the precision when the interval "
+                                         "straddles it", default=0.01, unit="1/h", exclusive_minimum=0.0,
+                                         maximum=1.0e6),
     }, extra={"only_when_given": True}),
     "rf": Section("the RF loop under each candidate's detuning: the cavity envelope, a PI controller with a delay, "
                   "an amplifier with a power limit (docs/rf_loop.md; needs operation)", {
