@@ -172,7 +172,12 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
             c, _ = np.histogram(det, edges)
             counts += c
             outside += det.size - int(c.sum())
-    mode_hz = stuck_resonance(system.eps, system.p) * system.f1_cold_hz
+    if kappa is None:
+        mode_hz = stuck_resonance(system.eps, system.p) * system.f1_cold_hz
+    else:  # the elastic contact's stuck common mode (lower than Eq. 3's)
+        from benchfit.model.elastic import stuck_common_mode
+
+        mode_hz = stuck_common_mode(system.eps, system.p, kappa) * system.f1_cold_hz
     excursions = excursion_rates(records, fs, dict(half_bandwidths_hz), mode_hz, gaussian=max(slip) == 0.0,
                                  seed=int(seed))
     hist = None
