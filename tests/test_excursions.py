@@ -98,7 +98,7 @@ def test_rice_extrapolates_100x_below_the_runs_reach_within_a_factor_2():
 def test_the_tail_fit_extrapolates_10x_below_reach_with_honest_intervals():
     """Treated as not Gaussian (the peaks-over-threshold path), the same kind of runs at the level whose true
     rate is 10 times below their reach, over eight seeds: the bootstrap interval contains the truth for at least
-    six (19 of 20 when written) and the median estimate is within a factor 2 of it (0.8 when written; single
+    six (20 of 20 when written) and the median estimate is within a factor 2 of it (0.8 when written; single
     estimates range from 0.14 to 11 times the truth: a tail fit is far less precise than Rice's formula, which
     is why a stuck damper uses the latter)."""
     truth = 3600.0 / 960.0 / 10

@@ -134,25 +134,36 @@ def _gpd_fit(excess):
     """(shape, scale) of the excesses: the generalised Pareto law by probability-weighted moments (Hosking and
     Wallis, Technometrics 29, 1987: closed form, so the bootstrap refits cost nothing), or the exponential
     (shape 0, scale the mean excess) when the likelihood-ratio test does not reject it at 5 % (a short record's
-    negative shape would otherwise end the tail below a level the process does reach)."""
-    x = np.sort(np.asarray(excess, float))
-    n = x.size
-    a0 = float(np.mean(x))
-    a1 = float(np.mean(x * (n - 1 - np.arange(n)) / (n - 1)))
-    if not (a0 > 2 * a1 > 0):
-        return 0.0, a0
-    k = a0 / (a0 - 2 * a1) - 2.0  # Hosking's k = -shape
-    c, scale = -k, 2 * a0 * a1 / (a0 - 2 * a1)
-    ll_gpd = float(np.sum(stats.genpareto.logpdf(x, c, loc=0.0, scale=scale)))
-    ll_exp = float(np.sum(stats.expon.logpdf(x, scale=a0)))
-    if not np.isfinite(ll_gpd) or 2.0 * (ll_gpd - ll_exp) < stats.chi2.ppf(0.95, 1):
-        return 0.0, a0
-    return float(c), float(scale)
+    negative shape would otherwise end the tail below a level the process does reach). ``excess``: one sample,
+    or rows of samples (arrays of shapes and scales then)."""
+    x = np.sort(np.atleast_2d(np.asarray(excess, float)), axis=1)
+    n = x.shape[1]
+    a0 = x.mean(axis=1)
+    a1 = (x * ((n - 1 - np.arange(n)) / (n - 1))).mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        valid = (a0 > 2 * a1) & (a1 > 0)
+        c = np.where(valid, 2.0 - a0 / (a0 - 2 * a1), 0.0)  # Hosking's k = -shape
+        scale = np.where(valid, 2 * a0 * a1 / (a0 - 2 * a1), a0)
+        z = 1.0 + c[:, None] * x / scale[:, None]
+        ll_gpd = np.where(np.all(z > 0, axis=1),
+                          -n * np.log(scale) - (1.0 + 1.0 / c) * np.sum(np.log(np.where(z > 0, z, 1.0)), axis=1),
+                          -np.inf)
+        ll_exp = -n * np.log(a0) - x.sum(axis=1) / a0
+    use = valid & (c != 0) & np.isfinite(ll_gpd) & (2.0 * (ll_gpd - ll_exp) >= stats.chi2.ppf(0.95, 1))
+    c, scale = np.where(use, c, 0.0), np.where(use, scale, a0)
+    if np.ndim(excess) == 1:
+        return float(c[0]), float(scale[0])
+    return c, scale
 
 
-def _gpd_rate(nu_u, c, scale, excess):
-    """nu_u times the generalised Pareto survival of an excess (0 past a bounded tail's end)."""
-    return nu_u * float(stats.genpareto.sf(excess, c, loc=0.0, scale=scale))
+def _gpd_sf(excess, c, scale):
+    """The generalised Pareto survival of an excess (exponential at shape 0; 0 past a bounded tail's end);
+    vectorised over (c, scale)."""
+    c, scale = np.asarray(c, float), np.asarray(scale, float)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        z = 1.0 + c * excess / scale
+        power = np.where(z > 0, np.exp(-np.log(np.where(z > 0, z, 1.0)) / np.where(c != 0, c, 1.0)), 0.0)
+        return np.where(c == 0, np.exp(-excess / scale), power)
 
 
 def excursion_rate(records, fs, level, mode_hz, *, gaussian, seed=0):
@@ -206,12 +217,11 @@ def _tail(env, level, hours, counted, rng):
     if maxima.size < MIN_EXCEEDANCES:
         return counted
     c, scale = _gpd_fit(maxima - threshold)
-    rate = _gpd_rate(maxima.size / hours, c, scale, level - threshold)
-    boot = []
-    for _ in range(BOOTSTRAP):
-        n = max(int(rng.poisson(maxima.size)), MIN_EXCEEDANCES)
-        cb, sb = _gpd_fit(stats.genpareto.rvs(c, loc=0.0, scale=scale, size=n, random_state=rng))
-        boot.append(_gpd_rate(n / hours, cb, sb, level - threshold))
+    rate = maxima.size / hours * float(_gpd_sf(level - threshold, c, scale))
+    # the parametric bootstrap: samples of the fitted law refitted, and the count above u drawn Poisson
+    samples = stats.genpareto.rvs(c, loc=0.0, scale=scale, size=(BOOTSTRAP, maxima.size), random_state=rng)
+    cb, sb = _gpd_fit(samples)
+    boot = rng.poisson(maxima.size, BOOTSTRAP) / hours * _gpd_sf(level - threshold, cb, sb)
     return {**counted, "rate": rate, "lo": float(np.percentile(boot, 2.5)), "hi": float(np.percentile(boot, 97.5)),
             "method": f"tail (generalised Pareto above {threshold:.4g} Hz, {maxima.size} passages)",
             "threshold_hz": threshold}
