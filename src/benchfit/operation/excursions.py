@@ -58,6 +58,15 @@ BAND = (0.8, 1.2)
 SECONDS_PER_HOUR = 3600.0
 
 
+#: rates below this (one in 114 years) are written as "< 1e-06", not as a long exponent
+SMALLEST_SHOWN = 1e-6
+
+
+def per_hour_text(rate):
+    """An excursion rate for a sentence or a table: two digits, or "< 1e-06" below SMALLEST_SHOWN."""
+    return f"< {SMALLEST_SHOWN:g}" if rate < SMALLEST_SHOWN else f"{rate:.2g}"
+
+
 def _band_spectrum(x, fs, band_hz):
     """The record's one-sided FFT and frequencies, zero outside ``band_hz`` (mean removed)."""
     x = np.asarray(x, float)

@@ -31,6 +31,7 @@ from benchfit.operation.excitation import (
     fit_mode,
     force_psd,
 )
+from benchfit.operation.excursions import per_hour_text
 from benchfit.operation.loop import LoopCase, loop_summary, run_loop_cases
 from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
 from benchfit.pools import process_pool
@@ -335,8 +336,8 @@ def _judge(at, power, m, safety, max_rate=None):
             v["lacks"] = f"not controlled {100 * unc:.2g} % of the time"
         elif rate is not None and state != "passes":
             v["lacks"] = (f"{'loses lock' if state == 'fails' else 'undecided within the precision'}: "
-                          f"{_per_hour(rate[2])} excursions per hour beyond its half-bandwidth (95 %: "
-                          f"{_per_hour(rate[3])} .. {_per_hour(rate[4])}; at most {max_rate:g})")
+                          f"{per_hour_text(rate[2])} excursions per hour beyond its half-bandwidth (95 %: "
+                          f"{per_hour_text(rate[3])} .. {per_hour_text(rate[4])}; at most {max_rate:g})")
         elif state != "passes":
             v["lacks"] = (f"loses lock: beyond its half-bandwidth {100 * over:.2g} % of the time (at most "
                           f"{100 * LOCK_LOSS_MAX:g} %)")
@@ -353,11 +354,6 @@ def _judge(at, power, m, safety, max_rate=None):
             v["why"] = (f"keeps the loop locked but needs {v['forward_power_w']:.4g} W against "
                         f"{best['forward_power_w']:.4g} W")
     return verdicts, best
-
-
-def _per_hour(x):
-    """An excursion rate for a sentence: below one in a million hours it is just that."""
-    return "< 1e-06" if x < 1e-6 else f"{x:.2g}"
 
 
 def recommend(rows, projection_rows, installed_g, safety, left_out=(), max_rate=None):
@@ -433,7 +429,7 @@ def _undecided_below(verdicts, best):
 def _undecided_text(undecided):
     v = min(undecided, key=lambda v: v["forward_power_w"])
     return (f"the {v['weight_g']:g} g damper ({v['forward_power_w']:.4g} W) might do: its excursions, "
-            f"{_per_hour(v['excursions_per_hour_lo'])} .. {_per_hour(v['excursions_per_hour_hi'])} per hour in "
+            f"{per_hour_text(v['excursions_per_hour_lo'])} .. {per_hour_text(v['excursions_per_hour_hi'])} per hour in "
             f"{v['worst_record']} ({v['worst_dim']}D), straddle the limit of {v['max_excursions_per_hour']:g} "
             f"(more realisations would decide)")
 

@@ -511,13 +511,13 @@ def _excursions(row, margin):
     rate = row.get(f"excursions_per_hour_m{margin}")
     if rate is None:
         return "-"
+    from benchfit.operation.excursions import SMALLEST_SHOWN, per_hour_text
+
     how = str(row.get(f"excursion_method_m{margin}", "")).split(" ")[0]
     lo, hi = row[f"excursions_per_hour_lo_m{margin}"], row[f"excursions_per_hour_hi_m{margin}"]
-    small = 1e-6  # below one in 114 years: shown as such, not as a long exponent
-    if hi < small:
-        return f"< {small:g} ({how})"
-    return (f"{_fmt(rate, 2) if rate >= small else f'< {small:g}'} "
-            f"({_fmt(lo, 2) if lo >= small else '0'}..{_fmt(hi, 2)}, {how})")
+    if hi < SMALLEST_SHOWN:
+        return f"{per_hour_text(hi)} ({how})"
+    return f"{per_hour_text(rate)} ({per_hour_text(lo) if lo >= SMALLEST_SHOWN else '0'}..{per_hour_text(hi)}, {how})"
 
 
 def _online_sections(online, figs=None, superseded=False, operation=None):
