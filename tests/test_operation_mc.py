@@ -33,7 +33,7 @@ def test_closure_the_installed_damper_reproduces_the_records(cold):
         det, _ = _record(seed, seconds=140)
         s0 = force_psd(fit_mode(det, FS, 82.0), k1_n_per_m=K1, p=P, s_hz_per_m=S, rise=RISE).s0_n2_per_hz
         pr = predict_weight(cold, 120, MU_N, s0, FS, 140, half_bandwidths_hz={0.1: 9.1}, realisations=8, seed=5)
-        assert pr.rms_lo_hz * 0.97 <= np.std(det) <= pr.rms_hi_hz * 1.03
+        assert pr.rms_spread_lo_hz * 0.97 <= np.std(det) <= pr.rms_spread_hi_hz * 1.03
         ratios.append(pr.rms_hz / np.std(det))
         assert pr.slip_fraction == 0
     assert np.mean(ratios) == pytest.approx(1.0, abs=0.05), ratios
@@ -70,7 +70,7 @@ def test_2d_closure_and_the_shared_friction(cold):
     edges = np.linspace(-4 * np.std(det), 4 * np.std(det), 41)
     two = predict_weight(cold, 120, MU_N, s0, FS, 60, dim=2, hist_edges_hz=edges, **kw)
     assert two.dim == 2 and two.slip_fraction == 0
-    assert two.rms_lo_hz * 0.97 <= np.std(det) <= two.rms_hi_hz * 1.03
+    assert two.rms_spread_lo_hz * 0.97 <= np.std(det) <= two.rms_spread_hi_hz * 1.03
     h = two.histogram
     assert np.sum(np.asarray(h["density"]) * np.diff(h["edges_hz"])) == pytest.approx(1 - h["outside_fraction"])
     assert "histogram" not in two.to_row()
@@ -102,9 +102,9 @@ def test_a_record_the_2d_physics_made_is_reproduced_by_the_2d_prediction_not_the
     kw = {"half_bandwidths_hz": {0.1: 9.1}, "realisations": 4, "seed": 3, "scale": scale}
     two = predict_weight(cold, 120, MU_N, S0, FS, 60, dim=2, **kw)
     one = predict_weight(cold, 120, MU_N, S0, FS, 60, dim=1, **kw)
-    assert two.rms_lo_hz * 0.99 <= np.std(det) <= two.rms_hi_hz * 1.01
+    assert two.rms_spread_lo_hz * 0.99 <= np.std(det) <= two.rms_spread_hi_hz * 1.01
     assert two.slip_fraction == pytest.approx(r.slip_fraction, abs=0.05)
-    assert one.rms_lo_hz > 1.05 * np.std(det) and one.slip_fraction < 0.7 * r.slip_fraction
+    assert one.rms_spread_lo_hz > 1.05 * np.std(det) and one.slip_fraction < 0.7 * r.slip_fraction
 
 
 def test_with_the_elastic_contact_the_record_it_made_is_reproduced(cold):

@@ -21,7 +21,10 @@ def register(sub):
                    "the closure on the installed damper at the latter")
     p.add_argument("--dim", type=int, choices=(1, 2), nargs="+", default=[1, 2],
                    help="1: the back-and-forth motion; 2: two independent orthogonal force components (default both)")
-    p.add_argument("--realisations", type=bounded_int(2, 10000), default=20)
+    p.add_argument("--realisations", type=bounded_int(2, 10000), default=None,
+                   help="a fixed count per weight and scale (default: each row runs to the run's operation.precision)")
+    p.add_argument("--max-realisations", type=bounded_int(8, 10000), default=None,
+                   help="at a stated precision, the most realisations a row runs (default: the run's, or 200)")
     p.add_argument("--seed", type=bounded_int(*SEED_RANGE), default=1)
     p.add_argument("--out", help="also write the rows as this CSV file (not inside a run directory: a finished "
                                  "run is read-only)")
@@ -74,7 +77,8 @@ def operate(args):
     recs = _records(run, args.records)
     weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
     doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
-                  args.scales, realisations=args.realisations, seed=args.seed, dims=args.dim,
+                  args.scales, realisations=args.realisations, max_realisations=args.max_realisations,
+                  seed=args.seed, dims=args.dim,
                   progress=progress_callback("operation", args.quiet), loop=loop)
     if out is not None:
         import os
@@ -148,7 +152,7 @@ def _print(doc):
               f"{m['zeta']:.3g} +/- {m['zeta_stderr']:.2g}; tip force {f['s0_n2_per_hz']:.3g} +/- "
               f"{f['s0_stderr']:.2g} N^2/Hz; measured rms {e['measured_rms_hz']:.3g} Hz")
     margins = sorted({k for r in doc["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
-    head = f"{'record':<10} {'g':>5} {'dim':>3} {'scale':>5} {'rms Hz':>8} {'95% range':>15} {'99% Hz':>7} " \
+    head = f"{'record':<10} {'g':>5} {'dim':>3} {'scale':>5} {'rms Hz':>8} {'95% interval':>15} {'99% Hz':>7} " \
            f"{'peak Hz':>8} {'slip %':>6} {'uncontr %':>9} " \
            + " ".join(f"{'>bw ' + m.split('_m')[1]:>8}" for m in margins)
     print(head)

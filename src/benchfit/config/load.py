@@ -14,6 +14,7 @@ from pathlib import Path
 import yaml
 
 from benchfit.config.schema import CAMPAIGN, SCHEMA_VERSION, Field, Section
+from benchfit.config.schema import PRECISION_FIRST_BATCH as FIRST_BATCH
 from benchfit.errors import ConfigError
 from benchfit.ingest.readers import BINARY_RECORDS, KINDS, ExcludeRule, TableSpec
 from benchfit.ingest.units import UNITS
@@ -489,6 +490,7 @@ def _check_rf(ctx, s, data):
     for key, msg in problems(*from_campaign(s)):
         ctx.fail(["rf", key], msg, rf_data, key)
     n_mc = s["operation"]["realisations"]
-    if s["rf"]["realisations"] > n_mc:
-        ctx.fail(["rf", "realisations"], f"expected at most operation.realisations ({n_mc}), got "
-                 f"{s['rf']['realisations']}", rf_data, "realisations")
+    if s["rf"]["realisations"] > (n_mc or FIRST_BATCH):
+        limit = f"operation.realisations ({n_mc})" if n_mc else f"the first batch at a stated precision ({FIRST_BATCH})"
+        ctx.fail(["rf", "realisations"], f"expected at most {limit}, got {s['rf']['realisations']}", rf_data,
+                 "realisations")

@@ -86,6 +86,9 @@ def table(doc, kind, roles, required=True, with_weight=False, extra_fields=None)
     }, required=required, extra={"kind": kind})
 
 
+#: the realisations of a stated precision's first batch (the RF loop runs on at most these)
+PRECISION_FIRST_BATCH = 8
+
 CAMPAIGN = Section("a bench campaign", {
     "schema_version": Field("integer", "configuration format version", required=True, minimum=1, maximum=1),
     "campaign": Section("names and notes", {
@@ -238,8 +241,24 @@ CAMPAIGN = Section("a bench campaign", {
         "dims": Field("list[choice]", "dimensions to simulate: 1 (the paper's back-and-forth motion), 2 (two "
                       "independent orthogonal force components of the inferred density, vector Coulomb friction)",
                       default=[1, 2], choices=(1, 2)),
-        "realisations": Field("integer", "Monte Carlo realisations per weight and scale", default=20, minimum=2,
-                              maximum=10000),
+        "realisations": Field("integer", "a fixed count of Monte Carlo realisations per weight and scale, instead of "
+                              "the stated precision", minimum=2, maximum=10000),
+        "precision": Section("what every row reaches (without realisations): realisations are added in batches "
+                             "until the rms, the 99th percentile and the slip fraction are this precise, or "
+                             "max_realisations are done (the row then says precision_met false)", {
+            "rms_rel": Field("number", "half-width of the rms's interval, relative", default=0.01,
+                             exclusive_minimum=0.0, maximum=1.0),
+            "p99_rel": Field("number", "half-width of the 99th percentile's interval, relative", default=0.01,
+                             exclusive_minimum=0.0, maximum=1.0),
+            "slip_abs": Field("number", "half-width of the slip fraction's interval, absolute (or slip_rel, "
+                              "whichever is larger)", default=0.005, exclusive_minimum=0.0, maximum=1.0),
+            "slip_rel": Field("number", "half-width of the slip fraction's interval, relative to it", default=0.1,
+                              exclusive_minimum=0.0, maximum=1.0),
+            "level": Field("number", "confidence level of the intervals", default=0.95, exclusive_minimum=0.5,
+                           maximum=0.999),
+        }),
+        "max_realisations": Field("integer", "the most realisations a row runs to meet the precision", default=200,
+                                  minimum=PRECISION_FIRST_BATCH, maximum=10000),
         "seed": Field("integer", "seed of the force realisations (the results are reproducible from it)", default=1,
                       minimum=SEED_RANGE[0], maximum=SEED_RANGE[1]),
         "scales": Field("list[number]", "excitation scales (the inferred force times these; the safety factor and "
@@ -284,7 +303,8 @@ CAMPAIGN = Section("a bench campaign", {
         "loaded_q_points": Field("integer", "log-spaced loaded Q values of the search before its refinement",
                                  default=5, minimum=1, maximum=50),
         "realisations": Field("integer", "the Monte Carlo realisations at the safety factor the loop runs on (the "
-                              "first ones; at most operation.realisations)", default=4, minimum=1, maximum=10000),
+                              "first ones; at most operation.realisations, or the first batch of 8 at a stated "
+                              "precision)", default=4, minimum=1, maximum=10000),
     }, extra={"only_when_given": True}),
     "truth": Field("path", "truth.json of a synthetic campaign: the report shows fitted values next to it"),
 })

@@ -23,6 +23,7 @@ from benchfit.config.schema import default_of
 from benchfit.errors import InputError
 from benchfit.fits.damper import exact_shape_parameters
 from benchfit.microphonics.analysis import check_mode_in_band, usable_band_hz
+from benchfit.operation.estimate import Precision
 from benchfit.operation.excitation import (
     assess_mode,
     cold_detuning_factor,
@@ -33,7 +34,7 @@ from benchfit.operation.excitation import (
 )
 from benchfit.operation.excursions import per_hour_text
 from benchfit.operation.loop import LoopCase, loop_summary, run_loop_cases
-from benchfit.operation.montecarlo import ColdSystem, excitation_margins, predict_weight
+from benchfit.operation.montecarlo import FIRST_BATCH, ColdSystem, excitation_margins, predict_weight
 from benchfit.pools import process_pool
 from benchfit.projection.weights import mu_n_per_kg
 
@@ -61,9 +62,12 @@ def cold_system(cfg, dfit, const, damper_off, rise):
                       kappa_contact=None if kappa is None else float(kappa))
 
 
-def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=20, seed=1, dims=(1,),
-            progress=None, workers=None, loop=None):
+def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisations=None, precision=None,
+            max_realisations=None, seed=1, dims=(1,), progress=None, workers=None, loop=None):
     """Predictions for every (record, weight, scale, dim); ``records``: (name, detuning Hz, fs, analysis or None).
+    ``realisations``: a fixed count per row; without it each row runs to ``precision`` (a
+    :class:`~benchfit.operation.estimate.Precision`; the config's ``operation.precision`` without one), at most
+    ``max_realisations`` (the config's without it).
     ``loop``: (RFCavity, LoopSettings, realisations) to run the RF loop on each weight's detuning at the safety factor
     (:mod:`benchfit.rfloop`): the result then has ``"loop"`` (:func:`loop_summary`).
 
@@ -83,8 +87,13 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     cold = cold_system(cfg, dfit, const, damper_off, rise)
     installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(dfit.weights_g)
     safety = float(mic.get("safety_factor") or default_of("microphonics", "safety_factor"))
-    max_rate = float((s.get("operation") or {}).get("max_excursions_per_hour")
-                     or default_of("operation", "max_excursions_per_hour"))
+    op = s.get("operation") or {}
+    max_rate = float(op.get("max_excursions_per_hour") or default_of("operation", "max_excursions_per_hour"))
+    if precision is None:
+        precision = Precision.from_settings(op.get("precision"))
+    if max_realisations is None:
+        max_realisations = int(op.get("max_realisations") or default_of("operation", "max_realisations"))
+    first = realisations if realisations is not None else FIRST_BATCH
     # the decision is taken at the safety factor, the closure on the installed damper at the measured excitation
     # (scale 1): both are always simulated (scales: [5] used to skip the closure without a word)
     scales = sorted({float(x) for x in scales} | {safety, 1.0})
@@ -153,9 +162,10 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
         # the loop runs on the highest dimension computed: in 2D a stuck damper's detuning along the record's
         # direction is the 1D one (the directions decouple), and a slipping one's is the larger (the friction is
         # shared): 1D adds nothing to the loop's verdict but its cost
-        keep = min(loop[2], realisations) if loop is not None and sc == safety and dim == dims[-1] else 0
+        keep = min(loop[2], first) if loop is not None and sc == safety and dim == dims[-1] else 0
         jobs.append(_Job(system, w, per_kg * w * 1e-3, s0, fs, seconds, {m: half[(w, m)] for m in margins}, sc,
-                         realisations, seed, bg, dim, edges[name] if sc == 1.0 else None, keep))
+                         realisations, precision, max_realisations, seed, bg, dim,
+                         edges[name] if sc == 1.0 else None, keep))
     by_record = {(name, dim): [] for name, *_ in used for dim in dims}
     histograms = []
     loop_cases = []
@@ -169,11 +179,12 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
         if pr.histogram is not None:
             histograms.append({"record": name, "weight_g": w, "dim": dim, **pr.histogram})
         if w == float(installed) and sc == 1.0:
-            # the Monte Carlo range, widened by the force inference's own uncertainty (rms ~ sqrt(S0): a relative
-            # error e of S0 is e/2 on the rms, so +-e is about two standard errors)
+            # the range one record's rms falls in (the realisations' 2.5-97.5 %), widened by the force inference's
+            # own uncertainty (rms ~ sqrt(S0): a relative error e of S0 is e/2 on the rms, so +-e is about two
+            # standard errors)
             rms = float(np.std(det))
             e = inferred[name][4]
-            lo, hi = max(0.0, pr.rms_lo_hz * (1 - e)), pr.rms_hi_hz * (1 + e)  # an rms is not negative
+            lo, hi = max(0.0, pr.rms_spread_lo_hz * (1 - e)), pr.rms_spread_hi_hz * (1 + e)  # not negative
             closure.append({"record": name, "weight_g": w, "dim": dim, "measured_rms_hz": rms,
                             "predicted_rms_hz": pr.rms_hz,
                             "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
@@ -201,10 +212,12 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
         verdicts = {(rec, float(m)): {c["weight_g"]: c["passes"] for c in v["candidates"]}
                     for m, per in per_record.items() for rec, v in per["records"].items()}
         extra["loop"] = loop_summary(results, loop[0], loop[1], safety, float(installed),
-                                     realisations=min(loop[2], realisations), verdicts=verdicts)
+                                     realisations=min(loop[2], first), verdicts=verdicts)
     return {**extra, "excitation": excitation, "rows": rows, "closure": closure, "margins": margins_by_record,
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,
+            "precision": dataclasses.asdict(precision), "fixed_realisations": realisations,
+            "max_realisations": max_realisations,
             "decision_common": decision, "decision_per_record": per_record,
             "contact": "rigid" if cold.kappa_contact is None else "elastic", "kappa_contact": cold.kappa_contact,
             "assumptions": (f"{what} Monte Carlo; white tip force of the inferred density"
@@ -228,7 +241,9 @@ class _Job(NamedTuple):
     seconds: float
     half: dict
     scale: float
-    realisations: int
+    realisations: int | None
+    precision: Precision
+    max_realisations: int
     seed: int
     background: float
     dim: int
@@ -238,7 +253,8 @@ class _Job(NamedTuple):
 
 def _job(j):
     return predict_weight(j.system, j.weight_g, j.mu_n, j.s0, j.fs, j.seconds, half_bandwidths_hz=j.half,
-                          scale=j.scale, realisations=j.realisations, seed=j.seed,
+                          scale=j.scale, realisations=j.realisations, precision=j.precision,
+                          max_realisations=j.max_realisations, seed=j.seed,
                           background_hz2_per_hz=j.background, dim=j.dim, hist_edges_hz=j.edges,
                           keep_detunings=j.keep_detunings)
 

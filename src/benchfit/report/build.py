@@ -389,7 +389,7 @@ def _decision_section(op, fitjson):
                          "with a weight" + (f" ({', '.join(per['without_a_weight'])} without one)"
                                             if per["without_a_weight"] else "")))
     closure = op["closure"]
-    sure = [f"{op['rows'][0]['n_realisations'] if op['rows'] else 0} Monte Carlo realisations per weight and scale",
+    sure = [realisations_text(op),
             f"closure on the installed damper holds for {sum(c['within'] for c in closure)} of {len(closure)} "
             + ("(record, dimension) checks" if len(op.get("dims") or [1]) > 1 else "records"),
             "the bench fit is " + ("determined by its data" if fitjson["converged"] else "NOT determined by its data")]
@@ -483,11 +483,12 @@ def _operation_sections(op):
     for r in op["rows"]:
         p_rows.append((r["record"], f"{r['weight_g']:g}", f"{r.get('dim', 1)}D", f"{r['scale']:g}",
                        f"{_fmt(r['rms_hz'], 3)} ({_fmt(r['rms_lo_hz'], 3)}..{_fmt(r['rms_hi_hz'], 3)})",
-                       _fmt(r["p99_hz"], 3), _fmt(r["peak_hz"], 3), f"{100 * r['slip_fraction']:.2g} %",
+                       _interval(r, "p99_hz", "p99_lo_hz", "p99_hi_hz"), _fmt(r["peak_hz"], 3),
+                       f"{100 * r['slip_fraction']:.2g} %",
                        f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins)
                       + tuple(_excursions(r, m.split("_m")[1]) for m in margins))
-    out.append((f"Operation: every weight under the excitation, scaled ({op['rows'][0]['n_realisations']} "
-                "realisations each)" if op["rows"] else "Operation: predictions",
+    out.append(("Operation: every weight under the excitation, scaled (estimates with their 95 % intervals; "
+                f"{realisations_text(op)})" if op["rows"] else "Operation: predictions",
                 "op_scan" if drawn else None, p_rows))
     m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")]
     for name, per in op["margins"].items():
@@ -504,6 +505,32 @@ def _operation_sections(op):
         out.append((f"Operation: why each candidate won or lost (margin {key}, {rec['safety_factor']:g} times the "
                     "measured excitation)", None, r_rows))
     return out
+
+
+def realisations_text(op):
+    """How many realisations the rows took, and whether they met the stated precision."""
+    rows = op["rows"]
+    if not rows:
+        return "no Monte Carlo rows"
+    n = [r["n_realisations"] for r in rows]
+    count = f"{min(n)}" if min(n) == max(n) else f"{min(n)} to {max(n)}"
+    if op.get("fixed_realisations") is not None or not op.get("precision"):
+        return f"{count} Monte Carlo realisations per weight and scale (a fixed count)"
+    p = op["precision"]
+    met = sum(bool(r.get("precision_met", True)) for r in rows)
+    text = (f"{count} Monte Carlo realisations per weight and scale, as many as the precision needs (rms and 99 % "
+            f"to +-{100 * p['rms_rel']:g} % and +-{100 * p['p99_rel']:g} %, slip fraction to +-{p['slip_abs']:g} or "
+            f"+-{100 * p['slip_rel']:g} %, at {100 * p['level']:g} %)")
+    if met < len(rows):
+        text += (f"; {len(rows) - met} of {len(rows)} rows did NOT reach it within {op.get('max_realisations')} "
+                 "realisations (precision_met false in operation.csv)")
+    return text
+
+
+def _interval(r, key, lo, hi):
+    if lo not in r:
+        return _fmt(r[key], 3)
+    return f"{_fmt(r[key], 3)} ({_fmt(r[lo], 3)}..{_fmt(r[hi], 3)})"
 
 
 def _excursions(row, margin):

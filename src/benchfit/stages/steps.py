@@ -109,6 +109,7 @@ def compute_operation(result, log=None):
     weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
     doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
                   realisations=op["realisations"], seed=op["seed"], dims=op["dims"],
+                  max_realisations=op["max_realisations"],
                   progress=progress_callback("operation", result.quiet), workers=result.workers,
                   loop=loop_of(cfg))
     result.operation = doc

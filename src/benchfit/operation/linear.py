@@ -1,0 +1,110 @@
+"""The two linear limits of a candidate under a white tip force: the damper stuck, and the damper sliding freely.
+
+With the damper stuck the inner conductor and the tube move as one (Eq. 2 with the friction inside the cone):
+
+    (1 + eps) u'' + 2 zeta u' + (1 + p) u = q,      zeta = xi1 + xi2 sqrt(eps p)     (Eqs. 1-3)
+
+and the friction the damper must transmit is what the inner conductor's own equation leaves over,
+f = q - u'' - 2 xi1 u' - u = (eps q + (p - eps) u + (2 zeta - 2 xi1 (1 + eps)) u') / (1 + eps); it stays stuck
+while |f| <= 1. Sliding without friction the inner conductor is the damper-off oscillator u'' + 2 xi1 u' + u = q
+(Eq. 2 with f_N = 0). Both are linear: a force linear between its samples (the first-order hold of the exact
+solvers) gives a discrete linear system exactly (scipy's ``cont2discrete(..., method="foh")``), so a record's
+response is one ``lfilter`` call and, under independent force samples, its stationary variance is the
+discrete Lyapunov equation's, to rounding (not the continuous spectrum's integral: the hold's roll-off,
+sinc^4(f / fs) in power, is 6 % at a tenth of the sample rate).
+
+In physical units (:class:`benchfit.operation.montecarlo.ColdSystem`): q = F / (phi_d mu N) and the detuning
+S phi_d mu N u / k1, so the detuning per newton of tip force, S / k1 times the nondimensional filter, does not
+depend on mu N; nor does the friction demand f phi_d mu N / phi_d, compared with mu N itself. The Monte Carlo
+uses both as control variates (their means are these closed forms), and the demand to tell which realisations
+stay stuck, where the exact response is the stuck filter's.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg, signal, special
+
+#: the record before the kept one that the solvers run through so that it starts stationary: this many of the
+#: stuck mode's amplitude decay times (its energy is then within e^-8 = 3e-4 of the stationary one)
+WARMUP_DECAYS = 4.0
+#: |x| exceeds this many standard deviations of a zero-mean Gaussian 1 % of the time (the 99th percentile of |x|)
+P99_SIGMAS = float(special.ndtri(0.995))
+
+
+@dataclass(frozen=True)
+class Filter:
+    """One output of a discretised linear system: ``lfilter`` coefficients and the output's variance per unit
+    variance of independent input samples (the stationary one)."""
+
+    b: np.ndarray
+    a: np.ndarray
+    variance_per_input: float
+
+    def __call__(self, x):
+        return signal.lfilter(self.b, self.a, x)
+
+
+def _discretise(A, B, C, D, dt):
+    """Per output of the continuous system (A, B, C, D), the first-order-hold discretisation at ``dt``."""
+    ad, bd, cd, dd, _ = signal.cont2discrete((A, B, C, D), dt, method="foh")
+    p = linalg.solve_discrete_lyapunov(ad, bd @ bd.T)
+    out = []
+    for k in range(cd.shape[0]):
+        b, a = signal.ss2tf(ad, bd, cd[k:k + 1], dd[k:k + 1])
+        var = float(cd[k] @ p @ cd[k] + dd[k] @ dd[k])
+        out.append(Filter(np.asarray(b, float).ravel(), np.asarray(a, float), var))
+    return out
+
+
+@dataclass(frozen=True)
+class LinearLimits:
+    """The stuck and the free-sliding responses of a cold system per newton of tip force, sampled at ``fs``."""
+
+    stuck_detuning: Filter  # Hz per N
+    stuck_demand: Filter  # the friction the stuck damper must transmit, N (of mu N) per N
+    free_detuning: Filter  # Hz per N, the damper sliding without friction
+    hz_per_u: float  # Hz per unit of nondimensional u, per N of mu N (S phi_d / k1)
+    warmup_s: float  # the solvers' lead-in (WARMUP_DECAYS stuck decay times)
+    fs: float
+
+    def warmup_samples(self):
+        return int(math.ceil(self.warmup_s * self.fs))
+
+
+def linear_limits(system, fs):
+    """:class:`LinearLimits` of ``system`` (a :class:`~benchfit.operation.montecarlo.ColdSystem`, rigid contact)."""
+    eps, p, xi1, xi2 = system.eps, system.p, system.xi1, system.xi2
+    m = 1.0 + eps
+    zeta = xi1 + xi2 * math.sqrt(eps * p)
+    dt = 2 * math.pi * system.f1_cold_hz / fs  # time in 1/omega_1
+    A = np.array([[0.0, 1.0], [-(1 + p) / m, -2 * zeta / m]])
+    B = np.array([[0.0], [1.0 / m]])
+    C = np.array([[1.0, 0.0], [(p - eps) / m, (2 * zeta - 2 * xi1 * m) / m]])
+    D = np.array([[0.0], [eps / m]])
+    u, f = _discretise(A, B, C, D, dt)
+    (free,) = _discretise(np.array([[0.0, 1.0], [-1.0, -2 * xi1]]), np.array([[0.0], [1.0]]),
+                          np.array([[1.0, 0.0]]), np.array([[0.0]]), dt)
+    # q = F / (phi_d mu N): the detuning S phi_d mu N u / k1 per newton is S / k1 times the filter; the demand
+    # f phi_d mu N, compared with phi_d mu N, is f per newton over phi_d
+    hz = system.s_hz_per_m / system.k1_cold_n_per_m
+
+    def scaled(flt, c):
+        return Filter(flt.b * c, flt.a, flt.variance_per_input * c * c)
+
+    decay_per_s = zeta / m * 2 * math.pi * system.f1_cold_hz  # the stuck mode's amplitude decay rate
+    return LinearLimits(scaled(u, hz), scaled(f, 1.0 / system.phi_d), scaled(free, hz),
+                        hz_per_u=system.s_hz_per_m * system.phi_d / system.k1_cold_n_per_m,
+                        warmup_s=WARMUP_DECAYS / decay_per_s, fs=float(fs))
+
+
+def gaussian_exceedance(level, sigma, dim=1):
+    """P(|x| > level) for a zero-mean Gaussian x of standard deviation sigma (dim 1), or P(r > level) for the
+    radius of two independent such components (dim 2: Rayleigh)."""
+    level = np.asarray(level, float)
+    if sigma <= 0:
+        return np.where(level < 0, 1.0, 0.0)
+    if dim == 1:
+        return special.erfc(level / (sigma * math.sqrt(2.0)))
+    return np.exp(-0.5 * (level / sigma) ** 2)
