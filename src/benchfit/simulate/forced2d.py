@@ -302,6 +302,10 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
     # k_st[0] already holds the derivative at z (first-same-as-last after an accepted free step, or a refused one)
     have_k0 = False
     h_try = dt
+    # the approach to a stop: the relative speed's curvature seen on the last step (|s - linear prediction| / h^2),
+    # and the prediction of that step; -1 when not approaching
+    curv = -1.0
+    pred = -1.0
     for k in range(nS):
         u_out[k] = z[0]
         v_out[k] = z[1]
@@ -382,6 +386,7 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
                     slip_out[k] += hs
                     tau += hs
                     n_events += 1
+                    curv = -1.0
                     # both at their common velocity; stuck if the friction needed is within 1, else slip on along it
                     pu = (z[4] + eps * z[6]) / (1.0 + eps)
                     pv = (z[5] + eps * z[7]) / (1.0 + eps)
@@ -393,8 +398,18 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
                         n_events += 1
                         h_try = min(h_try, 1e-3 * dt)
                     continue
-                if 0.9 * t_zero < hs:
-                    hs = 0.9 * t_zero
+                # the step stops short of the linear estimate of the zero by what the curvature seen on the last
+                # step would put beyond it twice over (0.9 .. 0.999 of it): the estimate's error shrinks like the
+                # square of the distance, so a few steps reach STOP_TOL where a fixed 0.9 took ten
+                frac = 0.9 if curv < 0.0 else min(0.999, max(0.9, 1.0 - 2.0 * curv * t_zero * t_zero / sr))
+                if frac * t_zero < hs:
+                    hs = frac * t_zero
+                    pred = sr + ds * hs
+                else:
+                    pred = -1.0
+            else:
+                curv = -1.0
+                pred = -1.0
             err = _dp5_step(z, hs, k_st, tmp, y_new, F0, Fs, xi1, c2, p, eps, slaved, scale, rtol)
             # a step across the zero of the relative velocity (it reversed) is refused
             nru, nrv = y_new[4] - y_new[6], y_new[5] - y_new[7]
@@ -404,6 +419,9 @@ def _kernel(F, dt, x0, slipping0, prm, lam, V, Vi, Ai, bF, b0, fuc, f_d, f_F, u_
             else:
                 crossed = (nru * ru + nrv * rv) < 0.0
             if err <= 1.0 and not crossed:
+                if pred >= 0.0:
+                    curv = abs(math.hypot(nru, nrv) - pred) / (hs * hs)
+                    pred = -1.0
                 for i in range(8):
                     z[i] = y_new[i]
                     scale = max(scale, abs(z[i]))
