@@ -166,10 +166,15 @@ def _print(doc):
               f"{c['predicted_rms_hz']:.3g} Hz rms "
               f"({c['predicted_lo_hz']:.3g}..{c['predicted_hi_hz']:.3g}), measured {c['measured_rms_hz']:.3g} Hz: "
               f"{'consistent' if c['within'] else 'OUTSIDE the range'}")
+    from benchfit.report.build import scale_text
+
     for name, per in doc["margins"].items():
         for w, v in per.items():
-            print(f"margin {name} {w} g: slips from scale {v['slips_from_scale']}, loses control from scale "
-                  f"{v['uncontrolled_from_scale']}")
+            ex = "".join(f", breaks the excursion limit (margin {m}) from scale "
+                         f"{scale_text(v, 'excursion_limit_from_scale', m)}"
+                         for m in (v.get("excursion_limit_from_scale") or {}))
+            print(f"margin {name} {w} g: slips from scale {scale_text(v, 'slips_from_scale')}, loses control from "
+                  f"scale {scale_text(v, 'uncontrolled_from_scale')}{ex}")
     for key, rec in doc["recommendation"].items():
         print(f"decision for every cavity, margin {key}: {rec['summary']}")
     for key, per in (doc.get("decision_per_record") or {}).items():

@@ -266,6 +266,9 @@ CAMPAIGN = Section("a bench campaign", {
                         exclusive_minimum=0.0, maximum=1000.0),
         "weights_g": Field("list[number]", "weights to predict (default: projection.candidates_g); the installed "
                            "weight is always added", unit="g", minimum=WEIGHT_RANGE_G[0], maximum=WEIGHT_RANGE_G[1]),
+        "find_scales": Field("boolean", "find each weight's scale of slip onset, of lost control and of the "
+                             "excursion limit by bisection to +-5 % (fixed-count runs); false: read them off the "
+                             "grid of scales", default=True),
         "max_excursions_per_hour": Field("number", "the decision's limit on excursions of the detuning beyond the "
                                          "loaded half-bandwidth, per hour and cavity (0.01: a string of 40 cavities "
                                          "loses lock about once a day); a weight passes when its 95 % interval is "

@@ -35,6 +35,8 @@ from benchfit.operation.excitation import (
 from benchfit.operation.excursions import per_hour_text
 from benchfit.operation.loop import LoopCase, loop_summary, run_loop_cases
 from benchfit.operation.montecarlo import FIRST_BATCH, ColdSystem, excitation_margins, predict_weight
+from benchfit.operation.scales import REALISATIONS as SEARCH_REALISATIONS
+from benchfit.operation.scales import criteria, find_scales
 from benchfit.pools import process_pool
 from benchfit.projection.weights import mu_n_per_kg
 
@@ -94,6 +96,7 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     if max_realisations is None:
         max_realisations = int(op.get("max_realisations") or default_of("operation", "max_realisations"))
     first = realisations if realisations is not None else FIRST_BATCH
+    find = bool(op.get("find_scales", default_of("operation", "find_scales")))
     # the decision is taken at the safety factor, the closure on the installed damper at the measured excitation
     # (scale 1): both are always simulated (scales: [5] used to skip the closure without a word)
     scales = sorted({float(x) for x in scales} | {safety, 1.0})
@@ -189,9 +192,23 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
                             "predicted_rms_hz": pr.rms_hz,
                             "predicted_lo_hz": lo, "predicted_hi_hz": hi, "within": bool(lo <= rms <= hi)})
     margins_by_record = {}
-    for (name, dim), preds in by_record.items():
-        for w, v in excitation_margins(preds).items():
-            margins_by_record.setdefault(name, {})[f"{w:g}" if dim == 1 else f"{w:g} (2D)"] = v
+    if find:
+        searches, keys = [], []
+        for (name, dim), preds in by_record.items():
+            for w in weights:
+                job = next(j for j, ((rec, *_), jw, _sc, jd) in zip(jobs, tasks, strict=True)
+                           if rec == name and jw == w and jd == dim)
+                grid = [(p.scale, dataclasses.replace(p, histogram=None, detunings=None, stuck=None))
+                        for p in preds if p.weight_g == w]
+                searches.append(_Search(job._replace(realisations=SEARCH_REALISATIONS, edges=None, keep_detunings=0),
+                                        grid, max_rate, tuple(margins)))
+                keys.append((name, f"{w:g}" if dim == 1 else f"{w:g} (2D)"))
+        for (name, key), found in zip(keys, _run_searches(searches, workers), strict=True):
+            margins_by_record.setdefault(name, {})[key] = scales_of(found, margins)
+    else:
+        for (name, dim), preds in by_record.items():
+            for w, v in excitation_margins(preds).items():
+                margins_by_record.setdefault(name, {})[f"{w:g}" if dim == 1 else f"{w:g} (2D)"] = v
     measured = {}
     for name, det, _fs, _ in records:
         if edges[name] is not None:
@@ -217,7 +234,7 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
             "histograms": histograms, "measured_histograms": measured,
             "installed_weight_g": float(installed), "dims": dims, "recommendation": decision,
             "precision": dataclasses.asdict(precision), "fixed_realisations": realisations,
-            "max_realisations": max_realisations,
+            "max_realisations": max_realisations, "max_excursions_per_hour": max_rate,
             "decision_common": decision, "decision_per_record": per_record,
             "contact": "rigid" if cold.kappa_contact is None else "elastic", "kappa_contact": cold.kappa_contact,
             "assumptions": (f"{what} Monte Carlo; white tip force of the inferred density"
@@ -257,6 +274,45 @@ def _job(j):
                           max_realisations=j.max_realisations, seed=j.seed,
                           background_hz2_per_hz=j.background, dim=j.dim, hist_edges_hz=j.edges,
                           keep_detunings=j.keep_detunings)
+
+
+class _Search(NamedTuple):
+    """One (record, weight, dim)'s scale search: a fixed-count job (its scale replaced at each evaluation), the
+    grid's predictions, and the decision's limit and margins."""
+
+    job: _Job
+    grid: list
+    max_rate: float
+    margins: tuple
+
+
+def _search(t):
+    return find_scales(lambda sc: _job(t.job._replace(scale=sc)), t.grid, criteria(t.max_rate, t.margins))
+
+
+def _run_searches(searches, workers):
+    if workers is None:
+        from benchfit.cpus import available_cpus
+
+        workers = available_cpus()
+    if workers <= 1 or len(searches) < 2:
+        return [_search(t) for t in searches]
+    with process_pool(workers) as pool:
+        return list(pool.map(_search, searches))
+
+
+def scales_of(found, margins):
+    """The operation.json entry of one weight's search: each criterion's scale, bracket and state."""
+    out = {"evaluations": found["evaluations"]}
+    for name in ("slips_from_scale", "uncontrolled_from_scale"):
+        out[name] = found[name]["scale"]
+        out[f"{name}_bracket"] = found[name]["bracket"]
+        out[f"{name}_state"] = found[name]["state"]
+    ex = {f"{m:g}": found[f"excursion_limit_from_scale_m{m:g}"] for m in margins}
+    out["excursion_limit_from_scale"] = {k: v["scale"] for k, v in ex.items()}
+    out["excursion_limit_from_scale_bracket"] = {k: v["bracket"] for k, v in ex.items()}
+    out["excursion_limit_from_scale_state"] = {k: v["state"] for k, v in ex.items()}
+    return out
 
 
 def _run_jobs(jobs, workers, progress):

@@ -490,12 +490,17 @@ def _operation_sections(op):
     out.append(("Operation: every weight under the excitation, scaled (estimates with their 95 % intervals; "
                 f"{realisations_text(op)})" if op["rows"] else "Operation: predictions",
                 "op_scan" if drawn else None, p_rows))
-    m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")]
+    first = next((v for per in op["margins"].values() for v in per.values()), {})
+    ex_margins = list(first.get("excursion_limit_from_scale") or {})
+    limit = op.get("max_excursions_per_hour")
+    m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")
+              + tuple(f"more than {limit:g} excursions per hour from scale, margin {m}" if limit is not None
+                      else f"breaks the excursion limit from scale, margin {m}" for m in ex_margins)]
     for name, per in op["margins"].items():
-        m_rows += [(name, w, _fmt(v["slips_from_scale"]) if v["slips_from_scale"] else "beyond the scan",
-                    _fmt(v["uncontrolled_from_scale"]) if v["uncontrolled_from_scale"] else "beyond the scan")
+        m_rows += [(name, w, scale_text(v, "slips_from_scale"), scale_text(v, "uncontrolled_from_scale"))
+                   + tuple(scale_text(v, "excursion_limit_from_scale", m) for m in ex_margins)
                    for w, v in per.items()]
-    m_rows.append(("assumptions", op["assumptions"], "", ""))
+    m_rows.append(("assumptions", op["assumptions"], "", "") + ("",) * len(ex_margins))
     out.append(("Operation: the margin each damper has", None, m_rows))
     for key, rec in (op.get("recommendation") or {}).items():
         r_rows = [("weight (g)", "beyond bandwidth", "uncontrolled", "forward power (W)", "verdict")]
@@ -505,6 +510,25 @@ def _operation_sections(op):
         out.append((f"Operation: why each candidate won or lost (margin {key}, {rec['safety_factor']:g} times the "
                     "measured excitation)", None, r_rows))
     return out
+
+
+def scale_text(v, name, margin=None):
+    """A weight's scale for one criterion as the search found it (operation.scales): "2.31 (2.2 .. 2.43)", "beyond
+    the scan (> 5)", "below the scan (< 0.333)"; from the grid (no bracket): the scale, or "beyond the scan"."""
+    value = v.get(name)
+    bracket = v.get(f"{name}_bracket")
+    state = v.get(f"{name}_state")
+    if margin is not None:
+        value, bracket, state = (None if x is None else x.get(margin) for x in (value, bracket, state))
+    if bracket is None:
+        return _fmt(value) if value else "beyond the scan"
+    lo, hi = bracket
+    if state == "beyond the scan":
+        return f"beyond the scan (> {_fmt(lo, 3)})" if lo is not None else "beyond the scan"
+    if state == "below the scan":
+        return f"below the scan (< {_fmt(hi, 3)})"
+    text = f"{_fmt(value, 3)} ({_fmt(lo, 3)} .. {_fmt(hi, 3)})"
+    return text + (", not resolved" if state == "not resolved" else "")
 
 
 def realisations_text(op):

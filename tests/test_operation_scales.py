@@ -1,0 +1,79 @@
+"""The scales found by bisection (operation/scales.py, issue 27 item 4): on figures with known crossings, and on
+a Monte Carlo whose slip onset a finer scan confirms."""
+
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from benchfit.operation.scales import MAX_EVALUATIONS, TOLERANCE, criteria, find_scales
+from tests.test_operation_mc import _mu_n
+from tests.test_operation_mc import cold as cold  # noqa: F401  (the fixture)
+
+
+def _fake(slip_from, unc_from, rate_from):
+    """A prediction whose figures cross their thresholds at the given scales (smoothly, as a Monte Carlo's do)."""
+
+    def evaluate(scale):
+        return SimpleNamespace(scale=scale, slip_fraction=0.01 * (scale / slip_from) ** 3,
+                               uncontrolled_fraction=0.01 * (scale / unc_from) ** 2,
+                               excursions_per_hour={0.1: {"rate": 0.01 * math.exp(8 * (scale / rate_from - 1))}})
+    return evaluate
+
+
+def test_each_crossing_is_found_within_five_percent_from_the_grids_bracket():
+    evaluate = _fake(2.7, 13.0, 1.7)
+    grid = [(s, evaluate(s)) for s in (1.0, 2.0, 3.0, 10.0, 30.0)]
+    calls = []
+    found = find_scales(lambda s: calls.append(s) or evaluate(s), grid, criteria(0.01, [0.1]))
+    for name, truth in (("slips_from_scale", 2.7), ("uncontrolled_from_scale", 13.0),
+                        ("excursion_limit_from_scale_m0.1", 1.7)):
+        got = found[name]
+        lo, hi = got["bracket"]
+        assert got["state"] == "found" and lo <= truth <= hi, (name, got)
+        assert abs(got["scale"] / truth - 1) <= TOLERANCE and hi / lo <= (1 + TOLERANCE) / (1 - TOLERANCE)
+    assert found["evaluations"] == len(calls) <= MAX_EVALUATIONS
+    assert all(1.0 < s < 30.0 for s in calls)  # only inside the grid's brackets
+
+
+def test_below_and_beyond_the_scan_and_an_exhausted_search_say_so():
+    evaluate = _fake(0.05, 100.0, 0.5)
+    grid = [(s, evaluate(s)) for s in (1.0, 3.0)]
+    found = find_scales(evaluate, grid, criteria(0.01, [0.1]))
+    # the excursion limit crosses at 0.5: found below the grid (one expansion by 3); the slip onset at 0.05 is below
+    # two expansions (1 / 9); lost control beyond the scan
+    assert found["excursion_limit_from_scale_m0.1"]["state"] == "found"
+    assert found["excursion_limit_from_scale_m0.1"]["scale"] == pytest.approx(0.5, rel=TOLERANCE)
+    assert found["slips_from_scale"]["state"] == "below the scan"
+    assert found["slips_from_scale"]["bracket"][0] is None and found["slips_from_scale"]["bracket"][1] < 0.2
+    assert found["uncontrolled_from_scale"] == {"scale": None, "bracket": [3.0, None], "state": "beyond the scan"}
+    import benchfit.operation.scales as sc
+
+    old = sc.MAX_EVALUATIONS
+    try:
+        sc.MAX_EVALUATIONS = 1
+        short = find_scales(_fake(2.7, 13.0, 1.7), [(s, _fake(2.7, 13.0, 1.7)(s)) for s in (1.0, 30.0)],
+                            criteria(0.01, [0.1]))
+    finally:
+        sc.MAX_EVALUATIONS = old
+    assert {short[k]["state"] for k in ("slips_from_scale", "uncontrolled_from_scale")} == {"not resolved"}
+
+
+def test_the_monte_carlos_slip_onset_agrees_with_a_fine_scan(cold):  # noqa: F811
+    """The 60 g damper under the test's excitation, 10 s records, 4 realisations: the bisection's slip onset (from the
+    grid 1, 3, 10) agrees with a scan in steps of 2 % around it, made with the same seeds."""
+    from benchfit.operation.montecarlo import predict_weight
+
+    def evaluate(scale):
+        return predict_weight(cold, 60, _mu_n(60), 5.6e-7, 2000.0, 10.0, half_bandwidths_hz={0.1: 9.1}, scale=scale,
+                              realisations=4, seed=1)
+
+    grid = [(s, evaluate(s)) for s in (1.0, 3.0, 10.0)]
+    found = find_scales(evaluate, grid, {"slips_from_scale": lambda p: p.slip_fraction > 0.01})
+    got = found["slips_from_scale"]
+    assert got["state"] == "found"
+    lo, hi = got["bracket"]
+    assert evaluate(lo).slip_fraction <= 0.01 < evaluate(hi).slip_fraction
+    scan = [got["scale"] * (0.9 + 0.02 * k) for k in range(11)]
+    first = next(s for s in scan if evaluate(s).slip_fraction > 0.01)
+    assert abs(first / got["scale"] - 1) <= 2 * TOLERANCE
