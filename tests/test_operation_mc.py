@@ -249,7 +249,7 @@ def test_operation_without_records_is_a_config_error(campaign, capsys):
 
 
 def test_recommend_the_least_power_weight_that_keeps_the_loop_locked():
-    from benchfit.operation.whatif import LOCK_LOSS_MAX, recommend
+    from benchfit.operation.decision import LOCK_LOSS_MAX, recommend
 
     def row(w, over, unc=0.0, record="cav1"):
         return {"record": record, "weight_g": w, "scale": 2.0, "over_bandwidth_fraction_m0.1": over,
@@ -360,7 +360,7 @@ def test_the_decision_reads_excursions_per_hour_with_their_intervals():
     """With excursion rates in the rows a weight passes when every row's 95 % interval is below the limit, fails
     when one is above it, and is undecided within the precision when one straddles it; an undecided weight
     cheaper than the recommended one is named, and with none passing the decision is undecided, not 'none'."""
-    from benchfit.operation.whatif import recommend, recommend_per_record
+    from benchfit.operation.decision import recommend, recommend_per_record
 
     power = [{"weight_g": w, "margin": 0.1, "forward_power_w": 2.0 * w, "loaded_bandwidth_hz": w / 5}
              for w in (45, 60, 85, 120)]
@@ -388,8 +388,8 @@ def test_a_case_at_the_limit_gives_one_decision_or_says_undecided_for_five_seeds
     excursions at the limit of 0.01 an hour: five short what-ifs (4 x 30 s, other seeds) agree on the verdict or
     say undecided within the precision."""
     from benchfit.model import stuck_resonance
+    from benchfit.operation.decision import _judge
     from benchfit.operation.excursions import excursion_rates
-    from benchfit.operation.whatif import _judge
 
     ref = predict_weight(cold, 120, MU_N, 2e-7, FS, 150, half_bandwidths_hz={0.1: 9.1}, realisations=8, seed=40,
                          keep_detunings=8)

@@ -46,5 +46,27 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
     single = json.loads((ref / "microphonics.json").read_text())
     assert gathered["summary"] == single["summary"]
     assert [r["rms_hz"] for r in gathered["records"]] == [r["rms_hz"] for r in single["records"]]
+    # one operation job per record, gathered by the operation rule: the same rows and decisions as one process
+    names = ["cav1.json", "cav2.json", "cav3.json", "cav4.json"]
+    assert sorted(p.name for p in (out / "operation_records").iterdir()) == names
+    assert (out / "operation.csv").read_text() == (ref / "operation.csv").read_text()
+    op, op_ref = (json.loads((d / "operation.json").read_text()) for d in (out, ref))
+    for key in ("decision_common", "decision_per_record", "margins", "closure", "excitation"):
+        assert op[key] == op_ref[key], key
+    # the gather refuses a missing part and one made from other settings, naming the record
+    part = out / "operation_records" / "cav2.json"
+    text = part.read_text()
+    part.unlink()
+    stage = [sys.executable, "-m", "benchfit.cli", "stage", "operation", str(cfg), "--dir", str(out), "--gather"]
+    gone = subprocess.run(stage, capture_output=True, text=True, check=False)
+    assert gone.returncode == 2 and "no operation part for record 'cav2'" in gone.stderr
+    assert len(gone.stderr.strip().splitlines()) == 1
+    doc = json.loads(text)
+    doc["fingerprint"] = "0" * 64
+    part.write_text(json.dumps(doc))
+    stale = subprocess.run(stage, capture_output=True, text=True, check=False)
+    assert stale.returncode == 2 and "made from other settings or another fit" in stale.stderr
+    part.write_text(text)
+    assert (out / "operation.csv").read_text() == (ref / "operation.csv").read_text()  # nothing half written
     again = _snakemake(tmp_path, "-n")
     assert "Nothing to be done" in again.stdout + again.stderr

@@ -557,6 +557,46 @@ def _stage_operation(d: Path, res, log):
     _write_operation(d, res)
 
 
+def _parts_fingerprint(d: Path, cfg):
+    """What a per-record operation part was computed from: the settings and the fit (a part from other ones is
+    stale)."""
+    import hashlib
+
+    h = hashlib.sha256(json.dumps(cfg.settings, sort_keys=True, default=str).encode())
+    h.update((d / "damper_fit.json").read_bytes())
+    return h.hexdigest()
+
+
+def _stage_operation_record(d: Path, res, name):
+    """One record's operation what-if into ``d/operation_records/<name>.json`` (a workflow engine runs one job per
+    record, and the operation stage gathers them)."""
+    if not res.config.settings.get("operation"):
+        raise ConfigError(f"{res.config.path}: no operation section: there is no what-if to run per record")
+    part = steps.operation_part(res, steps.operation_plan(res), [name])
+    (d / "operation_records").mkdir(parents=True, exist_ok=True)
+    _write_json(d / "operation_records" / f"{name}.json",
+                {"fingerprint": _parts_fingerprint(d, res.config), "record": name, "part": part})
+
+
+def _operation_parts(d: Path, res):
+    """The per-record operation parts, in the config's order; each must exist and be made from these settings and
+    this fit."""
+    cfg = res.config
+    want = _parts_fingerprint(d, cfg)
+    parts = []
+    for rec in (cfg.settings.get("microphonics") or {}).get("records", []):
+        p = d / "operation_records" / f"{rec['name']}.json"
+        if not p.is_file():
+            raise ConfigError(f"{d}: no operation part for record {rec['name']!r} (run stage operation-record "
+                              f"--record {rec['name']} first)")
+        doc = _read_json(p)
+        if doc.get("fingerprint") != want or doc.get("record") != rec["name"]:
+            raise ConfigError(f"{p}: made from other settings or another fit; rerun stage operation-record "
+                              f"--record {rec['name']}")
+        parts.append(doc["part"])
+    return parts
+
+
 def _stage_report(d: Path, res, log):
     from benchfit.report import build_report
 
@@ -650,18 +690,23 @@ def _load_stage(prev: Path, stage, res):
 STAGES = ("analysis", "project", "microphonics", "operation", "report")
 
 
-def run_stage(stage, config_path, directory, workers=None, quiet=True, record=None):
+def run_stage(stage, config_path, directory, workers=None, quiet=True, record=None, gather=False):
     """Run one stage into ``directory`` (a workflow engine owns it), reading earlier stages from it.
 
     This is the entry point of the Snakemake workflow in ``pipeline/``: one rule per stage, and the
     ``record`` stage once per online record (``records/<name>.json``, gathered by the microphonics
     stage), so that a survey of many cavities spreads over a cluster.
     The microphonics and operation stages write ``{"configured": false}`` for a campaign without them.
+    The ``operation-record`` stage is the operation what-if of one record (``operation_records/<name>.json``);
+    the operation stage with ``gather`` makes the decision from those of every record instead of computing them.
     """
-    if stage not in STAGES + ("record",):
-        raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES + ('record',))}")
+    extra = ("record", "operation-record")
+    if stage not in STAGES + extra:
+        raise ConfigError(f"unknown stage {stage!r}; expected one of {', '.join(STAGES + extra)}")
     if stage == "record":
         return _run_record_stage(config_path, Path(directory), record)
+    if gather and stage != "operation":
+        raise ConfigError("gather goes with the operation stage only")
     cfg = load_config(config_path)
     d = Path(directory)
     if d.exists() and not d.is_dir():
@@ -672,8 +717,16 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     # read only the tables the stage uses (the online records are large and only one stage needs them)
     wanted = {"analysis": lambda n: not n.startswith("record_"), "project": lambda n: False,
               "microphonics": lambda n: n.startswith("record_"), "operation": lambda n: n.startswith("record_"),
-              "report": lambda n: n == "calibration"}[stage]
-    for before in STAGES[: STAGES.index(stage)]:  # what must have run here, said before anything is written
+              "operation-record": lambda n: n == f"record_{record}", "report": lambda n: n == "calibration"}[stage]
+    if stage == "operation" and gather:
+        wanted = lambda n: False  # noqa: E731  (the parts are read instead of the records)
+    if stage == "operation-record":
+        names = [r["name"] for r in (cfg.settings.get("microphonics") or {}).get("records", [])]
+        if record not in names:
+            raise ConfigError(f"{cfg.path}: no online record named {record!r}; the records are "
+                              f"{', '.join(map(repr, names)) or 'none'}")
+    position = STAGES.index("operation" if stage == "operation-record" else stage)
+    for before in STAGES[:position]:  # what must have run here, said before anything is written
         if before not in ("microphonics", "operation"):
             _require(d, before)
     analysed = _record_results(d, cfg) if stage == "microphonics" else {}
@@ -682,7 +735,7 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     log = _logger(d / f"{stage}.log", quiet)
     res = CampaignResult(config=cfg, tables=tables, workers=workers, analysed_records=analysed)
     try:
-        for before in STAGES[: STAGES.index(stage)]:
+        for before in STAGES[:position]:
             if before in ("microphonics", "operation"):
                 path = d / f"{before}.json"
                 doc = json.loads(path.read_text()) if path.is_file() else {}
@@ -690,8 +743,13 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
                     setattr(res, before, doc)
                 continue
             _load_stage(d, before, res)
-        if stage in ("microphonics", "operation") and not cfg.settings.get(stage):
+        if stage == "operation-record":
+            _stage_operation_record(d, res, record)
+        elif stage in ("microphonics", "operation") and not cfg.settings.get(stage):
             _write_json(d / f"{stage}.json", {"configured": False})
+        elif stage == "operation" and gather:
+            steps.compute_operation(res, log, parts=_operation_parts(d, res))
+            _write_operation(d, res)
         else:
             if stage == "analysis":
                 if (d / "data").exists():

@@ -24,10 +24,13 @@ def register(sub):
     p.set_defaults(handler=run)
 
     p = sub.add_parser("stage", help="run one stage into a directory a workflow engine owns (pipeline/)")
-    p.add_argument("stage", choices=("analysis", "project", "record", "microphonics", "operation", "report"))
+    p.add_argument("stage", choices=("analysis", "project", "record", "microphonics", "operation-record", "operation",
+                                      "report"))
     p.add_argument("config", metavar="CONFIG")
     p.add_argument("--dir", required=True, help="the campaign's working directory")
-    p.add_argument("--record", help="with stage record: the online record's name")
+    p.add_argument("--record", help="with stage record or operation-record: the online record's name")
+    p.add_argument("--gather", action="store_true", help="with stage operation: gather the operation-record "
+                   "stage's parts (one per record) instead of computing them")
     p.add_argument("--workers", type=bounded_int(1, 256), default=None)
     p.set_defaults(handler=stage)
 
@@ -66,6 +69,9 @@ def register(sub):
     p.add_argument("--kappa-contact", dest="kappa_contact", type=bounded_float(*KAPPA_CONTACT_RANGE), default=None,
                    metavar="K", help="kt / k1 of the elastic contact (needs --contact elastic; up to "
                                      f"{KAPPA_CONTACT_RANGE[1]:g}: stiffer is --contact rigid)")
+    p.add_argument("--online-records", dest="online_records", type=bounded_int(2, 1000), default=4, metavar="N",
+                   help="online records of the campaign (default 4): cav1 .. cav{N-1} about 1 Hz rms each, the last "
+                        "strongly excited (the installed damper slips in it); 40 make a cryomodule string")
     p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
                    help="instead of a bench campaign: a microphonics survey of N online records (some with a "
                         "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")
@@ -105,9 +111,11 @@ def run(args):
 def stage(args):
     from benchfit.runner import run_stage
 
-    if (args.stage == "record") != (args.record is not None):
-        raise ParameterError("--record NAME goes with stage record, and only with it")
-    run_stage(args.stage, args.config, args.dir, workers=args.workers, record=args.record)
+    if (args.stage in ("record", "operation-record")) != (args.record is not None):
+        raise ParameterError("--record NAME goes with stage record or operation-record, and only with them")
+    if args.gather and args.stage != "operation":
+        raise ParameterError("--gather goes with stage operation")
+    run_stage(args.stage, args.config, args.dir, workers=args.workers, record=args.record, gather=args.gather)
     print(f"{args.dir}: stage {args.stage}{' ' + args.record if args.record else ''} done")
     return 0
 
@@ -178,13 +186,15 @@ def synth(args):
                              f"{' '.join(f'{w:g}' for w in truth.weights_g)}")
     files = make_campaign(out, truth, seed=args.seed, workers=args.workers, glitches=args.glitches,
                           repeats=args.repeats, fixed_frequency=tuple(args.fixed_frequency),
-                          frequency_sweeps=args.frequency_sweeps)
+                          frequency_sweeps=args.frequency_sweeps, online_records=args.online_records)
     print(f"wrote {len(files)} files to {out}")
     if cfg is not None:
         rel = out.resolve().relative_to(cfg.resolve().parent) if _inside(out, cfg) else out.resolve()
         cfg.parent.mkdir(parents=True, exist_ok=True)
         truth_doc = json.loads(files["truth"].read_text(encoding="utf-8"))
-        cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed, truth_doc=truth_doc))
+        names = [f"cav{k + 1}" for k in range(args.online_records)]
+        cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed, record_names=names,
+                                           truth_doc=truth_doc))
         print(f"wrote {cfg} (runs go to {cfg.parent / 'runs'}; run it with: benchfit run {cfg})")
     else:
         print("no campaign config written (give --config FILE.yaml for one that benchfit run can use)")

@@ -93,25 +93,47 @@ def loop_of(cfg, settings=None):
     return (*from_campaign(cfg.settings, rf_settings), int(rf_settings["realisations"]))
 
 
-def compute_operation(result, log=None):
-    """Each candidate under the excitation of every online record (``operation``); needs the microphonics."""
-    from benchfit.operation.whatif import operate
-    from benchfit.progress import progress_callback
-    from benchfit.stages.online import analyses_of, record_series
+def operation_plan(result):
+    """The what-if's :class:`~benchfit.operation.whatif.Plan` for a result with its fit (None without an operation
+    section)."""
+    from benchfit.operation.whatif import plan_operation
 
-    log = log or _QUIET
     cfg = result.config
     op = cfg.settings.get("operation")
     if not op:
+        return None
+    weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
+    return plan_operation(cfg, result.fit, result.constants, result.damper_off, weights, op["scales"],
+                          realisations=op["realisations"], seed=op["seed"], dims=op["dims"],
+                          max_realisations=op["max_realisations"], loop=loop_of(cfg))
+
+
+def operation_part(result, plan, names=None):
+    """:func:`~benchfit.operation.whatif.operate_records` of the result's online records (all, or ``names``)."""
+    from benchfit.operation.whatif import operate_records
+    from benchfit.progress import progress_callback
+    from benchfit.stages.online import analyses_of, record_series
+
+    recs = record_series(result.config, result.tables, result.fit, result.damper_off, names,
+                         analysed=analyses_of(result.microphonics))
+    return operate_records(plan, recs, progress=progress_callback("operation", result.quiet), workers=result.workers)
+
+
+def compute_operation(result, log=None, parts=None):
+    """Each candidate under the excitation of every online record (``operation``); needs the microphonics.
+    ``parts``: the per-record results a workflow engine computed (``operation_part`` each), gathered instead of
+    computing them here."""
+    from benchfit.operation.whatif import gather
+
+    log = log or _QUIET
+    plan = operation_plan(result)
+    if plan is None:
         result.operation = None
         return result
-    recs = record_series(cfg, result.tables, result.fit, result.damper_off, analysed=analyses_of(result.microphonics))
-    weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
-    doc = operate(cfg, result.fit, result.constants, result.damper_off, recs, weights, op["scales"],
-                  realisations=op["realisations"], seed=op["seed"], dims=op["dims"],
-                  max_realisations=op["max_realisations"],
-                  progress=progress_callback("operation", result.quiet), workers=result.workers,
-                  loop=loop_of(cfg))
+    if parts is None:
+        parts = [operation_part(result, plan)]
+    doc = gather(plan, parts)
+    recs = doc["excitation"]
     result.operation = doc
     bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
     for e in doc["excitation"]:

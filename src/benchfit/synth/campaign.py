@@ -25,6 +25,15 @@ STRONG_RECORD = ("cav4", 6.0)
 COMMON_MODE_DRIVE_V = 0.002
 
 
+def online_sigmas(n, seed=1):
+    """(name, rms in Hz) of the n - 1 weakly excited online records: ONLINE_RECORDS for n = 4, else cav1 .. cav{n-1}
+    drawn log-normally about 1 Hz (a factor 1.3 spread, seeded), as over a string of cavities."""
+    if n == len(ONLINE_RECORDS) + 1:
+        return ONLINE_RECORDS
+    rng = np.random.default_rng([int(seed), 300])
+    return tuple((f"cav{k + 1}", float(np.round(np.exp(rng.normal(0.0, math.log(1.3))), 3))) for k in range(n - 1))
+
+
 def _write(path: Path, header_lines, columns, rows):
     with path.open("w", encoding="utf-8") as fh:
         for h in header_lines:
@@ -43,14 +52,19 @@ def default_drives(truth: TrueParameters, weight_g):
 
 
 def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | None = None, seed=1,
-                  workers=None, progress=None, glitches=0, repeats=0, fixed_frequency=(), frequency_sweeps=0):
+                  workers=None, progress=None, glitches=0, repeats=0, fixed_frequency=(), frequency_sweeps=0,
+                  online_records=4):
     """Write the data files and truth.json into ``out_dir``; return a dict of what was written.
 
     ``repeats``: that many extra drive sweeps (heaviest weight first), each with its chain gain
     drawn within +/- 4 %; ``fixed_frequency``: weights whose drive sweep is held at the stuck
     common-mode frequency instead of tracking the peak; ``frequency_sweeps``: that many damper-on
     frequency sweeps at one drive in the damping-effective range. All recorded in truth.json.
+    ``online_records``: how many online records (at least 2): the last is the strongly excited one the installed
+    damper slips in; the others, about 1 Hz rms each (:func:`online_sigmas`).
     """
+    if online_records < 2:
+        raise ComputationError(f"at least 2 online records (the last one slipping), got {online_records}")
     unknown = [w for w in fixed_frequency if w not in truth.weights_g] if truth else []
     if unknown:
         raise ComputationError(f"fixed-frequency weights {unknown} are not among the weights {truth.weights_g}")
@@ -194,8 +208,9 @@ def make_campaign(out_dir, truth: TrueParameters | None = None, chain: Chain | N
         fsweep_truth.append({"weight_g": w, "table": path.name, "drive_v": drive, "q": q, "direction": "up",
                              "omega": oms.tolist(), "amplitude": amp.tolist()})
 
-    rec_files, rec_truth = make_online_records(out, f0 * om1, ONLINE_RECORDS, f_r_hz=chain.f_r_hz, seed=seed + 100)
-    name, stuck_rms = STRONG_RECORD
+    rec_files, rec_truth = make_online_records(out, f0 * om1, online_sigmas(online_records, seed), f_r_hz=chain.f_r_hz,
+                                               seed=seed + 100)
+    name, stuck_rms = f"cav{online_records}", STRONG_RECORD[1]
     det, rec_truth[name] = forced_online_record(truth, max(truth.weights_g), stuck_rms, seed=seed + 200)
     rec_files[name] = out / f"online_{name}.tsv"
     write_record(rec_files[name], name, det, rec_truth[name]["sample_rate_hz"], f_r_hz=chain.f_r_hz)
