@@ -11,6 +11,22 @@ Run: python benchmarks/bench_operation.py [--repeat N] [--json]
 - ``kernel_over_solve_ivp``: the exact stepper against scipy's ``solve_ivp`` (RK45, rtol 1e-8) integrating the
   open cavity's envelope equation over 2 s of the same detuning, in the same process, with their largest field
   difference.
+
+Issue 27's figures (each a ``benchfit run --force`` in a fresh process with every CPU; the stage's wall time from
+the manifest, after a first run that compiles the kernels and caches the fit):
+
+- ``two_record_default_s``: a synthetic campaign (``benchfit synth --online-records 2``: one record of about 1 Hz rms,
+  one strongly excited, 60 s at 1 kHz each) with five candidate weights and the default ``operation:`` section (the
+  stated precision, scales 1, 3, 10, 30 and the safety factor, dims 1 and 2, the scales found by bisection).
+- ``fixed_count_s``: the same campaign at the previous defaults (20 realisations per row, margins from the grid),
+  timed on a share of its jobs (one candidate beside the installed weight) and scaled by the jobs' count.
+- ``example_operation_s``: the example campaign's operation stage as configured.
+- ``string40_operation_s``: ``benchfit synth --online-records 40`` with the example's operation section
+  (``--skip-string40`` leaves it out).
+- ``variance_reduction``: in the two-record run, the median over the rows that slip a little (0 < slip fraction
+  < 5 %) of the mean square's variance without the control variates over with them.
+- ``twod_over_oned``: a 140 s record at 2 kHz of a damper slipping about a fifth of the time in 2D: the 2D solver's
+  time over the 1D solver's on the same force, in the same process (median of ``--repeat``).
 Prints medians; ``--json`` adds one JSON object, last.
 """
 
@@ -123,13 +139,105 @@ def _loop_figures(repeat):
             "kernel_vs_solve_ivp_max_field_diff": float(np.max(np.abs(v_k - v_i)))}
 
 
+def _synth(tmp, name, records, seed=5):
+    cfg = tmp / f"{name}.yaml"
+    subprocess.run([sys.executable, "-m", "benchfit.cli", "synth", "--out", str(tmp / f"{name}_data"), "--config",
+                    str(cfg), "--online-records", str(records), "--seed", str(seed)], check=True, capture_output=True)
+    return cfg
+
+
+def _with_operation(cfg, name, operation, weights):
+    """A copy of the synthetic campaign with its operation section replaced (and no rf section)."""
+    text = cfg.read_text()
+    head, sep, _ = text.partition("\noperation:")  # benchfit synth --online-records puts it last
+    assert sep, "the synthetic campaign has an operation section"
+    out = cfg.with_name(f"{name}.yaml")
+    head = head.replace("candidates_g: [45, 60, 85, 120]", f"candidates_g: {list(weights)}")
+    out.write_text(head + "\noperation:\n" + operation)
+    return out
+
+
+def _issue27(repeat, string40):
+    import pandas as pd
+
+    figures = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        base = _synth(tmp, "two", 2)
+        weights = [45, 60, 85, 120, 150]
+        default = _with_operation(base, "two_default", "  seed: 1\n", weights)
+        _stage_seconds(default, tmp)  # compiled, the fit cached
+        figures["two_record_default_s"] = statistics.median(_stage_seconds(default, tmp) for _ in range(repeat))
+        run = sorted((tmp / "runs" / "two_default").glob("run-*"))[-1]
+        rows = pd.read_csv(run / "operation.csv")
+        little = rows[(rows.slip_fraction > 0) & (rows.slip_fraction < 0.05)].variance_reduction
+        figures["variance_reduction"] = float(little.median()) if little.size else None
+        figures["variance_reduction_rows"] = int(little.size)
+        share = _with_operation(base, "two_fixed", "  seed: 1\n  realisations: 20\n  find_scales: false\n"
+                                "  weights_g: [60]\n", weights)
+        t = statistics.median(_stage_seconds(share, tmp) for _ in range(repeat))
+        # the share runs 60 g and the installed 120 g of the six weights (five candidates and the installed one)
+        figures["fixed_count_s"] = t * len(set(weights) | {120}) / 2
+        figures["default_over_fixed"] = figures["two_record_default_s"] / figures["fixed_count_s"]
+        ex = tmp / "example_106mhz.yaml"
+        shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp / "example_106mhz")
+        ex.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text().replace("../runs", "runs"))
+        _stage_seconds(ex, tmp)
+        figures["example_operation_s"] = statistics.median(_stage_seconds(ex, tmp) for _ in range(repeat))
+        if string40:
+            s40 = _synth(tmp, "string40", 40)
+            figures["string40_operation_s"] = _stage_seconds(s40, tmp)
+    figures["twod_over_oned"] = _twod_over_oned(repeat)
+    return figures
+
+
+def _twod_over_oned(repeat):
+    from benchfit.operation.montecarlo import RTOL_2D
+    from benchfit.simulate.forced import simulate_forced
+    from benchfit.simulate.forced2d import simulate_forced_2d
+
+    eps, p, xi1, xi2 = 0.073, 0.34, 0.0013, 0.006
+    fs, dt = 2000.0, 2 * math.pi * 73.0 / 2000.0
+    f = np.random.default_rng(1).standard_normal((int(140 * fs), 2)) * 0.9  # slips about a fifth of the time in 2D
+    simulate_forced(eps, p, xi1, xi2, f[:100, 0], dt)
+    simulate_forced_2d(eps, p, xi1, xi2, f[:100], dt, rtol=RTOL_2D)
+    one, two = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        r1 = simulate_forced(eps, p, xi1, xi2, f[:, 0], dt)
+        one.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        r2 = simulate_forced_2d(eps, p, xi1, xi2, f, dt, rtol=RTOL_2D)
+        two.append(time.perf_counter() - t0)
+    print(f"140 s at 2 kHz: 1D {statistics.median(one):.3f} s (slips {r1.slip_fraction:.1%}), 2D "
+          f"{statistics.median(two):.3f} s (slips {r2.slip_fraction:.1%})")
+    return statistics.median(two) / statistics.median(one)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true", help="also print one JSON object with the figures, last")
+    ap.add_argument("--skip-string40", action="store_true", help="leave the 40-record campaign out")
+    ap.add_argument("--only-issue27", action="store_true", help="only issue 27's figures (not the RF loop's)")
     args = ap.parse_args()
-    figures = _loop_figures(args.repeat)
-    figures.update(_campaign_ratio(args.repeat))
+    figures = {}
+    if not args.only_issue27:
+        figures.update(_loop_figures(args.repeat))
+        figures.update(_campaign_ratio(args.repeat))
+    figures.update(_issue27(args.repeat, not args.skip_string40))
+    print(f"two records, five weights, the default precision: operation stage {figures['two_record_default_s']:.1f} s;"
+          f" the previous defaults (20 realisations, margins from the grid) {figures['fixed_count_s']:.1f} s "
+          f"(from a share of the jobs): ratio {figures['default_over_fixed']:.2f}")
+    print(f"variance reduction of the mean square by the control variates, rows slipping a little: "
+          f"{figures['variance_reduction']} (median of {figures['variance_reduction_rows']} rows)")
+    print(f"example operation stage {figures['example_operation_s']:.1f} s"
+          + (f"; 40 records {figures['string40_operation_s']:.0f} s" if "string40_operation_s" in figures else ""))
+    print(f"2D over 1D, the same record: {figures['twod_over_oned']:.2f}")
+    if args.only_issue27:
+        if args.json:
+            print(json.dumps(figures))
+        return
     print(f"example operation stage: {figures['operation_without_loop_s']:.1f} s without the RF loop, "
           f"{figures['operation_with_loop_s']:.1f} s with it: the loop adds {figures['loop_over_mechanics']:.2f} x "
           "the mechanical Monte Carlo (medians)")

@@ -24,6 +24,7 @@ def test_synth_writes_a_campaign_of_n_online_records_that_validates(tmp_path, ca
     text = cfg.read_text()
     assert [f"cav{k}" for k in range(1, 7)] == [line.split(":")[1].strip() for line in text.splitlines()
                                                 if line.strip().startswith("- name: cav")]
+    assert "\noperation:" in text  # the what-if per record
     truth = json.loads((tmp_path / "data" / "online_truth.json").read_text())
     assert list(truth) == [f"cav{k}" for k in range(1, 7)] and truth["cav6"]["slip_fraction"] > 0
     capsys.readouterr()

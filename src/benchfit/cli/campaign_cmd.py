@@ -69,9 +69,10 @@ def register(sub):
     p.add_argument("--kappa-contact", dest="kappa_contact", type=bounded_float(*KAPPA_CONTACT_RANGE), default=None,
                    metavar="K", help="kt / k1 of the elastic contact (needs --contact elastic; up to "
                                      f"{KAPPA_CONTACT_RANGE[1]:g}: stiffer is --contact rigid)")
-    p.add_argument("--online-records", dest="online_records", type=bounded_int(2, 1000), default=4, metavar="N",
+    p.add_argument("--online-records", dest="online_records", type=bounded_int(2, 1000), default=None, metavar="N",
                    help="online records of the campaign (default 4): cav1 .. cav{N-1} about 1 Hz rms each, the last "
-                        "strongly excited (the installed damper slips in it); 40 make a cryomodule string")
+                        "strongly excited (the installed damper slips in it); 40 make a cryomodule string. With it "
+                        "the config also has an operation section (the what-if per record)")
     p.add_argument("--survey", type=bounded_int(1, 1000), metavar="N",
                    help="instead of a bench campaign: a microphonics survey of N online records (some with a "
                         "narrow line, some non-Gaussian, the last slipping) and its survey_truth.json")
@@ -186,15 +187,15 @@ def synth(args):
                              f"{' '.join(f'{w:g}' for w in truth.weights_g)}")
     files = make_campaign(out, truth, seed=args.seed, workers=args.workers, glitches=args.glitches,
                           repeats=args.repeats, fixed_frequency=tuple(args.fixed_frequency),
-                          frequency_sweeps=args.frequency_sweeps, online_records=args.online_records)
+                          frequency_sweeps=args.frequency_sweeps, online_records=args.online_records or 4)
     print(f"wrote {len(files)} files to {out}")
     if cfg is not None:
         rel = out.resolve().relative_to(cfg.resolve().parent) if _inside(out, cfg) else out.resolve()
         cfg.parent.mkdir(parents=True, exist_ok=True)
         truth_doc = json.loads(files["truth"].read_text(encoding="utf-8"))
-        names = [f"cav{k + 1}" for k in range(args.online_records)]
+        names = [f"cav{k + 1}" for k in range(args.online_records or 4)]
         cfg.write_text(example_config_text(str(rel), truth.weights_g, args.seed, record_names=names,
-                                           truth_doc=truth_doc))
+                                           truth_doc=truth_doc, operation=args.online_records is not None))
         print(f"wrote {cfg} (runs go to {cfg.parent / 'runs'}; run it with: benchfit run {cfg})")
     else:
         print("no campaign config written (give --config FILE.yaml for one that benchfit run can use)")

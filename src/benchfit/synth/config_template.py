@@ -123,11 +123,21 @@ FSWEEP = """\
 """
 
 
+#: the operation what-if a string of cavities gets (benchfit synth --online-records): the example's settings
+OPERATION = """
+operation:                     # each candidate under the excitation the online records show (1D and 2D)
+  realisations: 4              # few, to keep it quick; without it each row runs to operation.precision
+  scales: [1, 5]
+  seed: 1
+"""
+
+
 def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2", "cav3", "cav4"), runs_dir="runs",
-                        truth_doc=None):
+                        truth_doc=None, operation=False):
     """A campaign YAML for synthetic data in ``data_rel`` (relative to the config); runs go to ``runs_dir``
     relative to the config, beside it by default (the repository's example uses ``../runs``). ``truth_doc``
-    (the campaign's truth.json) adds its repeats, fixed-frequency sweeps and frequency sweeps."""
+    (the campaign's truth.json) adds its repeats, fixed-frequency sweeps and frequency sweeps; ``operation`` an
+    operation section (OPERATION)."""
     doc = truth_doc or {}
     fixed = {f["weight_g"] for f in doc.get("fixed_frequency", [])}
     sweeps = "".join(SWEEP.format(w=w, data=data_rel) + (FIXED if w in fixed else "") for w in weights_g)
@@ -142,5 +152,6 @@ def example_config_text(data_rel, weights_g, seed, record_names=("cav1", "cav2",
     # contact (which only the exact model has), need the exact one
     model = "exact" if (fs or fixed or elastic) else "analytic"
     records = "".join(RECORD.format(name=n, data=data_rel) for n in record_names)
-    return EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records, runs_dir=runs_dir,
+    text = EXAMPLE.format(data=data_rel, sweeps=sweeps, seed=seed, records=records, runs_dir=runs_dir,
                           frequency_sweeps=fsweeps, model=model)
+    return text + OPERATION if operation else text
