@@ -128,3 +128,32 @@ def test_a_fixed_count_says_whether_it_met_the_precision(cold):  # noqa: F811
     capped = predict_weight(cold, 45, _mu_n(45), 5.6e-7, 2000.0, 5.0, half_bandwidths_hz={0.1: 9.1}, scale=10.0,
                             max_realisations=8, seed=2, precision=Precision(p99_rel=1e-4))
     assert capped.n_realisations == 8 and not capped.precision_met
+
+
+def test_the_control_variates_reduce_the_variance_on_the_example(finished_example_run):
+    """The example's cavity and its cav1 record's inferred force, 16 realisations of 60 s: the 45 g damper at 3.5
+    times the excitation slips 1.3 % of the time, and the linear limits' control variates shrink the mean square's
+    variance by a factor of 13 (measured: 266, 33, 13 and 6.6 at 2.5, 3, 3.5 and 4 times, slipping 0.05, 0.4, 1.3
+    and 2.6 %; at least 5 asked here); at the measured excitation it never slips, and its rms is the closed form
+    with no width (the stuck shortcut: no solver ran). The factors are printed."""
+    from benchfit.operation.whatif import plan_operation
+    from benchfit.runner import load_finished_run
+    from benchfit.stages import analysis
+
+    run = load_finished_run(finished_example_run)
+    plan = plan_operation(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, [45], [1.0])
+    op = __import__("json").loads((finished_example_run / "operation.json").read_text())
+    cav1 = next(e for e in op["excitation"] if e["record"] == "cav1")
+    system = plan.cold.__class__(**{**plan.cold.__dict__, "xi1": plan.cold.xi1 * cav1["damping_scale_from_bench"],
+                                    "xi2": plan.cold.xi2 * cav1["damping_scale_from_bench"]})
+    s0 = cav1["force"]["s0_n2_per_hz"]
+    kw = {"half_bandwidths_hz": {0.1: plan.half[(45.0, 0.1)]}, "realisations": 16, "seed": 1}
+    mu_n = plan.per_kg * 45e-3
+    slipping = predict_weight(system, 45, mu_n, s0, 1000.0, 60.0, scale=3.5, **kw)
+    stuck = predict_weight(system, 45, mu_n, s0, 1000.0, 60.0, scale=1.0, **kw)
+    print(f"variance reduction: slipping {100 * slipping.slip_fraction:.2f} % of the time "
+          f"{slipping.variance_reduction:.2f}; stuck {stuck.variance_reduction}")
+    assert 0.005 < slipping.slip_fraction < 0.05 and slipping.stuck_realisations == 0
+    assert slipping.variance_reduction >= 5.0
+    assert stuck.stuck_realisations == 16 and math.isinf(stuck.variance_reduction)
+    assert stuck.rms_lo_hz == stuck.rms_hz == stuck.rms_hi_hz

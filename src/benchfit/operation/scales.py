@@ -22,7 +22,7 @@ THRESHOLD = 0.01
 #: the scale found is within +-TOLERANCE of its bracket's ends
 TOLERANCE = 0.05
 #: realisations of each bisection evaluation (fixed, the rows' seeds)
-REALISATIONS = 4
+REALISATIONS = 2
 #: evaluations per weight, record and dimension at most
 MAX_EVALUATIONS = 16
 EXPAND = 3.0
