@@ -133,7 +133,7 @@ def test_a_fixed_count_says_whether_it_met_the_precision(cold):  # noqa: F811
 def test_the_control_variates_reduce_the_variance_on_the_example(finished_example_run):
     """The example's cavity and its cav1 record's inferred force, 16 realisations of 60 s: the 45 g damper at 3.5
     times the excitation slips 1.3 % of the time, and the linear limits' control variates shrink the mean square's
-    variance by a factor of 13 (measured: 266, 33, 13 and 6.6 at 2.5, 3, 3.5 and 4 times, slipping 0.05, 0.4, 1.3
+    variance by a factor of 13 (measured: 260, 32, 13 and 6.2 at 2.5, 3, 3.5 and 4 times, slipping 0.05, 0.4, 1.3
     and 2.6 %; at least 5 asked here); at the measured excitation it never slips, and its rms is the closed form
     with no width (the stuck shortcut: no solver ran). The factors are printed."""
     from benchfit.operation.whatif import plan_operation

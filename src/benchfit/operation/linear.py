@@ -27,8 +27,10 @@ import numpy as np
 from scipy import linalg, signal, special
 
 #: the record before the kept one that the solvers run through so that it starts stationary: this many of the
-#: stuck mode's amplitude decay times (its energy is then within e^-8 = 3e-4 of the stationary one)
-WARMUP_DECAYS = 4.0
+#: stuck mode's amplitude decay times. The energy is then within e^-4 = 1.8 % of the stationary one at the kept
+#: record's start and, that deficit decaying at twice the rate, 1.8 % / (2 rate T) on average over it: 0.02 % for
+#: 60 s at a decay rate of 1/s (from rest it would be 0.8 %, a bias of the mean square the precision would see)
+WARMUP_DECAYS = 2.0
 #: |x| exceeds this many standard deviations of a zero-mean Gaussian 1 % of the time (the 99th percentile of |x|)
 P99_SIGMAS = float(special.ndtri(0.995))
 
@@ -66,11 +68,14 @@ class LinearLimits:
     stuck_demand: Filter  # the friction the stuck damper must transmit, N (of mu N) per N
     free_detuning: Filter  # Hz per N, the damper sliding without friction
     hz_per_u: float  # Hz per unit of nondimensional u, per N of mu N (S phi_d / k1)
-    warmup_s: float  # the solvers' lead-in (WARMUP_DECAYS stuck decay times)
     fs: float
 
-    def warmup_samples(self):
-        return int(math.ceil(self.warmup_s * self.fs))
+
+def warmup_seconds(system):
+    """The lead-in the solvers run before the kept record: WARMUP_DECAYS amplitude decay times of the stuck mode
+    (rate zeta / (1 + eps) omega_1, from Eq. 2's stuck piece)."""
+    zeta = system.xi1 + system.xi2 * math.sqrt(system.eps * system.p)
+    return WARMUP_DECAYS / (zeta / (1.0 + system.eps) * 2 * math.pi * system.f1_cold_hz)
 
 
 def linear_limits(system, fs):
@@ -93,10 +98,8 @@ def linear_limits(system, fs):
     def scaled(flt, c):
         return Filter(flt.b * c, flt.a, flt.variance_per_input * c * c)
 
-    decay_per_s = zeta / m * 2 * math.pi * system.f1_cold_hz  # the stuck mode's amplitude decay rate
     return LinearLimits(scaled(u, hz), scaled(f, 1.0 / system.phi_d), scaled(free, hz),
-                        hz_per_u=system.s_hz_per_m * system.phi_d / system.k1_cold_n_per_m,
-                        warmup_s=WARMUP_DECAYS / decay_per_s, fs=float(fs))
+                        hz_per_u=system.s_hz_per_m * system.phi_d / system.k1_cold_n_per_m, fs=float(fs))
 
 
 def gaussian_exceedance(level, sigma, dim=1):

@@ -44,7 +44,7 @@ from benchfit.errors import InputError
 from benchfit.model import stuck_resonance
 from benchfit.operation.estimate import Estimate, Precision, mean_interval
 from benchfit.operation.excursions import excursion_rates
-from benchfit.operation.linear import P99_SIGMAS, WARMUP_DECAYS, gaussian_exceedance, linear_limits
+from benchfit.operation.linear import P99_SIGMAS, gaussian_exceedance, linear_limits, warmup_seconds
 from benchfit.simulate.forced import simulate_forced
 from benchfit.simulate.forced2d import simulate_forced_2d
 from benchfit.simulate.jenkins2d import simulate_elastic_2d
@@ -153,17 +153,10 @@ def realisation_forces(s0_n2_per_hz, fs, n, seed, k, dim):
     return f, np.random.default_rng([int(seed), k, 3]).standard_normal(n)
 
 
-def _warmup_s(system):
-    """The lead-in before the kept record (linear.WARMUP_DECAYS decay times of the stuck mode)."""
-    m = 1.0 + system.eps
-    zeta = system.xi1 + system.xi2 * math.sqrt(system.eps * system.p)
-    return WARMUP_DECAYS / (zeta / m * 2 * math.pi * system.f1_cold_hz)
-
-
 def _stuck_margin(system, fs):
     """How much a sampled friction demand may fall short of its largest value between samples: a sinusoid at the
     stuck mode peaks at most 1 / cos(pi f / fs) above its samples; 2 % more for the force's own part (the
-    exactness is tested: tests/test_operation_mc.py)."""
+    exactness is tested: tests/test_operation_precision.py)."""
     x = math.pi * system.f1_cold_hz * math.sqrt((1 + system.p) / (1 + system.eps)) / fs
     return math.inf if x >= 1.0 else 1.02 / math.cos(x)
 
@@ -183,7 +176,7 @@ class _Realiser:
         self.pmu = system.phi_d * mu_n_n
         self.d_cold = system.s_hz_per_m * self.pmu / system.k1_cold_n_per_m  # Hz per unit u
         self.dt = 2 * math.pi * system.f1_cold_hz / fs
-        self.n_w = int(math.ceil(_warmup_s(system) * fs))
+        self.n_w = int(math.ceil(warmup_seconds(system) * fs))
         self.lin = linear_limits(system, fs) if system.kappa_contact is None else None
         self.margin = _stuck_margin(system, fs)
         self.a_unc = UNCONTROLLED_OVER_PLATEAU * system.plateau_amplitude * self.d_cold  # Hz, without background
@@ -195,7 +188,8 @@ class _Realiser:
             for name, sig in sd.items():
                 tot = math.hypot(sig, self.bg_sd)
                 self.mu[name] = {"ms": tot**2, "p99": P99_SIGMAS * tot,
-                                 "unc": float(gaussian_exceedance(self.a_unc, sig, dim)),
+                                 # the free limit's amplitude is |u| alone (its figure is not used for the radius)
+                                 "unc": float(gaussian_exceedance(self.a_unc, sig, dim if name == "stuck" else 1)),
                                  **{("over", m): float(gaussian_exceedance(hb, tot)) for m, hb in half.items()}}
 
     def _figures(self, det, amplitude):
