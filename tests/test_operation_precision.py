@@ -85,9 +85,10 @@ def test_the_control_variate_interval_covers_and_shrinks():
         ratio.append(plain.half_width / cv.half_width)
     assert 0.93 <= hit_cv / 400 <= 0.97 and 0.93 <= hit_plain / 400 <= 0.97
     assert np.median(ratio) == pytest.approx(math.sqrt(4.09 / 0.09), rel=0.2)
-    x = rng.normal(3.0, 1.0, 8)
-    exact = mean_interval(x, [(x, 3.0)])
-    assert exact.value == pytest.approx(3.0, abs=1e-12) and exact.half_width == 0 and math.isinf(exact.reduction)
+    for n in (8, 3):  # also below the regression's degrees of freedom: y is the stuck limit throughout
+        x = rng.normal(3.0, 1.0, n)
+        exact = mean_interval(x, [(x, 3.0)])
+        assert exact.value == pytest.approx(3.0, abs=1e-12) and exact.half_width == 0 and math.isinf(exact.reduction)
 
 
 def test_at_the_default_precision_the_rows_agree_with_200_realisations(cold):  # noqa: F811

@@ -10,7 +10,8 @@ form. The estimate is the regression (control-variate) estimator
 unbiased to O(1/n) and, when y follows the x_j closely (a mostly stuck damper is nearly linear), far less
 scattered than mean(y): its variance is that of the regression's residuals over n (Glasserman, Monte Carlo
 Methods in Financial Engineering, 2004, Sec. 4.1). Where every y equals its stuck x (the damper never slipped)
-the residuals vanish and the estimate is the closed form itself. The interval is Student's t with n - 1 - J
+the residuals vanish and the estimate is the closed form itself (also with fewer realisations than a regression
+needs: y equal to x throughout). The interval is Student's t with n - 1 - J
 degrees of freedom. A control variate is used only with at least CV_MIN_DOF degrees of freedom left and
 when it varies.
 """
@@ -48,6 +49,10 @@ def mean_interval(y, controls=(), level=0.95, bounds=(-math.inf, math.inf)):
     if n < 2:
         raise ValueError("an interval needs at least 2 realisations")
     cols = [(np.asarray(x, float), float(mu)) for x, mu in controls]
+    for x, mu in cols:
+        if np.array_equal(x, y):  # every realisation is the linear limit itself: its mean is the closed form
+            v = min(max(mu, bounds[0]), bounds[1])
+            return Estimate(v, v, v, n, math.inf)
     cols = [(x, mu) for x, mu in cols if np.ptp(x) > 0][: max(0, n - 1 - CV_MIN_DOF)]
     if cols:
         X = np.column_stack([x - x.mean() for x, _ in cols])
