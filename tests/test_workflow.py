@@ -28,7 +28,9 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
     cfg.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text()
                    .replace("simulate_master_curve: true", "simulate_master_curve: false")
                    .replace("  contact: auto", "  contact: rigid")  # the comparison is tested elsewhere
-                   .replace("\noperation:", "\noperation:\n  dims: [1]"))  # the 2D Monte Carlo too
+                   # the 2D Monte Carlo and the scales' bisection are tested elsewhere (each search is seeded per
+                   # record, weight and dim, so the fan-out cannot change it)
+                   .replace("\noperation:", "\noperation:\n  dims: [1]\n  find_scales: false"))
     dry = _snakemake(tmp_path, "-n")
     assert dry.returncode == 0, dry.stderr
     assert "analysis" in dry.stdout + dry.stderr and not (tmp_path / "workflow_runs").exists()
