@@ -732,7 +732,7 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     analysed = _record_results(d, cfg) if stage == "microphonics" else {}
     tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n) and n[len("record_"):] not in analysed}
     d.mkdir(parents=True, exist_ok=True)
-    log = _logger(d / f"{stage}.log", quiet)
+    log = _logger(d / (f"{stage}-{record}.log" if stage == "operation-record" else f"{stage}.log"), quiet)
     res = CampaignResult(config=cfg, tables=tables, workers=workers, analysed_records=analysed)
     try:
         for before in STAGES[:position]:
