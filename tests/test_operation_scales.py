@@ -77,3 +77,19 @@ def test_the_monte_carlos_slip_onset_agrees_with_a_fine_scan(cold):  # noqa: F81
     scan = [got["scale"] * (0.9 + 0.02 * k) for k in range(11)]
     first = next(s for s in scan if evaluate(s).slip_fraction > 0.01)
     assert abs(first / got["scale"] - 1) <= 2 * TOLERANCE
+
+
+def test_the_report_writes_each_state_of_a_found_scale():
+    from benchfit.report.build import scale_text
+
+    v = {"slips_from_scale": 2.31, "slips_from_scale_bracket": [2.2, 2.43], "slips_from_scale_state": "found",
+         "uncontrolled_from_scale": None, "uncontrolled_from_scale_bracket": [5.0, None],
+         "uncontrolled_from_scale_state": "beyond the scan",
+         "excursion_limit_from_scale": {"0.1": None}, "excursion_limit_from_scale_bracket": {"0.1": [None, 0.33]},
+         "excursion_limit_from_scale_state": {"0.1": "below the scan"}}
+    assert scale_text(v, "slips_from_scale") == "2.31 (2.2 .. 2.43)"
+    assert scale_text(v, "uncontrolled_from_scale") == "beyond the scan (> 5)"
+    assert scale_text(v, "excursion_limit_from_scale", "0.1") == "below the scan (< 0.33)"
+    assert scale_text({**v, "slips_from_scale_state": "not resolved"}, "slips_from_scale").endswith("not resolved")
+    assert scale_text({"slips_from_scale": 3.0}, "slips_from_scale") == "3"  # from the grid
+    assert scale_text({"slips_from_scale": None}, "slips_from_scale") == "beyond the scan"
