@@ -158,3 +158,37 @@ def test_the_control_variates_reduce_the_variance_on_the_example(finished_exampl
     assert slipping.variance_reduction >= 5.0
     assert stuck.stuck_realisations == 16 and math.isinf(stuck.variance_reduction)
     assert stuck.rms_lo_hz == stuck.rms_hz == stuck.rms_hi_hz
+
+
+def test_the_elastic_contacts_stuck_filter_is_the_jenkins_solvers_response(cold):  # noqa: F811
+    """The elastic contact held (kappa 3): its stuck filter (model.elastic's matrices, first-order hold) equals the
+    2D Jenkins solver's response to 1e-8 on a record it does not slip in, and its demand (the contact spring's
+    force) decides the slip as the rigid one's does: just inside the shortcut's margin (here about 1.45: the upper
+    stuck mode near 510 Hz peaks between samples at 2 kHz) no slip, 5 % beyond the sampled maximum a slip. At 1 kHz that
+    mode is too fast for a margin: no shortcut, the control variates only."""
+    from dataclasses import replace
+
+    from benchfit.operation.montecarlo import _stuck_margin
+    from benchfit.simulate.jenkins2d import simulate_elastic_2d
+
+    elastic = replace(cold, kappa_contact=3.0)
+    fs = 2000.0
+    lim = linear_limits(elastic, fs)
+    margin = _stuck_margin(lim, fs)
+    from benchfit.model.elastic import stuck_modes
+
+    upper = stuck_modes(elastic.eps, elastic.p, 3.0)[1] * elastic.f1_cold_hz
+    assert lim.fastest_mode_hz == pytest.approx(upper, rel=1e-3) and 1.4 < margin < 1.6
+    assert math.isinf(_stuck_margin(linear_limits(elastic, 1000.0), 1000.0))
+    dt = 2 * math.pi * elastic.f1_cold_hz / fs
+    for k in range(3):
+        f, _ = realisation_forces(5.6e-7, fs, 20000, 5, k, 2)
+        d = np.hypot(lim.stuck_demand(f[:, 0]), lim.stuck_demand(f[:, 1])).max()
+        pmu = elastic.phi_d * d * margin * (1 + 1e-9)
+        held = simulate_elastic_2d(elastic.eps, elastic.p, elastic.xi1, elastic.xi2, 3.0, f / pmu, dt)
+        lin = lim.stuck_detuning(f[:, 0])
+        hz = elastic.s_hz_per_m * pmu / elastic.k1_cold_n_per_m
+        assert held.slip_fraction == 0 and np.abs(hz * held.u - lin).max() < 1e-8 * np.abs(lin).max()
+        slips = simulate_elastic_2d(elastic.eps, elastic.p, elastic.xi1, elastic.xi2, 3.0,
+                                    f / (elastic.phi_d * d / 1.05), dt)
+        assert slips.slip_fraction > 0

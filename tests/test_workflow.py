@@ -29,8 +29,8 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
                    .replace("simulate_master_curve: true", "simulate_master_curve: false")
                    .replace("  contact: auto", "  contact: rigid")  # the comparison is tested elsewhere
                    # the 2D Monte Carlo and the scales' bisection are tested elsewhere (each search is seeded per
-                   # record, weight and dim, so the fan-out cannot change it)
-                   .replace("\noperation:", "\noperation:\n  dims: [1]\n  find_scales: false"))
+                   # record, weight and dim, so the fan-out cannot change it); one candidate beside the installed one
+                   .replace("\noperation:", "\noperation:\n  dims: [1]\n  find_scales: false\n  weights_g: [60]"))
     dry = _snakemake(tmp_path, "-n")
     assert dry.returncode == 0, dry.stderr
     assert "analysis" in dry.stdout + dry.stderr and not (tmp_path / "workflow_runs").exists()

@@ -1,6 +1,7 @@
 """The two linear limits of a candidate under a white tip force: the damper stuck, and the damper sliding freely.
 
-With the damper stuck the inner conductor and the tube move as one (Eq. 2 with the friction inside the cone):
+With the damper stuck the inner conductor and the tube move as one (Eq. 2 with the friction inside the cone; with
+the elastic contact, joined by its spring kappa = kt / k1, the slider at rest, the demand the spring's force):
 
     (1 + eps) u'' + 2 zeta u' + (1 + p) u = q,      zeta = xi1 + xi2 sqrt(eps p)     (Eqs. 1-3)
 
@@ -69,25 +70,52 @@ class LinearLimits:
     free_detuning: Filter  # Hz per N, the damper sliding without friction
     hz_per_u: float  # Hz per unit of nondimensional u, per N of mu N (S phi_d / k1)
     fs: float
+    fastest_mode_hz: float  # the stuck system's highest natural frequency
 
 
 def warmup_seconds(system):
     """The lead-in the solvers run before the kept record: WARMUP_DECAYS amplitude decay times of the stuck mode
-    (rate zeta / (1 + eps) omega_1, from Eq. 2's stuck piece)."""
-    zeta = system.xi1 + system.xi2 * math.sqrt(system.eps * system.p)
-    return WARMUP_DECAYS / (zeta / (1.0 + system.eps) * 2 * math.pi * system.f1_cold_hz)
+    (rate zeta / (1 + eps) omega_1, from Eq. 2's stuck piece; the elastic contact's common mode's with one)."""
+    if system.kappa_contact is not None:
+        from benchfit.model.elastic import stuck_common_mode, stuck_common_mode_damping
+
+        args = (system.eps, system.p, system.kappa_contact)
+        rate = stuck_common_mode_damping(system.eps, system.p, system.xi1, system.xi2, system.kappa_contact) \
+            * stuck_common_mode(*args)
+    else:
+        rate = (system.xi1 + system.xi2 * math.sqrt(system.eps * system.p)) / (1.0 + system.eps)
+    return WARMUP_DECAYS / (rate * 2 * math.pi * system.f1_cold_hz)
+
+
+def _stuck_elastic(eps, p, xi1, xi2, kappa):
+    """The elastic (Jenkins) contact held: M x'' + C x' + K x = (q, 0) on x = (u, y) (model.elastic's matrices),
+    the contact force kappa (u - y) the demand (its slider at rest, |f| <= 1 to stay stuck)."""
+    from benchfit.model.elastic import _matrices
+
+    K, M, Cm = _matrices(eps, p, xi1, xi2, kappa)
+    Mi = np.linalg.inv(M)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ K, -Mi @ Cm]])
+    B = np.array([[0.0], [0.0], [Mi[0, 0]], [0.0]])
+    C = np.array([[1.0, 0.0, 0.0, 0.0], [kappa, -kappa, 0.0, 0.0]])
+    return A, B, C, np.zeros((2, 1))
 
 
 def linear_limits(system, fs):
-    """:class:`LinearLimits` of ``system`` (a :class:`~benchfit.operation.montecarlo.ColdSystem`, rigid contact)."""
+    """:class:`LinearLimits` of ``system`` (a :class:`~benchfit.operation.montecarlo.ColdSystem`; with its
+    ``kappa_contact``, the elastic contact held)."""
     eps, p, xi1, xi2 = system.eps, system.p, system.xi1, system.xi2
     m = 1.0 + eps
     zeta = xi1 + xi2 * math.sqrt(eps * p)
     dt = 2 * math.pi * system.f1_cold_hz / fs  # time in 1/omega_1
-    A = np.array([[0.0, 1.0], [-(1 + p) / m, -2 * zeta / m]])
-    B = np.array([[0.0], [1.0 / m]])
-    C = np.array([[1.0, 0.0], [(p - eps) / m, (2 * zeta - 2 * xi1 * m) / m]])
-    D = np.array([[0.0], [eps / m]])
+    if system.kappa_contact is None:
+        A = np.array([[0.0, 1.0], [-(1 + p) / m, -2 * zeta / m]])
+        B = np.array([[0.0], [1.0 / m]])
+        C = np.array([[1.0, 0.0], [(p - eps) / m, (2 * zeta - 2 * xi1 * m) / m]])
+        D = np.array([[0.0], [eps / m]])
+    else:
+        A, B, C, D = _stuck_elastic(eps, p, xi1, xi2, system.kappa_contact)
+    # the fastest stuck mode (the demand may peak between samples by up to 1 / cos(pi f / fs) of it)
+    fastest = float(np.max(np.abs(np.linalg.eigvals(A)))) * system.f1_cold_hz  # |lambda| in units of omega_1
     u, f = _discretise(A, B, C, D, dt)
     (free,) = _discretise(np.array([[0.0, 1.0], [-1.0, -2 * xi1]]), np.array([[0.0], [1.0]]),
                           np.array([[1.0, 0.0]]), np.array([[0.0]]), dt)
@@ -99,7 +127,8 @@ def linear_limits(system, fs):
         return Filter(flt.b * c, flt.a, flt.variance_per_input * c * c)
 
     return LinearLimits(scaled(u, hz), scaled(f, 1.0 / system.phi_d), scaled(free, hz),
-                        hz_per_u=system.s_hz_per_m * system.phi_d / system.k1_cold_n_per_m, fs=float(fs))
+                        hz_per_u=system.s_hz_per_m * system.phi_d / system.k1_cold_n_per_m, fs=float(fs),
+                        fastest_mode_hz=fastest)
 
 
 def gaussian_exceedance(level, sigma, dim=1):

@@ -153,11 +153,12 @@ def realisation_forces(s0_n2_per_hz, fs, n, seed, k, dim):
     return f, np.random.default_rng([int(seed), k, 3]).standard_normal(n)
 
 
-def _stuck_margin(system, fs):
+def _stuck_margin(lin, fs):
     """How much a sampled friction demand may fall short of its largest value between samples: a sinusoid at the
-    stuck mode peaks at most 1 / cos(pi f / fs) above its samples; 2 % more for the force's own part (the
-    exactness is tested: tests/test_operation_precision.py)."""
-    x = math.pi * system.f1_cold_hz * math.sqrt((1 + system.p) / (1 + system.eps)) / fs
+    fastest stuck mode peaks at most 1 / cos(pi f / fs) above its samples; 2 % more for the force's own part
+    (the exactness is tested: tests/test_operation_precision.py). No shortcut (inf) when that mode is within a
+    factor pi of the sample rate."""
+    x = math.pi * lin.fastest_mode_hz / fs
     return math.inf if x >= 1.0 else 1.02 / math.cos(x)
 
 
@@ -177,8 +178,8 @@ class _Realiser:
         self.d_cold = system.s_hz_per_m * self.pmu / system.k1_cold_n_per_m  # Hz per unit u
         self.dt = 2 * math.pi * system.f1_cold_hz / fs
         self.n_w = int(math.ceil(warmup_seconds(system) * fs))
-        self.lin = linear_limits(system, fs) if system.kappa_contact is None else None
-        self.margin = _stuck_margin(system, fs)
+        self.lin = linear_limits(system, fs)
+        self.margin = _stuck_margin(self.lin, fs)
         self.a_unc = UNCONTROLLED_OVER_PLATEAU * system.plateau_amplitude * self.d_cold  # Hz, without background
         sf = math.sqrt(self.s0 * fs / 2.0) * scale
         if self.lin is not None:
