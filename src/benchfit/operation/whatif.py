@@ -239,7 +239,10 @@ def operate_records(plan, records, *, progress=None, workers=None):
     histograms = []
     loop_cases = []
     design_q = plan.design_q
-    for ((name, det, fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, progress), strict=True):
+    # one bar over the rows and the scales' searches after them (each search one step)
+    n_search = len(by_record) * len(plan.weights) if plan.find else 0
+    rows_progress = (lambda k, n: progress(k, n + n_search)) if progress and n_search else progress
+    for ((name, det, fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, rows_progress), strict=True):
         rows.append({"record": name, **pr.to_row()})
         if pr.detunings:
             loop_cases.append(LoopCase(name, w, dim, fs, pr.detunings, all(pr.stuck),
@@ -269,7 +272,8 @@ def operate_records(plan, records, *, progress=None, workers=None):
                 searches.append(_Search(job._replace(realisations=SEARCH_REALISATIONS, edges=None, keep_detunings=0),
                                         grid, plan.max_rate, tuple(margins)))
                 keys.append((name, f"{w:g}" if dim == 1 else f"{w:g} (2D)"))
-        for (name, key), found in zip(keys, _run_searches(searches, workers), strict=True):
+        done = (lambda j: progress(len(jobs) + j, len(jobs) + n_search)) if progress else None
+        for (name, key), found in zip(keys, _run_searches(searches, workers, done), strict=True):
             margins_by_record.setdefault(name, {})[key] = scales_of(found, margins)
     else:
         for (name, dim), preds in by_record.items():
@@ -370,15 +374,26 @@ def _search(t):
     return find_scales(lambda sc: _job(t.job._replace(scale=sc)), t.grid, criteria(t.max_rate, t.margins))
 
 
-def _run_searches(searches, workers):
+def _run_searches(searches, workers, done=None):
+    """Every search, in worker processes when there are several CPUs; ``done(j)`` after the j-th."""
     if workers is None:
         from benchfit.cpus import available_cpus
 
         workers = available_cpus()
+    out = []
     if workers <= 1 or len(searches) < 2:
-        return [_search(t) for t in searches]
+        results = map(_search, searches)
+        for found in results:
+            out.append(found)
+            if done:
+                done(len(out))
+        return out
     with process_pool(workers) as pool:
-        return list(pool.map(_search, searches))
+        for found in pool.map(_search, searches):
+            out.append(found)
+            if done:
+                done(len(out))
+    return out
 
 
 def scales_of(found, margins):
