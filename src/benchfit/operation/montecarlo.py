@@ -182,16 +182,15 @@ class _Realiser:
         self.margin = _stuck_margin(self.lin, fs)
         self.a_unc = UNCONTROLLED_OVER_PLATEAU * system.plateau_amplitude * self.d_cold  # Hz, without background
         sf = math.sqrt(self.s0 * fs / 2.0) * scale
-        if self.lin is not None:
-            sd = {"stuck": sf * math.sqrt(self.lin.stuck_detuning.variance_per_input),
-                  "free": sf * math.sqrt(self.lin.free_detuning.variance_per_input)}
-            self.mu = {}
-            for name, sig in sd.items():
-                tot = math.hypot(sig, self.bg_sd)
-                self.mu[name] = {"ms": tot**2, "p99": P99_SIGMAS * tot,
-                                 # the free limit's amplitude is |u| alone (its figure is not used for the radius)
-                                 "unc": float(gaussian_exceedance(self.a_unc, sig, dim if name == "stuck" else 1)),
-                                 **{("over", m): float(gaussian_exceedance(hb, tot)) for m, hb in half.items()}}
+        sd = {"stuck": sf * math.sqrt(self.lin.stuck_detuning.variance_per_input),
+              "free": sf * math.sqrt(self.lin.free_detuning.variance_per_input)}
+        self.mu = {}
+        for name, sig in sd.items():
+            tot = math.hypot(sig, self.bg_sd)
+            self.mu[name] = {"ms": tot**2, "p99": P99_SIGMAS * tot,
+                             # the free limit's amplitude is |u| alone (its figure is not used for the radius)
+                             "unc": float(gaussian_exceedance(self.a_unc, sig, dim if name == "stuck" else 1)),
+                             **{("over", m): float(gaussian_exceedance(hb, tot)) for m, hb in half.items()}}
 
     def _figures(self, det, amplitude):
         a = np.abs(det)
@@ -210,21 +209,19 @@ class _Realiser:
         bg = noise[self.n_w:] * self.bg_sd
         cut = slice(self.n_w, None)
         limits = {}
-        stuck = False
-        if self.lin is not None:
-            fu = f if self.dim == 1 else f[:, 0]
-            lin_u = self.lin.stuck_detuning(fu)[cut]
-            dem = np.abs(self.lin.stuck_demand(fu))
-            if self.dim == 2:
-                lin_v = self.lin.stuck_detuning(f[:, 1])[cut]
-                dem = np.hypot(dem, self.lin.stuck_demand(f[:, 1]))
-            stuck = float(dem.max()) * self.margin <= self.mu_n
-            lin_u = lin_u - lin_u.mean()
-            amp = np.abs(lin_u) if self.dim == 1 else np.hypot(lin_u, lin_v - lin_v.mean())
-            limits["stuck"] = self._figures(lin_u + bg, amp)
-            free = self.lin.free_detuning(fu)[cut]
-            free = free - free.mean()
-            limits["free"] = self._figures(free + bg, np.abs(free))
+        fu = f if self.dim == 1 else f[:, 0]
+        lin_u = self.lin.stuck_detuning(fu)[cut]
+        dem = np.abs(self.lin.stuck_demand(fu))
+        if self.dim == 2:
+            lin_v = self.lin.stuck_detuning(f[:, 1])[cut]
+            dem = np.hypot(dem, self.lin.stuck_demand(f[:, 1]))
+        stuck = float(dem.max()) * self.margin <= self.mu_n
+        lin_u = lin_u - lin_u.mean()
+        amp = np.abs(lin_u) if self.dim == 1 else np.hypot(lin_u, lin_v - lin_v.mean())
+        limits["stuck"] = self._figures(lin_u + bg, amp)
+        free = self.lin.free_detuning(fu)[cut]
+        free = free - free.mean()
+        limits["free"] = self._figures(free + bg, np.abs(free))
         if stuck:  # exact: the demand never reached the friction, so the damper never slipped
             figures, det, slip = dict(limits["stuck"]), lin_u + bg, 0.0
         else:
@@ -332,10 +329,10 @@ def mode_frequency_hz(system):
 
 def _estimates(ys, xs, rz, level):
     """Every figure's estimate (:func:`benchfit.operation.estimate.mean_interval`), the linear limits as control
-    variates where there are any."""
+    variates."""
     def get(key, bounds, limits=("stuck", "free")):
         y = [r[key] for r in ys]
-        controls = [] if rz.lin is None else [([x[lim][key] for x in xs], rz.mu[lim][key]) for lim in limits]
+        controls = [([x[lim][key] for x in xs], rz.mu[lim][key]) for lim in limits]
         return mean_interval(y, controls, level, bounds)
 
     out = {"ms": get("ms", (0.0, math.inf)), "p99": get("p99", (0.0, math.inf)),

@@ -34,7 +34,13 @@ from benchfit.operation.excitation import (
     force_psd,
 )
 from benchfit.operation.loop import LoopCase, loop_summary, run_loop_cases
-from benchfit.operation.montecarlo import FIRST_BATCH, ColdSystem, excitation_margins, predict_weight
+from benchfit.operation.montecarlo import (
+    FIRST_BATCH,
+    ColdSystem,
+    excitation_margins,
+    mode_frequency_hz,
+    predict_weight,
+)
 from benchfit.operation.scales import REALISATIONS as SEARCH_REALISATIONS
 from benchfit.operation.scales import criteria, find_scales
 from benchfit.pools import process_pool
@@ -128,13 +134,12 @@ def plan_operation(cfg, dfit, const, damper_off, weights_g, scales, *, realisati
     margins = s["projection"]["margins"]
     rows_p = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), weights, margins, two_d=False)
     per_kg = mu_n_per_kg(dfit, const)
+    f_guess = mode_frequency_hz(cold)
     if cold.kappa_contact is None:
-        f_guess = cold.f1_cold_hz * math.sqrt((1 + cold.p) / (1 + cold.eps))
         zeta_bench = (cold.xi1 + cold.xi2 * math.sqrt(cold.eps * cold.p)) / math.sqrt((1 + cold.eps) * (1 + cold.p))
     else:  # the elastic contact's stuck common mode (lower than Eq. 3's) and its damping
-        from benchfit.model.elastic import stuck_common_mode, stuck_common_mode_damping
+        from benchfit.model.elastic import stuck_common_mode_damping
 
-        f_guess = cold.f1_cold_hz * stuck_common_mode(cold.eps, cold.p, cold.kappa_contact)
         zeta_bench = stuck_common_mode_damping(cold.eps, cold.p, cold.xi1, cold.xi2, cold.kappa_contact)
     d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
     return Plan(cfg=cfg, const=const, cold=cold, rise=rise, tolerance=analysis_online.mode_tolerance(cfg),
@@ -263,10 +268,12 @@ def operate_records(plan, records, *, progress=None, workers=None):
     margins_by_record = {}
     if plan.find:
         searches, keys = [], []
+        template = {}  # (record, weight, dim) -> one of its jobs (the search replaces its scale)
+        for j, ((rec, *_), jw, _sc, jd) in zip(jobs, tasks, strict=True):
+            template.setdefault((rec, jw, jd), j)
         for (name, dim), preds in by_record.items():
             for w in plan.weights:
-                job = next(j for j, ((rec, *_), jw, _sc, jd) in zip(jobs, tasks, strict=True)
-                           if rec == name and jw == w and jd == dim)
+                job = template[(name, w, dim)]
                 grid = [(p.scale, dataclasses.replace(p, histogram=None, detunings=None, stuck=None))
                         for p in preds if p.weight_g == w]
                 searches.append(_Search(job._replace(realisations=SEARCH_REALISATIONS, edges=None, keep_detunings=0),
