@@ -46,7 +46,7 @@ def _plateau_errors(out, el, data, kappa):
     import numpy as np
 
     from benchfit.fits.contact import _amplitude
-    from benchfit.fits.exact_fit import plateau_q
+    from benchfit.fits.damper_model import plateau_q
     from benchfit.model import elastic
     from benchfit.simulate import peak_over_frequency
 

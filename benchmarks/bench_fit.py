@@ -24,8 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.campaigns import TRUTH, campaign  # noqa: E402
 
-from benchfit.fits.damper import _analytic_view, _fit_analytic, _validate  # noqa: E402
-from benchfit.fits.exact_fit import plateau_q, refit_exact  # noqa: E402
+from benchfit.fits.analytic_fit import _fit_analytic  # noqa: E402
+from benchfit.fits.damper_data import _analytic_view, _validate  # noqa: E402
+from benchfit.fits.damper_model import plateau_q  # noqa: E402
+from benchfit.fits.exact_fit import refit_exact  # noqa: E402
 
 
 def example_data():

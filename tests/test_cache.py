@@ -69,7 +69,8 @@ def test_disabled_and_unwritable_caches_compute_every_time(tmp_path, monkeypatch
 def test_exact_fit_with_and_without_the_cache_agree(tmp_cache, monkeypatch):
     """The cached exact responses are the direct solves: the fit is the same to rounding (the exact fit with
     the shape held: one master curve per fit, the same cache path as the full-shape fit's five)."""
-    from benchfit.fits.damper import _analytic_view, _fit_analytic
+    from benchfit.fits.analytic_fit import _fit_analytic
+    from benchfit.fits.damper_data import _analytic_view
     from benchfit.fits.exact_fit import refit_exact
     from tests.campaigns import campaign
 

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from benchfit.fits.contact import fit_contact
-from benchfit.fits.damper import _dkey, fit_damper
+from benchfit.fits.damper import fit_damper
+from benchfit.fits.residuals import _dkey
 from tests.campaigns import TRUTH, campaign, elastic_campaign
 
 
@@ -63,7 +64,8 @@ def test_the_contact_curves_locate_the_jump_and_the_large_motion_peak():
     and past 4/pi, where the tracker alone stayed on the partial-slip peak (up to 70 % low)."""
     import math as m
 
-    from benchfit.fits.contact import Curves, shape_at
+    from benchfit.fits.contact import Curves
+    from benchfit.fits.shape_response import shape_at
     from benchfit.model import elastic
     from benchfit.simulate import peak_over_frequency
 
@@ -184,7 +186,8 @@ def test_benchfit_run_on_an_elastic_campaign_picks_it_and_projects_with_it(tmp_p
 def test_the_residual_structure_warning_names_the_fitted_model(elastic_result):
     """The rigid exact fit of elastic data with the shape held at the analytic fit's leaves structure (runs test
     z = -3.7 on this campaign); the full-shape fit absorbs part of it (z = -2.9, under the warning's -3)."""
-    from benchfit.fits.damper import _analytic_view, _fit_analytic
+    from benchfit.fits.analytic_fit import _fit_analytic
+    from benchfit.fits.damper_data import _analytic_view
     from benchfit.fits.exact_fit import refit_exact
 
     data, exact, _ = elastic_result

@@ -8,8 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from benchfit.fits.damper import _analytic_view, _fit_analytic, fit_damper
-from benchfit.fits.exact_fit import _q_grid, plateau_q, refit_exact
+from benchfit.fits.analytic_fit import _fit_analytic
+from benchfit.fits.damper import fit_damper
+from benchfit.fits.damper_data import _analytic_view
+from benchfit.fits.damper_model import plateau_q
+from benchfit.fits.exact_fit import _q_grid, refit_exact
 from benchfit.fits.shape_response import CHECK_TOL, LinearResponse, ShapeModel, step_of
 from benchfit.projection.weights import sample_fit
 from benchfit.simulate import peak_over_frequency

@@ -26,7 +26,7 @@ LIBRARIES = ("numpy", "scipy", "numba", "lmfit", "pandas")
 def _versions():
     from importlib.metadata import version
 
-    return {lib: version(lib) for lib in LIBRARIES} | {"python": "%d.%d" % sys.version_info[:2]}
+    return {lib: version(lib) for lib in LIBRARIES} | {"python": f"{sys.version_info[0]}.{sys.version_info[1]}"}
 
 
 def test_example_outputs_equal_the_golden_copy(finished_example_run):

@@ -244,7 +244,7 @@ def test_the_proportionality_verdict_weighs_residuals_with_the_gates_allowance(p
     1.21 over 220 points) called it 'not proportional'; 5 % rms off is not proportional either way."""
     from types import SimpleNamespace
 
-    from benchfit.fits.damper import _compare
+    from benchfit.fits.damper_result import _compare
 
     rng = np.random.default_rng(0)
     z = rng.standard_normal(200)

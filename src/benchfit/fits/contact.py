@@ -29,7 +29,10 @@ from scipy.interpolate import PchipInterpolator
 from scipy.stats import chi2 as chi2_dist
 
 from benchfit.errors import ComputationError
-from benchfit.fits.damper import DamperData, _minimize, _noise_scale, _Prepared, points_where, robust
+from benchfit.fits.damper_data import DamperData, points_where
+from benchfit.fits.damper_model import plateau_q
+from benchfit.fits.residuals import _minimize, _noise_scale, _Prepared, robust
+from benchfit.fits.shape_response import TRUST_STEPS, shape_at, step_of
 from benchfit.model import elastic
 from benchfit.pools import process_pool
 
@@ -43,29 +46,6 @@ Q_LEVELS = 24
 def peak_view(data: DamperData):
     """The peak-tracked points only (what the contact comparison's master curves model)."""
     return points_where(data, lambda kinds: kinds == "peak", drop_empty=True)
-
-
-def shape_at(kappa, eps, omega_c, xi1, c):
-    """(eps, p, xi1, xi2) of the contact kappa that keep what the stuck regime measured: the common mode at
-    omega_c (p from it) and the stuck peak's height (xi2 from it; the rigid model's peak with damping c)."""
-    from scipy.optimize import brentq
-
-    p = elastic.p_for_common_mode(omega_c, eps, kappa)
-    if p <= eps:
-        raise ComputationError(f"kappa_contact {kappa:g}: the common mode {omega_c:.5g} needs p = {p:.4g} <= eps")
-    p_rigid = elastic.p_for_common_mode(omega_c, eps, math.inf)
-    xi2_rigid = min(max(c / math.sqrt(eps * p_rigid), 1e-9), 0.99)
-    if math.isinf(kappa):
-        return eps, p, xi1, xi2_rigid
-    target = elastic.stuck_peak(eps, p_rigid, xi1, xi2_rigid, 1e12)[1]
-
-    def gap(log_xi2):
-        return math.log(elastic.stuck_peak(eps, p, xi1, math.exp(log_xi2), kappa)[1] / target)
-
-    lo, hi = math.log(1e-6), math.log(0.9)
-    if gap(lo) * gap(hi) > 0:
-        raise ComputationError(f"kappa_contact {kappa:g}: no tube damping reproduces the stuck peak")
-    return eps, p, xi1, math.exp(brentq(gap, lo, hi, xtol=1e-10))
 
 
 class Curves:
@@ -158,8 +138,6 @@ class Slopes:
     log q; the profile borrows them at the contacts near ``u_ref``."""
 
     def __init__(self, curves: Curves, u_ref):
-        from benchfit.fits.shape_response import step_of
-
         eps, om, xi1, c = curves.args
         self.ref = {"omega1": om, "xi1": xi1, "c": c}
         self.u_ref = float(u_ref)
@@ -327,7 +305,6 @@ def _shape_priors(data, theta):
 def _fit(prep, curves, data, start, u, slopes=None):
     """g, D_w per weight and the repeats' gains at the contact u (least squares, the campaign's loss); with
     ``slopes`` the smooth shape (omega_c, xi1, c) too, with the ringdown's and the common mode's priors."""
-    from benchfit.fits.exact_fit import TRUST_STEPS
 
     pp = lmfit.Parameters()
     pp.add("g", value=start["g"], min=start["g"] / 10, max=start["g"] * 10)
@@ -677,8 +654,6 @@ def summary(out):
 
 def plateau_centre(fit):
     """q at the geometric centre of the damping-effective range (q1, q3), as the exact fit reads the plateau."""
-    from benchfit.fits.exact_fit import plateau_q
-
     return plateau_q({"xi1": fit.value("xi1"), "c": fit.value("c"), "omega1": fit.value("omega1")})
 
 

@@ -23,39 +23,21 @@ import numpy as np
 from benchfit.errors import ComputationError
 from benchfit.fitresult import Parameter
 from benchfit.fits import exact_sweeps
-from benchfit.fits.damper import (
-    DamperData,
-    DamperFit,
-    _compare,
-    _frequency_sweep_curves,
-    _minimize,
-    _noise_scale,
-    _Prepared,
-    _standardised,
-    _to_result,
-    model_a1,
-    robust,
-)
-from benchfit.fits.shape_response import CHECK_TOL, STEPS, LinearResponse, ShapeModel, shape_of, step_of
-from benchfit.model import FOUR_OVER_PI, instability_drive
+from benchfit.fits.damper_data import DamperData
+from benchfit.fits.damper_model import _frequency_sweep_curves, plateau_q
+from benchfit.fits.damper_result import DamperFit, _compare, _to_result
+from benchfit.fits.residuals import _minimize, _noise_scale, _Prepared, _standardised, robust
+from benchfit.fits.shape_response import CHECK_TOL, STEPS, TRUST_STEPS, LinearResponse, ShapeModel, shape_of, step_of
+from benchfit.model import instability_drive
 
 #: re-centrings of the linear response before the fit says it did not settle
 MAX_CENTRES = 4
-#: the fit may move each shape parameter this many steps from the response's centre (then it is re-centred)
-TRUST_STEPS = 10.0
 #: master-curve levels across the data's drives (a factor of 3 beyond them either side)
 Q_LEVELS = 48
 #: and JUMP_LEVELS more from the fold levels below the stability boundary q3 through its jump to the large-motion
 #: branch and that branch's steep rise (JUMP_SPAN times q3)
 JUMP_SPAN = (0.75, 1.5)
 JUMP_LEVELS = 17
-
-
-def plateau_q(theta):
-    """q at the geometric centre of the damping-effective range (q1, q3) of the rigid model (Eqs. 5, 10)."""
-    xi1, c, om = theta["xi1"], theta["c"], theta["omega1"]
-    a1m = float(model_a1(om, c))
-    return math.sqrt(2 * (xi1 + c) * om * a1m * (FOUR_OVER_PI + 2 * xi1 * a1m))
 
 
 def _q_grid(data, g0, d0, q3=None):

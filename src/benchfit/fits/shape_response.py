@@ -4,7 +4,7 @@ Eq. 2's steady states depend on the drive q and the nondimensional shape only: (
 kappa_contact for an elastic contact. The fit's shape parameters are theta = (xi1, c, Omega1[, log
 kappa_contact]) with eps from the configuration (:func:`shape_of`: p = Omega1^2 (1 + eps) - 1 and xi2 = c /
 sqrt(eps p) for the rigid slider; for an elastic contact Omega1 is its stuck common mode and p, xi2 follow
-from it and the stuck peak, :func:`benchfit.fits.contact.shape_at`).
+from it and the stuck peak, :func:`shape_at`).
 
 A :class:`Tables` is every response the fit needs at one shape, solved by the event-driven simulator: the
 master curve (peak over frequency) on a grid of q and each other sweep's tabulated response
@@ -22,9 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
+from scipy.optimize import brentq
 
 from benchfit.errors import ComputationError
 from benchfit.fits import exact_sweeps
+from benchfit.model import elastic
 from benchfit.pools import process_pool
 from benchfit.simulate.cache import cached
 
@@ -33,6 +35,8 @@ STEPS = {"xi1": 0.05, "c": 0.05, "omega1": 0.02, "log_kappa": 0.05}
 #: the largest |log A| difference between the linear response and the direct solve at the fitted shape that
 #: is accepted (the bench's noise is about 2e-2 in log A)
 CHECK_TOL = 2e-3
+#: the fit may move each shape parameter this many steps from the response's centre (then it is re-centred)
+TRUST_STEPS = 10.0
 #: the slopes are recomputed when the centre has moved by more than this many steps in any parameter
 SLOPE_REUSE_STEPS = 3.0
 
@@ -41,8 +45,6 @@ def shape_of(theta, eps):
     """(eps, p, xi1, xi2) and kappa_contact (None: rigid) of the shape parameters ``theta`` (a dict)."""
     xi1, c, om = theta["xi1"], theta["c"], theta["omega1"]
     if "log_kappa" in theta:
-        from benchfit.fits.contact import shape_at
-
         kappa = math.exp(theta["log_kappa"])
         return tuple(float(x) for x in shape_at(kappa, eps, om, xi1, c)), kappa
     p = om**2 * (1 + eps) - 1
@@ -50,6 +52,28 @@ def shape_of(theta, eps):
         raise ComputationError(f"Omega1 = {om:.5g} with eps = {eps:g} gives p = {p:.4g} <= eps")
     xi2 = min(max(c / math.sqrt(eps * p), 1e-9), 0.99)
     return (float(eps), float(p), float(xi1), float(xi2)), None
+
+
+def shape_at(kappa, eps, omega_c, xi1, c):
+    """(eps, p, xi1, xi2) of the contact kappa that keep what the stuck regime measured: the common mode at
+    omega_c (p from it) and the stuck peak's height (xi2 from it; the rigid model's peak with damping c)."""
+    p = elastic.p_for_common_mode(omega_c, eps, kappa)
+    if p <= eps:
+        raise ComputationError(f"kappa_contact {kappa:g}: the common mode {omega_c:.5g} needs p = {p:.4g} <= eps")
+    p_rigid = elastic.p_for_common_mode(omega_c, eps, math.inf)
+    xi2_rigid = min(max(c / math.sqrt(eps * p_rigid), 1e-9), 0.99)
+    if math.isinf(kappa):
+        return eps, p, xi1, xi2_rigid
+    target = elastic.stuck_peak(eps, p_rigid, xi1, xi2_rigid, 1e12)[1]
+
+    def gap(log_xi2):
+        return math.log(elastic.stuck_peak(eps, p, xi1, math.exp(log_xi2), kappa)[1] / target)
+
+    lo, hi = math.log(1e-6), math.log(0.9)
+    if gap(lo) * gap(hi) > 0:
+        raise ComputationError(f"kappa_contact {kappa:g}: no tube damping reproduces the stuck peak")
+    return eps, p, xi1, math.exp(brentq(gap, lo, hi, xtol=1e-10))
+
 
 
 def step_of(name, theta):
