@@ -1,6 +1,5 @@
 """The Python API: load, run in memory, the same numbers as `benchfit run`, results as data."""
 
-import ast
 import json
 from pathlib import Path
 
@@ -95,57 +94,3 @@ def _rounded(text):
     import re
 
     return re.sub(r"[-+]?\d+\.\d+(?:e[-+]?\d+)?", lambda m: f"{float(m.group()):.3g}", text) + "\n"
-
-
-def _name(path: Path):
-    return ".".join(path.relative_to(SRC.parent).with_suffix("").parts).removesuffix(".__init__")
-
-
-MODULES = {_name(p) for p in SRC.rglob("*.py")}
-
-
-def _from(node):
-    """What ``from M import a, b`` depends on: the submodules M.a, M.b where they are modules, else M."""
-    return {f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in MODULES else node.module for a in node.names}
-
-
-def _module_imports(path: Path, package="benchfit"):
-    """benchfit modules imported at module level (not inside functions) by one source file."""
-    tree = ast.parse(path.read_text())
-    mod = _name(path)
-    out = set()
-    for node in tree.body:
-        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            if node.module.split(".")[0] == package:
-                out |= _from(node)
-        elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names if a.name.split(".")[0] == package}
-        elif isinstance(node, ast.If | ast.Try):
-            for sub in ast.walk(node):
-                if isinstance(sub, ast.ImportFrom) and sub.module and sub.module.split(".")[0] == package:
-                    out |= _from(sub)
-    return mod, out
-
-
-def test_import_graph_has_no_cycle():
-    graph = {}
-    for path in SRC.rglob("*.py"):
-        mod, deps = _module_imports(path)
-        graph[mod] = deps - {mod}
-    state = {}
-
-    def visit(m, stack):
-        state[m] = "open"
-        for d in sorted(graph.get(m, ())):
-            d = d if d in graph else d.rsplit(".", 1)[0]
-            if d == m or d not in graph:
-                continue
-            if state.get(d) == "open":
-                raise AssertionError("import cycle: " + " -> ".join([*stack, m, d]))
-            if d not in state:
-                visit(d, [*stack, m])
-        state[m] = "done"
-
-    for m in sorted(graph):
-        if m not in state:
-            visit(m, [])

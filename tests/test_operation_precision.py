@@ -137,8 +137,8 @@ def test_the_control_variates_reduce_the_variance_on_the_example(finished_exampl
     variance by a factor of 13 (measured: 260, 32, 13 and 6.2 at 2.5, 3, 3.5 and 4 times, slipping 0.05, 0.4, 1.3
     and 2.6 %; at least 5 asked here); at the measured excitation it never slips, and its rms is the closed form
     with no width (the stuck shortcut: no solver ran). The factors are printed."""
+    from benchfit.finished import load_finished_run
     from benchfit.operation.whatif import plan_operation
-    from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
 
     run = load_finished_run(finished_example_run)

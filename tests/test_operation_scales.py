@@ -80,7 +80,7 @@ def test_the_monte_carlos_slip_onset_agrees_with_a_fine_scan(cold):  # noqa: F81
 
 
 def test_the_report_writes_each_state_of_a_found_scale():
-    from benchfit.report.build import scale_text
+    from benchfit.report.operation_text import scale_text
 
     v = {"slips_from_scale": 2.31, "slips_from_scale_bracket": [2.2, 2.43], "slips_from_scale_state": "found",
          "uncontrolled_from_scale": None, "uncontrolled_from_scale_bracket": [5.0, None],

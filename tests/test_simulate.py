@@ -95,14 +95,14 @@ def test_tanh_baseline_agrees_with_exact_solver():
 
 
 def test_non_convergence_is_reported_not_hidden(monkeypatch):
-    from benchfit.simulate import steady as steady_module
+    from benchfit.simulate import periodic
 
     r = steady_state(**PAPER, q=0.15, omega=OM1, max_iter=1, tol=1e-14, settle_periods=0, fallback=False)
     assert not r.converged
     assert "did not reach" in r.message
     # with the fallback the march ends on the orbit (tests/test_steady_fallback.py); when its budget is too
     # short to settle, the point is still reported unconverged, with both reasons
-    monkeypatch.setattr(steady_module, "MARCH_MAX_PERIODS", 5)
+    monkeypatch.setattr(periodic, "MARCH_MAX_PERIODS", 5)
     r = steady_state(**PAPER, q=0.15, omega=OM1, max_iter=1, tol=1e-14, settle_periods=0)
     assert not r.converged
     assert "did not reach" in r.message and "time march" in r.message and "did not settle" in r.message

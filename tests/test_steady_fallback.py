@@ -13,8 +13,8 @@ import pytest
 
 from benchfit.simulate import backend, frequency_sweep, peak_over_frequency, steady_state
 from benchfit.simulate.oned import System1D
+from benchfit.simulate.periodic import march
 from benchfit.simulate.pieces import SystemParams
-from benchfit.simulate.steady import march
 
 #: the issue's light tube just below its plateau edge, where Newton alone failed for W = 1.1639 .. 1.1694
 SHAPE = (0.068, 0.37, 0.0012195, 0.0065)
@@ -78,7 +78,7 @@ def test_a_motion_that_never_repeats_stalls_the_march_early():
     """A quasi-periodic motion (the state turned by an irrational angle every period: no orbit of the drive's
     period attracts it) keeps its residual: the march says it stalled after a few hundred periods instead of
     spending its whole budget."""
-    from benchfit.simulate.steady import STALL_PERIODS
+    from benchfit.simulate.periodic import STALL_PERIODS
 
     turn = 2 * math.pi * (math.sqrt(5) - 1) / 2
 

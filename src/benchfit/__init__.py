@@ -43,7 +43,7 @@ except PackageNotFoundError:  # running from a source tree without installation
 # the API is imported on first use (PEP 562), so that ``benchfit --version`` and the model CLI start fast
 _API = {
     "Campaign": "benchfit.campaign", "load_campaign": "benchfit.campaign",
-    "CampaignResult": "benchfit.results", "DamperOffResult": "benchfit.results",
+    "CampaignResult": "benchfit.results", "DamperOffResult": "benchfit.fits.damper_off",
     "DamperFit": "benchfit.fits.damper", "FitResult": "benchfit.fitresult", "Parameter": "benchfit.fitresult",
     "BenchfitError": "benchfit.errors", "ConfigError": "benchfit.errors", "InputError": "benchfit.errors",
     "ParameterError": "benchfit.errors", "REFERENCES": "benchfit.references",

@@ -11,59 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchfit.fitresult import FitResult
-
-
-@dataclass
-class DamperOffResult:
-    """The damper-off fits (Sec. IV) and the common mode with the damper stuck (Eq. 3).
-
-    Attributes
-    ----------
-    resonance : FitResult
-        f0, Q and xi1 from the low-drive frequency sweep.
-    ringdown : FitResult or None
-        xi1 from the ringdown envelope, when measured.
-    damping_comparison : dict or None
-        Sweep against ringdown: difference in standard errors and whether they agree.
-    drive_linearity : FitResult
-        The damper-off drive sweep: slope (Hz per drive volt) and the power-law exponent.
-    xi1 : dict
-        ``{"value", "stderr", "source"}``: the xi1 prior of the global fit.
-    common_mode_fit : FitResult or None
-        The damper-on low-drive sweep (stuck common mode), when measured.
-    common_mode : dict or None
-        Omega1 = f_common / f0 with its standard error.
-    """
-
-    resonance: FitResult
-    drive_linearity: FitResult
-    xi1: dict
-    ringdown: FitResult | None = None
-    damping_comparison: dict | None = None
-    common_mode_fit: FitResult | None = None
-    common_mode: dict | None = None
-
-    FITS = ("resonance", "ringdown", "drive_linearity", "common_mode_fit")
-
-    def fits(self):
-        """The fits that exist, by name."""
-        return {k: getattr(self, k) for k in self.FITS if getattr(self, k) is not None}
-
-    def to_dict(self):
-        out = {}
-        for k in ("resonance", "ringdown", "damping_comparison", "drive_linearity", "xi1", "common_mode_fit",
-                  "common_mode"):
-            v = getattr(self, k)
-            out[k] = v.to_dict() if isinstance(v, FitResult) else v
-        return out
-
-    @classmethod
-    def from_dict(cls, d):
-        kw = dict(d)
-        for k in cls.FITS:
-            kw[k] = FitResult.from_dict(kw[k]) if kw.get(k) else None
-        return cls(**kw)
+from benchfit.fits.damper_off import DamperOffResult
 
 
 @dataclass
@@ -148,13 +96,13 @@ class CampaignResult:
         ConfigError
             ``path`` exists already (nothing is overwritten).
         """
-        from benchfit.runner import write_result
+        from benchfit.artifacts import write_result
 
         return write_result(self, Path(path))
 
     def report(self, path):
         """Write the report (report.html, report.md, figures/) into the directory ``path``; return it."""
-        from benchfit.runner import write_report
+        from benchfit.artifacts import write_report
 
         return write_report(self, Path(path))
 

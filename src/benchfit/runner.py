@@ -16,27 +16,39 @@ Stages and their artifacts:
 import errno
 import hashlib
 import json
-import logging
 import os
-import platform
-import reprlib
 import shutil
 import sys
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 import pandas as pd
 
 from benchfit import __version__
+from benchfit.artifacts import (
+    _check_base,
+    _close,
+    _logger,
+    _stage_report,
+    _versions,
+    _write_analysis,
+    _write_json,
+    _write_microphonics,
+    _write_operation,
+    _write_project,
+    write_settings,
+)
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import load_config
 from benchfit.errors import ConfigError
+from benchfit.finished import _read_json, sha256_file
 from benchfit.fits.damper import DamperFit
+from benchfit.fits.damper_off import DamperOffResult
 from benchfit.ingest import read_table
+from benchfit.microphonics.analysis import mode_tolerance
 from benchfit.operation import RESULTS_REVISION as OPERATION_REVISION
-from benchfit.results import CampaignResult, DamperOffResult
+from benchfit.results import CampaignResult
 from benchfit.stages import analysis, steps
 
 ANALYSIS_FILES = ("ingest.json", "calibration.json", "damper_off.json", "damper_fit.json", "fit.json")
@@ -44,7 +56,6 @@ PROJECT_FILES = ("projection.csv", "projection.json")
 MICROPHONICS_FILES = ("microphonics.json", "microphonics.csv")
 OPERATION_FILES = ("operation.json", "operation.csv", "operation_loop.json", "operation_loop.csv")
 REPORT_FILES = ("report.html", "report.md")
-DEPENDENCIES = ("numpy", "scipy", "pandas", "lmfit", "PyYAML", "matplotlib")
 
 
 @dataclass
@@ -60,61 +71,8 @@ class RunResult:
     result: object = None
 
 
-def sha256_file(path):
-    """SHA-256 of a file's bytes (the manifest's record of every input)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _key(*parts):
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def _write_json(path, obj):
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(_finite(obj), indent=2, allow_nan=False, default=_json_default))
-    os.replace(tmp, path)
-
-
-def _finite(obj):
-    """The object with every non-finite float as null: JSON has no NaN, and a number that is not one is
-    reported as missing (the determination gate says why), never as a crash after the work is done."""
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if np.isfinite(obj) else None
-    return obj
-
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def _versions():
-    out = {"benchfit": __version__, "python": platform.python_version()}
-    for d in DEPENDENCIES:
-        try:
-            out[d] = metadata.version(d)
-        except metadata.PackageNotFoundError:
-            out[d] = None
-    return out
 
 
 def stage_keys(cfg, input_hashes):
@@ -194,21 +152,6 @@ def _claim_run_name(tmp: Path, base: Path, name: str, manifest: dict):
         manifest["run"] = name
         _write_json(tmp / "manifest.json", manifest)
     raise OSError(f"{base}: could not claim a free run directory name")
-
-
-def _logger(log_path, quiet):
-    log = logging.getLogger(f"benchfit.run.{log_path}")
-    log.setLevel(logging.INFO)
-    log.handlers.clear()
-    log.propagate = False
-    fh = logging.FileHandler(log_path, encoding="utf-8")
-    fh.setFormatter(logging.Formatter("%(asctime)s %(message)s"))
-    log.addHandler(fh)
-    if not quiet:
-        sh = logging.StreamHandler(sys.stderr)
-        sh.setFormatter(logging.Formatter("  %(message)s"))
-        log.addHandler(sh)
-    return log
 
 
 def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=None):
@@ -337,16 +280,6 @@ def _status(res, done):
     return done
 
 
-def _check_base(base: Path):
-    """A path in the way of the runs folder that is not a folder is a config error."""
-    for parent in (base, *base.parents):
-        if parent.exists() and not parent.is_dir():
-            raise ConfigError(f"{parent}: exists and is not a directory (the runs folder goes there; set "
-                              f"output.runs_dir or --out to a folder)")
-        if parent.is_dir():
-            break
-
-
 def _make_base(base: Path):
     """Create the campaign's runs folder."""
     _check_base(base)
@@ -354,173 +287,6 @@ def _make_base(base: Path):
         base.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"{base}: cannot create the runs folder ({exc.strerror})") from None
-
-
-def write_settings(d: Path, cfg):
-    """The validated settings of the run, so that later commands (predict) need not re-read a config
-    that may have changed since."""
-    _write_json(d / "settings.json", {"config": str(cfg.path), "settings": cfg.settings,
-                                      "weights_g": list(cfg.weights_g)})
-
-
-@dataclass
-class FinishedRun:
-    """What later commands (predict, microphonics --run) read from a finished run directory."""
-
-    path: Path
-    cfg: object  # CampaignConfig from settings.json
-    dfit: DamperFit
-    cal: DetectorCalibration
-    fitjson: dict
-    damper_off: DamperOffResult | None = None
-    manifest: dict | None = None
-
-    @property
-    def determined(self):
-        return bool(self.fitjson.get("converged"))
-
-    def caveat(self):
-        """One line saying the run's fit is not determined, or None when it is."""
-        if self.determined:
-            return None
-        why = (self.fitjson.get("determination") or {}).get("not_determined") or ["the fit did not converge"]
-        return (f"the fit in {self.path} is not determined by its data ({why[0]}"
-                + (f"; and {len(why) - 1} more" if len(why) > 1 else "") + "): these numbers are for diagnosis only")
-
-    def live_config(self, table_names=()):
-        """The run's config read again from its file, for the data files it names (operate reads the online
-        records), refused unless its settings are the run's and each file in ``table_names`` is the one the run
-        read (its SHA-256 in the manifest): a finished run is read-only, its numbers are never mixed with changed
-        inputs."""
-        path = self.cfg.path
-        if not path.is_file():
-            raise ConfigError(f"{self.path}: the run's config {path} is gone: rerun the campaign")
-        live = load_config(path)
-        changed = _first_difference(self.cfg.settings, normalised_settings(live))
-        if changed:
-            raise ConfigError(f"{self.path}: {path} changed since the run ({changed}); the run is read-only: "
-                              "rerun the campaign (benchfit run) for the config as it is")
-        inputs = (self.manifest or {}).get("inputs", {})
-        for name in table_names:
-            spec = live.tables[name]
-            recorded = (inputs.get(name) or {}).get("sha256")
-            if recorded is None:
-                raise ConfigError(f"{self.path}: manifest.json has no hash of {spec.path}: rerun the campaign")
-            if sha256_file(spec.path) != recorded:
-                raise ConfigError(f"{self.path}: {spec.path} changed since the run (its SHA-256 is not the "
-                                  "manifest's); the run is read-only: rerun the campaign for the data as they are")
-        return live
-
-
-def normalised_settings(cfg):
-    """A config's validated settings as settings.json records them (JSON types, non-finite numbers null)."""
-    return json.loads(json.dumps(_finite(cfg.settings), default=_json_default))
-
-
-def _first_difference(old, new, path=""):
-    """The first key path where two JSON documents differ, with both values ("a.b[2]: 1 then, 5 now"), or None."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        for k in list(old) + [k for k in new if k not in old]:
-            if k not in old or k not in new:
-                return f"{path + '.' if path else ''}{k}: {'added' if k not in old else 'removed'}"
-            d = _first_difference(old[k], new[k], f"{path + '.' if path else ''}{k}")
-            if d:
-                return d
-        return None
-    if isinstance(old, list) and isinstance(new, list):
-        if len(old) != len(new):
-            return f"{path}: {len(old)} entries then, {len(new)} now"
-        for i, (a, b) in enumerate(zip(old, new, strict=True)):
-            d = _first_difference(a, b, f"{path}[{i}]")
-            if d:
-                return d
-        return None
-    if old != new:
-        return f"{path}: {reprlib.repr(old)} then, {reprlib.repr(new)} now"
-    return None
-
-
-def _reject_constant(name):
-    raise ValueError(f"{name} is not a number benchfit writes")
-
-
-def _read_json(path: Path):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"), parse_constant=_reject_constant)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror if isinstance(exc, OSError) else exc})") from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg}); the run directory is "
-                          f"damaged, rerun the campaign") from None
-    except ValueError as exc:  # NaN or Infinity: benchfit writes null for a number that is not one
-        raise ConfigError(f"{path}: {exc}; the run directory is damaged, rerun the campaign") from None
-
-
-def load_finished_run(d) -> FinishedRun:
-    """Read a finished run directory; a missing, truncated or foreign file is one :class:`ConfigError`."""
-    from benchfit.config.load import CampaignConfig
-    d = Path(d)
-    if not d.is_dir():
-        raise ConfigError(f"{d}: not a directory (expected a finished benchfit run directory)")
-    for n in ("damper_fit.json", "calibration.json", "settings.json", "manifest.json", "fit.json"):
-        if not (d / n).is_file():
-            raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
-    try:
-        doc = _read_json(d / "settings.json")
-        cfg = CampaignConfig(path=Path(doc["config"]), settings=doc["settings"], tables={},
-                             weights_g=tuple(doc["weights_g"]))
-        dfit = DamperFit.from_dict(_read_json(d / "damper_fit.json"))
-        cal = DetectorCalibration.from_dict(_read_json(d / "calibration.json"))
-        fitjson = _read_json(d / "fit.json")
-        if not isinstance(fitjson["converged"], bool):  # a fit.json without its verdict is not a benchfit run
-            raise ConfigError(f"{d / 'fit.json'}: converged is {fitjson['converged']!r}, not true or false; the run "
-                              "directory is damaged, rerun the campaign")
-        manifest = _read_json(d / "manifest.json")
-        off = DamperOffResult.from_dict(_read_json(d / "damper_off.json")) if (d / "damper_off.json").is_file() \
-            else None
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise ConfigError(f"{d}: a run file lacks what benchfit wrote there ({type(exc).__name__}: {exc}); "
-                          f"rerun the campaign") from None
-    return FinishedRun(path=d, cfg=cfg, dfit=dfit, cal=cal, fitjson=fitjson, damper_off=off, manifest=manifest)
-
-
-def _write_analysis(d: Path, res):
-    """ingest.json, calibration.json, data/*.csv, damper_off.json, damper_fit.json, fit.json."""
-    ingest_doc = {name: {"file": str(t.path), "kind": t.kind, "points": len(t), "excluded": t.excluded}
-                  for name, t in res.tables.items()}
-    (d / "data").mkdir(exist_ok=True)
-    for name, df in res.converted.items():
-        _write_csv(d / "data" / f"{name}.csv", df)
-    _write_json(d / "ingest.json", ingest_doc)
-    _write_json(d / "calibration.json", res.calibration.to_dict())
-    _write_json(d / "damper_off.json", res.damper_off.to_dict())
-    _write_json(d / "damper_fit.json", res.fit.to_dict())
-    _write_json(d / "fit.json", res.fit_json)
-
-
-def _write_csv(path, df):
-    tmp = path.with_name(path.name + ".part")
-    df.to_csv(tmp, index=False, float_format="%.10g")
-    os.replace(tmp, path)
-
-
-def _write_project(d: Path, res):
-    """projection.csv and projection.json."""
-    _write_csv(d / "projection.csv", res.projection)
-    _write_json(d / "projection.json", {"rows": res.projection_rows, "cavity": analysis.cavity(res.config).__dict__})
-
-
-def _write_microphonics(d: Path, res):
-    """microphonics.json (with the arrays the report plots) and microphonics.csv (one row per record)."""
-    doc = res.microphonics
-    _write_json(d / "microphonics.json", doc)
-    table = pd.DataFrame([{k: v for k, v in r.items() if not isinstance(v, (dict, list))} |  # scalars only
-                          {"non_gaussian": bool((r.get("gaussianity") or {}).get("non_gaussian", False)),
-                           "regime": r["placement"]["regime"],
-                           "margin_to_slip_onset": r["placement"]["margin_to_slip_onset"],
-                           "main_peak_hz": r["peaks"][0]["freq_hz"] if r["peaks"] else None}
-                          for r in doc["records"]])
-    _write_csv(d / "microphonics.csv", table)
 
 
 def _stage_analysis(d: Path, res, log):
@@ -536,20 +302,6 @@ def _stage_project(d: Path, res, log):
 def _stage_microphonics(d: Path, res, log):
     steps.compute_microphonics(res, log)
     _write_microphonics(d, res)
-
-
-def _write_operation(d: Path, res):
-    """operation.json (excitation per record, every prediction, the closure, the margins) and operation.csv
-    (one row per record, weight, dim and scale)."""
-    doc = dict(res.operation)
-    loop = doc.pop("loop", None)
-    _write_json(d / "operation.json", doc)
-    _write_csv(d / "operation.csv", pd.DataFrame(doc["rows"]))
-    if loop is not None:  # the RF loop (rf: section): operation_loop.json and .csv, one row per record, weight, dim, Q
-        from benchfit.operation.loop import LOOP_COLUMNS
-
-        _write_json(d / "operation_loop.json", loop)
-        _write_csv(d / "operation_loop.csv", pd.DataFrame(loop["rows"]).reindex(columns=list(LOOP_COLUMNS)))
 
 
 def _stage_operation(d: Path, res, log):
@@ -595,65 +347,6 @@ def _operation_parts(d: Path, res):
                               f"--record {rec['name']}")
         parts.append(doc["part"])
     return parts
-
-
-def _stage_report(d: Path, res, log):
-    from benchfit.report import build_report
-
-    build_report(d, res, log)
-
-
-def write_result(res, path: Path):
-    """Every artifact of a run directory, from a computed :class:`CampaignResult`, into the new folder
-    ``path`` (built beside it and renamed into place, as a run is)."""
-    path = Path(path)
-    if path.exists():
-        raise ConfigError(f"{path}: exists already; to_dir writes a new folder and overwrites nothing")
-    _check_base(path.parent)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.mkdir()
-    log = _logger(tmp / "run.log", True)
-    try:
-        if res.config.path.is_file():
-            shutil.copyfile(res.config.path, tmp / "config.yaml")
-        write_settings(tmp, res.config)
-        _write_analysis(tmp, res)
-        _write_project(tmp, res)
-        if res.microphonics:
-            _write_microphonics(tmp, res)
-        if res.operation:
-            _write_operation(tmp, res)
-        _stage_report(tmp, res, log)
-        _write_json(tmp / "manifest.json", {
-            "benchfit": __version__, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "run": path.name,
-            "campaign": res.config.name, "config": {"path": str(res.config.path)}, "versions": _versions(),
-            "stages": {k: {"status": "computed in memory"} for k in ("analysis", "project", "report")},
-            "converged": res.fit_json["converged"], "warnings": res.fit_json["warnings"]})
-        _close(log)
-        os.rename(tmp, path)
-    except BaseException:
-        _close(log)
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
-
-
-def write_report(res, path: Path):
-    """report.html, report.md and figures/ of a computed :class:`CampaignResult`, into the folder ``path``."""
-    path = Path(path)
-    _check_base(path)
-    path.mkdir(parents=True, exist_ok=True)
-    log = logging.getLogger("benchfit.report")
-    log.addHandler(logging.NullHandler())
-    _stage_report(path, res, log)
-    return path
-
-
-def _close(log):
-    for h in list(log.handlers):
-        h.close()
-        log.removeHandler(h)
 
 
 def _copy_stage(prev: Path, new: Path, stage):
@@ -775,7 +468,7 @@ def _run_record_stage(config_path, d: Path, name):
     _load_stage(d, "analysis", res)
     table = read_table(cfg.tables[f"record_{name}"])
     f_cold = online.cold_common_mode_hz(cfg, res.fit, res.damper_off)[2]
-    ra = online.analyse_one(recs[name], table, online.online_detector(cfg), f_cold, online.mode_tolerance(cfg))
+    ra = online.analyse_one(recs[name], table, online.online_detector(cfg), f_cold, mode_tolerance(cfg))
     (d / "records").mkdir(parents=True, exist_ok=True)
     _write_json(d / "records" / f"{name}.json", ra.to_dict(with_arrays=True))
 

@@ -211,7 +211,8 @@ def _inside(out, cfg):
 
 
 def predict(args):
-    from benchfit.runner import load_finished_run
+    from benchfit.finished import load_finished_run
+    from benchfit.projection.campaign import cavity, project_campaign
     from benchfit.stages import analysis
 
     if any(not (MIN_WEIGHT_G <= w <= MAX_WEIGHT_G) for w in args.weights):
@@ -220,7 +221,7 @@ def predict(args):
     if args.margin is not None and any(not (0 <= m <= 10) for m in args.margin):
         raise ParameterError(f"--margin: expected margins from 0 to 10, got {args.margin}")
     run = load_finished_run(args.run_dir)  # the run's own settings, even if the config file changed since
-    rows = analysis.project_stage(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), analysis.cavity(run.cfg),
+    rows = project_campaign(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), cavity(run.cfg),
                                   candidates=list(args.weights), margins=args.margin)
     caveat = run.caveat()
     if args.json:

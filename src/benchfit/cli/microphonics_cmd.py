@@ -130,9 +130,11 @@ def _warn(caveat):
 def _bench(args):
     """(slip-onset detuning, stick slope, force per hertz) of the installed damper from a finished run,
     and the run's caveat (None when its fit is determined)."""
-    from benchfit.runner import load_finished_run
+    from benchfit.finished import load_finished_run
+    from benchfit.microphonics.analysis import mode_tolerance
+    from benchfit.projection.campaign import cavity, project_campaign
     from benchfit.stages import analysis
-    from benchfit.stages.online import cold_common_mode_hz, mode_tolerance
+    from benchfit.stages.online import cold_common_mode_hz
 
     run = load_finished_run(args.run)
     cfg = run.cfg
@@ -140,7 +142,7 @@ def _bench(args):
     w = args.installed_weight
     if w is None:
         w = cfg.settings["projection"]["reference_weight_g"] or max(cfg.weights_g)
-    row = analysis.project_stage(cfg, run.dfit, const, analysis.cavity(cfg), [w], [0.0])[0]
+    row = project_campaign(cfg, run.dfit, const, cavity(cfg), [w], [0.0])[0]
     f = run.dfit.free
     zo = (f.value("xi1") + f.value("c")) * f.value("omega1")
     bench = (row["max_detuning_hz"], f.value("g") / (2 * zo), const.k1_n_per_m.value * 2 * zo / const.s_hz_per_m.value)

@@ -64,9 +64,9 @@ def _records(run, names):
 
 
 def operate(args):
+    from benchfit.finished import load_finished_run
     from benchfit.operation.whatif import operate as compute
     from benchfit.progress import progress_callback
-    from benchfit.runner import load_finished_run
     from benchfit.stages import analysis
 
     run = load_finished_run(args.run_dir)
@@ -166,7 +166,7 @@ def _print(doc):
               f"{c['predicted_rms_hz']:.3g} Hz rms "
               f"({c['predicted_lo_hz']:.3g}..{c['predicted_hi_hz']:.3g}), measured {c['measured_rms_hz']:.3g} Hz: "
               f"{'consistent' if c['within'] else 'OUTSIDE the range'}")
-    from benchfit.report.build import scale_text
+    from benchfit.report.operation_text import scale_text
 
     for name, per in doc["margins"].items():
         for w, v in per.items():

@@ -14,6 +14,7 @@ reduced chi-square (lmfit's default).
 """
 
 import math
+from dataclasses import dataclass
 
 import lmfit
 import numpy as np
@@ -188,3 +189,55 @@ def common_mode(resonance_on: FitResult, resonance_off: FitResult):
     return {"f_common_hz": fc, "f_common_stderr_hz": sc, "f0_hz": f0, "f0_stderr_hz": s0,
             "omega1": om, "omega1_stderr": om * math.hypot(sc / fc, s0 / f0),
             "stiffness_ratio": om**2, "stiffness_ratio_note": "(1+p)/(1+eps) = Omega1^2 (Eq. 3)"}
+
+
+@dataclass
+class DamperOffResult:
+    """The damper-off fits (Sec. IV) and the common mode with the damper stuck (Eq. 3).
+
+    Attributes
+    ----------
+    resonance : FitResult
+        f0, Q and xi1 from the low-drive frequency sweep.
+    ringdown : FitResult or None
+        xi1 from the ringdown envelope, when measured.
+    damping_comparison : dict or None
+        Sweep against ringdown: difference in standard errors and whether they agree.
+    drive_linearity : FitResult
+        The damper-off drive sweep: slope (Hz per drive volt) and the power-law exponent.
+    xi1 : dict
+        ``{"value", "stderr", "source"}``: the xi1 prior of the global fit.
+    common_mode_fit : FitResult or None
+        The damper-on low-drive sweep (stuck common mode), when measured.
+    common_mode : dict or None
+        Omega1 = f_common / f0 with its standard error.
+    """
+
+    resonance: FitResult
+    drive_linearity: FitResult
+    xi1: dict
+    ringdown: FitResult | None = None
+    damping_comparison: dict | None = None
+    common_mode_fit: FitResult | None = None
+    common_mode: dict | None = None
+
+    FITS = ("resonance", "ringdown", "drive_linearity", "common_mode_fit")
+
+    def fits(self):
+        """The fits that exist, by name."""
+        return {k: getattr(self, k) for k in self.FITS if getattr(self, k) is not None}
+
+    def to_dict(self):
+        out = {}
+        for k in ("resonance", "ringdown", "damping_comparison", "drive_linearity", "xi1", "common_mode_fit",
+                  "common_mode"):
+            v = getattr(self, k)
+            out[k] = v.to_dict() if isinstance(v, FitResult) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, d):
+        kw = dict(d)
+        for k in cls.FITS:
+            kw[k] = FitResult.from_dict(kw[k]) if kw.get(k) else None
+        return cls(**kw)

@@ -20,6 +20,7 @@ import numpy as np
 from scipy import signal
 
 from benchfit.calibration import DetectorCalibration
+from benchfit.config.schema import default_of
 from benchfit.errors import InputError
 from benchfit.ingest.records import MIN_RECORD_SAMPLES
 from benchfit.microphonics.gaussianity import gaussianity, peak_kind
@@ -298,3 +299,10 @@ def lightest_safe_weight(excitation_force_n, mu_n_per_kg, phi_d, safety_factor, 
     return {"lightest_safe_g": safe[0]["weight_g"] if safe else None, "minimum_weight_g": m_min, "candidates": rows,
             "required_force_n": need,
             "safety_factor": safety_factor, "excitation_force_n": excitation_force_n}
+
+
+def mode_tolerance(cfg):
+    """How far the online mode may lie from the bench's cold stuck mode (``microphonics.mode_tolerance``; the
+    schema's default for settings recorded before the key existed)."""
+    return float((cfg.settings.get("microphonics") or {}).get("mode_tolerance")
+                 or default_of("microphonics", "mode_tolerance"))

@@ -22,7 +22,7 @@ import numpy as np
 from benchfit.config.schema import default_of
 from benchfit.errors import InputError
 from benchfit.fits.damper import exact_shape_parameters
-from benchfit.microphonics.analysis import check_mode_in_band, usable_band_hz
+from benchfit.microphonics.analysis import check_mode_in_band, mode_tolerance, usable_band_hz
 from benchfit.operation.decision import recommend, recommend_per_record
 from benchfit.operation.estimate import Precision
 from benchfit.operation.excitation import (
@@ -44,6 +44,7 @@ from benchfit.operation.montecarlo import (
 from benchfit.operation.scales import REALISATIONS as SEARCH_REALISATIONS
 from benchfit.operation.scales import criteria, find_scales
 from benchfit.pools import process_pool
+from benchfit.projection.campaign import cavity, project_campaign
 from benchfit.projection.weights import mu_n_per_kg
 
 #: a record whose peak detuning reaches this share of the installed damper's cold plateau may have slipped
@@ -112,9 +113,6 @@ def plan_operation(cfg, dfit, const, damper_off, weights_g, scales, *, realisati
     dims = sorted({int(d) for d in dims})
     if not dims or any(d not in (1, 2) for d in dims):
         raise InputError(f"dims must be 1 and/or 2, got {dims}")
-    from benchfit.stages import analysis
-    from benchfit.stages import online as analysis_online
-
     s = cfg.settings
     mic = s.get("microphonics") or {}
     rise = mic.get("youngs_modulus_rise", default_of("microphonics", "youngs_modulus_rise"))
@@ -132,7 +130,7 @@ def plan_operation(cfg, dfit, const, damper_off, weights_g, scales, *, realisati
     scales = sorted({float(x) for x in scales} | {safety, 1.0})
     weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
     margins = s["projection"]["margins"]
-    rows_p = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), weights, margins, two_d=False)
+    rows_p = project_campaign(cfg, dfit, const, cavity(cfg), weights, margins, two_d=False)
     per_kg = mu_n_per_kg(dfit, const)
     f_guess = mode_frequency_hz(cold)
     if cold.kappa_contact is None:
@@ -142,7 +140,7 @@ def plan_operation(cfg, dfit, const, damper_off, weights_g, scales, *, realisati
 
         zeta_bench = stuck_common_mode_damping(cold.eps, cold.p, cold.xi1, cold.xi2, cold.kappa_contact)
     d_cold_installed = cold.s_hz_per_m * cold.phi_d * per_kg * installed * 1e-3 / cold.k1_cold_n_per_m
-    return Plan(cfg=cfg, const=const, cold=cold, rise=rise, tolerance=analysis_online.mode_tolerance(cfg),
+    return Plan(cfg=cfg, const=const, cold=cold, rise=rise, tolerance=mode_tolerance(cfg),
                 installed=float(installed), safety=safety, max_rate=max_rate, precision=precision,
                 realisations=realisations, max_realisations=max_realisations,
                 first=realisations if realisations is not None else FIRST_BATCH,

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from benchfit.microphonics.survey import survey_table
 from benchfit.report import figures
+from benchfit.report.page import _html, _markdown
 
 PER_PAGE = 8
 
@@ -162,8 +163,6 @@ def write_survey(out: Path, records, f_cold=None, title="benchfit microphonics s
 
 
 def _write_survey(out: Path, records, f_cold, title):
-    from benchfit.report.build import _html, _markdown
-
     records = [r if isinstance(r, dict) else r.to_dict(with_arrays=True) for r in records]
     table = survey_table(records)
     table.to_csv(out / "survey.csv", index=False, float_format="%.6g")

@@ -9,13 +9,13 @@
 Every result records the friction law that produced it.
 """
 
+from benchfit.simulate.master import master_curve
 from benchfit.simulate.regularized import simulate_tanh
 from benchfit.simulate.steady import FRICTION_LAW, SteadyState, steady_state
 from benchfit.simulate.sweep import (
     PeakResponse,
     drive_sweep_at_frequency,
     frequency_sweep,
-    master_curve,
     peak_over_frequency,
 )
 from benchfit.simulate.transient import Transient1D, transient

@@ -17,11 +17,12 @@ import threading
 
 import numpy as np
 
+from benchfit.simulate.kernel_ready import _started, ready  # noqa: F401 (ready: the callers' entry)
+
 #: the kernel families, in the order a campaign reaches them
 FAMILIES = ("rigid", "elastic", "forced", "forced2d", "elastic2d")
 _SHAPE = (0.073, 0.34, 0.0013, 0.006)
 
-_started = {"pid": None, "events": {}, "process": None}
 
 
 def compile_family(family):
@@ -86,12 +87,3 @@ def start(families):
     threading.Thread(target=listen, daemon=True, name="benchfit-compile-ahead").start()
     _started.update(pid=os.getpid(), events=events, process=proc)
     return True
-
-
-def ready(family):
-    """Wait until ``family`` is compiled in the process :func:`start` launched (only in the process that started it)."""
-    if _started["pid"] != os.getpid():
-        return
-    event = _started["events"].get(family)
-    if event is not None:
-        event.wait()

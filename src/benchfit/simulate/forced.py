@@ -26,7 +26,7 @@ import numpy as np
 
 from benchfit.errors import InputError
 from benchfit.model.validation import check_params
-from benchfit.simulate import compile_ahead
+from benchfit.simulate import kernel_ready
 
 try:
     import numba
@@ -350,7 +350,7 @@ def simulate_forced(eps, p, xi1, xi2, force, dt, *, x0=None, compiled=None):
     """Exact response of Eq. (2) to the sampled force ``force`` (units of phi_d mu N, every ``dt`` in 1/omega_1),
     linear between samples, from ``x0`` = (u, u', y, y') (default at rest, stuck)."""
     check_params(eps, p, xi1, xi2)
-    compile_ahead.ready("forced")  # the first run: compiled by a second process (compile_ahead)
+    kernel_ready.ready("forced")  # the first run: compiled by a second process (compile_ahead)
     F = np.ascontiguousarray(force, dtype=float)
     if F.ndim != 1 or F.size < 2 or not np.all(np.isfinite(F)):
         raise InputError("the force must be a 1D array of at least 2 finite samples")

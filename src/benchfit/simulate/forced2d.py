@@ -39,7 +39,7 @@ import numpy as np
 
 from benchfit.errors import InputError
 from benchfit.model.validation import check_params
-from benchfit.simulate import compile_ahead
+from benchfit.simulate import kernel_ready
 from benchfit.simulate.forced import SUB, _coeffs, _g, _njit, _pieces, numba
 
 FRICTION_LAW = ("vector Coulomb: stick in closed form, slip by Dormand-Prince 5(4) at 1e-9, the direction on its slow "
@@ -471,7 +471,7 @@ def simulate_forced_2d(eps, p, xi1, xi2, force, dt, *, x0=None, compiled=None, r
     if not (0 < rtol < 1e-3 and 0 <= slaved_below < 1):
         raise InputError(f"rtol must be in (0, 1e-3) and slaved_below in [0, 1), got {rtol}, {slaved_below}")
     check_params(eps, p, xi1, xi2)
-    compile_ahead.ready("forced2d")  # the first run: compiled by a second process (compile_ahead)
+    kernel_ready.ready("forced2d")  # the first run: compiled by a second process (compile_ahead)
     F = np.ascontiguousarray(force, dtype=float)
     if F.ndim != 2 or F.shape[1] != 2 or F.shape[0] < 2 or not np.all(np.isfinite(F)):
         raise InputError("the 2D force must be an (n, 2) array of at least 2 finite samples")

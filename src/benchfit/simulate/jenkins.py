@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from benchfit.errors import ComputationError
-from benchfit.simulate import compile_ahead
+from benchfit.simulate import kernel_ready
 from benchfit.simulate.fast import FLAGS, NO, YES, drive_particular, matmul, njit, njit_inline, search_grid
 from benchfit.simulate.pieces import SystemParams, eigen, floquet_radius, slip_piece
 from benchfit.simulate.trajectory import GRID_PER_PERIOD, SEARCH_LEAD
@@ -127,7 +127,7 @@ class ElasticSystem:
     def __init__(self, prm: SystemParams, kappa):
         if not (kappa > 0 and math.isfinite(kappa)):
             raise ValueError(f"kappa_contact must be positive and finite, got {kappa!r}")
-        compile_ahead.ready("elastic")  # the first run: compiled by a second process (compile_ahead)
+        kernel_ready.ready("elastic")  # the first run: compiled by a second process (compile_ahead)
         self.prm = prm
         self.kappa = float(kappa)
         pc = _pieces(prm, self.kappa)

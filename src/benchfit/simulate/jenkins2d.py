@@ -29,7 +29,7 @@ import numpy as np
 
 from benchfit.errors import InputError
 from benchfit.model.validation import check_params
-from benchfit.simulate import compile_ahead
+from benchfit.simulate import kernel_ready
 from benchfit.simulate.forced import _njit, numba
 
 RTOL = 1e-10
@@ -232,7 +232,7 @@ def simulate_elastic_2d(eps, p, xi1, xi2, kappa_contact, force, dt, *, x0=None, 
     force ``force`` (n, 2), the (u, v) components in units of phi_d mu N, every ``dt`` in 1/omega_1, linear
     between samples. ``x0`` = (u, v, y, x, u', v', y', x', fu, fv) (default at rest, no contact force)."""
     check_params(eps, p, xi1, xi2)
-    compile_ahead.ready("elastic2d")  # the first run: compiled by a second process (compile_ahead)
+    kernel_ready.ready("elastic2d")  # the first run: compiled by a second process (compile_ahead)
     if not (kappa_contact > 0 and math.isfinite(kappa_contact)):
         raise InputError(f"kappa_contact must be a finite number > 0, got {kappa_contact}")
     if not (0 < rtol < 1e-3):

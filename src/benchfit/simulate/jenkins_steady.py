@@ -13,8 +13,8 @@ import numpy as np
 from benchfit.model import elastic as elastic_model
 from benchfit.model.validation import check_nonnegative, check_params, check_positive
 from benchfit.simulate.jenkins import ElasticSystem
+from benchfit.simulate.periodic import SteadyState, with_fallback
 from benchfit.simulate.pieces import SystemParams
-from benchfit.simulate.steady import SteadyState, with_fallback
 
 FRICTION_LAW = "elastic Coulomb contact (Jenkins element, event-driven)"
 
@@ -54,7 +54,7 @@ def steady_state(eps, p, xi1, xi2, q, omega, kappa_contact, *, x0=None, t_sectio
     omega; ``x0`` (5 states) and ``t_section`` seed it (continuation), else the stuck state scaled to
     ``amplitude_guess`` (default: the rigid analytic maximum response) settles ``settle_periods`` first. Where
     Newton does not converge, ``fallback`` marches from its last iterate and polishes
-    (:func:`benchfit.simulate.steady.with_fallback`)."""
+    (:func:`benchfit.simulate.periodic.with_fallback`)."""
     if fallback:
         check_params(eps, p, xi1, xi2)
         check_nonnegative("q", q)

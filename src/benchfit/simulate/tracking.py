@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from benchfit.model import FOUR_OVER_PI, slip_onset_drive
+from benchfit.simulate.sweep import PeakResponse, _continue, peak_over_frequency, scan_range, stick_peak
 
 #: a peak is found when the parabola through the best three points promises less than this (relative) more
 AMP_RTOL = 1e-6
@@ -96,8 +97,6 @@ class _Solver:
         self.n = 0
 
     def __call__(self, near, omega):
-        from benchfit.simulate.sweep import _continue
-
         self.n += 1
         return _continue(near, *self.shape, self.q, float(omega), tol=self.tol, kappa_contact=self.kc)
 
@@ -421,8 +420,6 @@ def track_master_curve(eps, p, xi1, xi2, qs, omega_tol=2e-5, tol=1e-9, kappa_con
     """Peak over frequency at each drive in ``qs`` (any order; solved in increasing q), following every hump of
     the response from level to level and searching where they cannot be followed. Returns PeakResponse objects
     in the order of ``qs``, each saying how it was found (``message``) and how many steady states it took."""
-    from benchfit.simulate.sweep import PeakResponse, peak_over_frequency, scan_range, stick_peak
-
     shape = (eps, p, xi1, xi2)
     qs = [float(q) for q in qs]
     order = np.argsort(qs, kind="stable")

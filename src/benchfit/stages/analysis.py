@@ -18,14 +18,13 @@ from benchfit.fits.damper import (
     Prior,
     SweepInfo,
     WeightCurve,
-    exact_shape_parameters,
     fit_damper,
     join_sweeps,
 )
+from benchfit.fits.damper_off import DamperOffResult
 from benchfit.ingest import read_table
 from benchfit.ingest.records import check_record
-from benchfit.projection import Cavity, Constants, Measured, fit_json, project, rf, weight_results
-from benchfit.results import DamperOffResult
+from benchfit.projection import Constants, Measured, fit_json, weight_results
 
 
 def ingest(cfg: CampaignConfig):
@@ -227,18 +226,6 @@ def constants(cfg: CampaignConfig, cal):
                      scale_rel_err=scale_rel_err(cal), g0_m_per_s2=k["g0_m_per_s2"])
 
 
-def cavity(cfg: CampaignConfig):
-    """The cavity's RF operating point (f_r, V_acc, R/Q, Q0) for the power projection.
-
-    Returns
-    -------
-    Cavity
-    """
-    c = cfg.settings["cavity"]
-    return Cavity(f_r_hz=c["f_r_hz"], v_acc_v=c["v_acc_v"], r_over_q_ohm=c["r_over_q_ohm"], q0=rf.q0_of(c),
-                  present_forward_power_w=c["present_forward_power_w"])
-
-
 def fit_global(cfg: CampaignConfig, data: DamperData, workers=None):
     """The global damper fit with the configured model (``fit.model``), gate included.
 
@@ -249,32 +236,6 @@ def fit_global(cfg: CampaignConfig, data: DamperData, workers=None):
     f = cfg.settings["fit"]
     contact = f["contact"] if f["model"] == "exact" else "rigid"
     return fit_damper(data, model=f["model"], workers=workers, contact=contact)
-
-
-def project_stage(cfg: CampaignConfig, dfit, const, cav, candidates=None, margins=None, two_d=True):
-    """Projection rows for candidate weights and margins (default: the configuration's).
-
-    Parameters
-    ----------
-    cfg : CampaignConfig
-    dfit : DamperFit
-    const : Constants
-    cav : Cavity
-    candidates, margins : list of float, optional
-        Weights in grams and bandwidth margins; default the configuration's.
-    two_d : bool
-        Also the 2D (circular and elliptical drive) columns.
-
-    Returns
-    -------
-    list of dict
-        One row per (weight, margin), the columns of ``projection.csv``.
-    """
-    p = cfg.settings["projection"]
-    shape = exact_shape_parameters(dfit.free, cfg.settings["constants"]["eps"]["value"]) if two_d else None
-    rows = project(dfit, const, cav, candidates or p["candidates_g"], margins or p["margins"],
-                   reference_g=p["reference_weight_g"], shape=shape)
-    return rows
 
 
 def results_json(cfg: CampaignConfig, dfit, const):

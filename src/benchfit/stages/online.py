@@ -13,14 +13,13 @@ import math
 import numpy as np
 
 from benchfit.calibration import DetectorCalibration
-from benchfit.config.schema import default_of
 from benchfit.errors import InputError
 from benchfit.ingest.records import sample_rate
 from benchfit.microphonics import analyse_record, lightest_safe_weight, place_on_bench_curve
-from benchfit.microphonics.analysis import check_mode_in_band
+from benchfit.microphonics.analysis import check_mode_in_band, mode_tolerance
 from benchfit.progress import progress
+from benchfit.projection.campaign import cavity, project_campaign
 from benchfit.projection.weights import mu_n_per_kg
-from benchfit.stages import analysis
 
 
 def online_detector(cfg):
@@ -38,13 +37,6 @@ def cold_common_mode_hz(cfg, dfit, off):
                else off.resonance.value("f0_hz") * dfit.free.value("omega1"))
     ratio = math.sqrt(1.0 + cfg.settings["microphonics"]["youngs_modulus_rise"])
     return f_bench, ratio, f_bench * ratio
-
-
-def mode_tolerance(cfg):
-    """How far the online mode may lie from the bench's cold stuck mode (``microphonics.mode_tolerance``; the
-    schema's default for settings recorded before the key existed)."""
-    return float((cfg.settings.get("microphonics") or {}).get("mode_tolerance")
-                 or default_of("microphonics", "mode_tolerance"))
 
 
 def analyse_one(rec, table, detector, f_cold_hz, tolerance=None):
@@ -75,7 +67,7 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off, analysed=None, quiet=
     detector = online_detector(cfg)
     loaded_q = detector.loaded_q
     installed = mic["installed_weight_g"] or s["projection"]["reference_weight_g"] or max(cfg.weights_g)
-    row = analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), [installed], [0.0])[0]
+    row = project_campaign(cfg, dfit, const, cavity(cfg), [installed], [0.0])[0]
     f = dfit.free
     g, xi1, c, om = f.value("g"), f.value("xi1"), f.value("c"), f.value("omega1")
     stick_slope = g / (2 * (xi1 + c) * om)  # Hz per bench drive volt at the stuck resonance
@@ -99,7 +91,7 @@ def analyse_online(cfg, tables, dfit, fitjson, const, off, analysed=None, quiet=
     cands = sorted(set(s["projection"]["candidates_g"]) | {installed})
     choice = lightest_safe_weight(excitation, mu_n_per_kg(dfit, const), const.phi_d.value, mic["safety_factor"],
                                   cands)
-    proj = {r["weight_g"]: r for r in analysis.project_stage(cfg, dfit, const, analysis.cavity(cfg), cands,
+    proj = {r["weight_g"]: r for r in project_campaign(cfg, dfit, const, cavity(cfg), cands,
                                                              [s["projection"]["margins"][0]])}
     for r in choice["candidates"]:
         p = proj[r["weight_g"]]

@@ -9,6 +9,7 @@ the Python API and ``benchfit run`` cannot disagree.
 import logging
 import time
 
+from benchfit.projection.campaign import cavity, project_campaign
 from benchfit.stages import analysis
 
 _QUIET = logging.getLogger("benchfit.stages")
@@ -59,7 +60,7 @@ def compute_projection(result, log=None):
     """Project every candidate weight and margin (``projection_rows``); needs the analysis."""
     log = log or _QUIET
     cfg = result.config
-    result.projection_rows = analysis.project_stage(cfg, result.fit, result.constants, analysis.cavity(cfg))
+    result.projection_rows = project_campaign(cfg, result.fit, result.constants, cavity(cfg))
     log.info(f"project: {len(result.projection_rows)} rows "
              f"({len(cfg.settings['projection']['candidates_g'])} weights)")
     return result
