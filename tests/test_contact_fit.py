@@ -64,7 +64,7 @@ def test_the_contact_curves_locate_the_jump_and_the_large_motion_peak():
     and past 4/pi, where the tracker alone stayed on the partial-slip peak (up to 70 % low)."""
     import math as m
 
-    from benchfit.fits.contact import Curves
+    from benchfit.fits.contact_curves import Curves
     from benchfit.fits.shape_response import shape_at
     from benchfit.model import elastic
     from benchfit.simulate import peak_over_frequency

@@ -429,7 +429,7 @@ def test_elastic_configured_on_rigid_data_reports_kappa_at_its_bound(tmp_path, c
 
 
 class _FakeProfile:
-    """A profile chi-square in u = 1 / kappa for contact._kappa_interval, without simulating."""
+    """A profile chi-square in u = 1 / kappa for contact_profile._kappa_interval, without simulating."""
 
     def __init__(self, chi2):
         self._chi2, self.done = chi2, {}
@@ -448,7 +448,8 @@ def test_kappa_at_the_soft_edge_of_the_search_is_not_determined():
     the softest contact searched (u = 1/1.2) bounds kappa from above; it does not determine it."""
     from types import SimpleNamespace
 
-    from benchfit.fits.contact import U_GRID, _kappa_interval
+    from benchfit.fits.contact_curves import U_GRID
+    from benchfit.fits.contact_profile import _kappa_interval
 
     edge = max(U_GRID)
     prof = _FakeProfile(lambda u: 100.0 - 40.0 * u)  # lowest at the softest contact evaluated

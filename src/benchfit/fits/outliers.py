@@ -1,7 +1,6 @@
 """What the damper fit reports beside its parameters: the points far from it (listed, never dropped) and each
 repeated sweep's fitted gain."""
 
-
 import numpy as np
 
 from benchfit.fits.residuals import _noise_scale, _Prepared, _standardised

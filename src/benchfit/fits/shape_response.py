@@ -75,7 +75,6 @@ def shape_at(kappa, eps, omega_c, xi1, c):
     return eps, p, xi1, math.exp(brentq(gap, lo, hi, xtol=1e-10))
 
 
-
 def step_of(name, theta):
     """The forward-difference step of one shape parameter at ``theta``."""
     if name == "omega1":
@@ -163,7 +162,7 @@ def _solve(job):
     shape, kappa = shape_of(theta, eps)
 
     # tracked for the rigid contact; searched at every level for an elastic one, where a second peak can
-    # overtake the tracked one in partial slip (benchfit.fits.contact._row_method)
+    # overtake the tracked one in partial slip (benchfit.fits.contact_curves._row_method)
     method, key = _master_key(shape, kappa, q_grid)
 
     def solve():

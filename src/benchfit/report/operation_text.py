@@ -3,8 +3,6 @@ the RF loop under each candidate; and the text of a found scale and of the Monte
 ``benchfit operate`` prints too)."""
 
 
-
-
 from benchfit.report.page import _fmt, _pm
 
 

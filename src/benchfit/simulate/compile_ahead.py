@@ -24,7 +24,6 @@ FAMILIES = ("rigid", "elastic", "forced", "forced2d", "elastic2d")
 _SHAPE = (0.073, 0.34, 0.0013, 0.006)
 
 
-
 def compile_family(family):
     """Compile (or load from numba's cache) one family by running it on a small problem."""
     if family == "rigid":
