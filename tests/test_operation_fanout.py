@@ -45,3 +45,24 @@ def test_the_per_record_stage_needs_a_known_record(tmp_path, capsys):
     assert "no online record named 'cav9'" in err and len(err.strip().splitlines()) == 1
     assert main(["stage", "report", str(cfg), "--dir", str(tmp_path / "w"), "--gather"]) == 2
     assert not (tmp_path / "w").exists()
+
+
+def test_the_operation_result_is_typed_and_round_trips_its_files(finished_example_run):
+    """operation.json (with operation_loop.json) read back as an OperationResult writes the same documents, and its
+    rows are operation.csv's table (issue 31: the what-if's result is typed, not a dict indexed by string)."""
+    import json
+
+    import pandas as pd
+
+    from benchfit.operation.result import OperationResult
+
+    doc = json.loads((finished_example_run / "operation.json").read_text())
+    loop = json.loads((finished_example_run / "operation_loop.json").read_text())
+    op = OperationResult.from_dict(doc, loop)
+    assert op.installed_weight_g == doc["installed_weight_g"] and op.loop["rows"] == loop["rows"]
+    again = op.to_dict()
+    assert again.pop("loop") == loop
+    assert json.dumps(again) == json.dumps(doc)  # the same keys in the same order: the file would be the same
+    table = pd.read_csv(finished_example_run / "operation.csv")
+    assert list(op.rows.columns) == list(table.columns) and len(op.rows) == len(table)
+    assert op.recommendation is op.decision_common

@@ -80,7 +80,7 @@ def test_a_log_axis_whose_ticks_the_drawing_fixed_keeps_its_labels():
     rows = [{"record": "r", "weight_g": 60.0, "dim": 1, "scale": s, "rms_hz": s, "slip_fraction": 0.1 * s}
             for s in (1.0, 2.0, 5.0)]
     fig = new_figure()
-    ax_rms, ax_slip = figures.operation_scan(fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2), {"rows": rows}, "r")
+    ax_rms, ax_slip = figures.operation_scan(fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2), rows, "r")
     light_log_axes(fig)
     fig.canvas.draw()
     for ax in (ax_rms, ax_slip):

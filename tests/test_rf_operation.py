@@ -93,15 +93,16 @@ def test_lighter_stuck_dampers_need_less_amplifier_than_todays(finished_example_
 
 
 def test_result_operation_loop_is_the_csv(finished_example_run):
+    from benchfit.operation.result import OperationResult
     from benchfit.results import CampaignResult
 
     doc = json.loads((finished_example_run / "operation.json").read_text())
-    doc["loop"] = json.loads((finished_example_run / "operation_loop.json").read_text())
-    res = CampaignResult(config=None, tables={}, operation=doc)
+    loop = json.loads((finished_example_run / "operation_loop.json").read_text())
+    res = CampaignResult(config=None, tables={}, operation=OperationResult.from_dict(doc, loop))
     csv = pd.read_csv(finished_example_run / "operation_loop.csv")
     assert list(res.operation_loop.columns) == list(csv.columns)
     assert len(res.operation_loop) == len(csv)
-    assert CampaignResult(config=None, tables={}, operation={"rows": []}).operation_loop is None
+    assert CampaignResult(config=None, tables={}, operation=OperationResult.from_dict(doc)).operation_loop is None
 
 
 def test_operate_loop_from_a_finished_run(finished_example_run, capsys):
@@ -123,9 +124,10 @@ def test_the_regime_reads_the_what_if_where_there_is_one(finished_example_run):
     """The bench curve places cav4 in stick from its peak alone; the what-if's installed damper slips there: the
     report's online table and summary say so, and the run log names it."""
     from benchfit.operation.regime import whatif_regimes
+    from benchfit.operation.result import OperationResult
 
     doc = json.loads((finished_example_run / "operation.json").read_text())
-    regimes = whatif_regimes(doc)
+    regimes = whatif_regimes(OperationResult.from_dict(doc))
     assert regimes["cav4"].startswith("slips") and regimes["cav1"].startswith("stick")
     html = (finished_example_run / "report.html").read_text()
     assert "slips in cav4" in html

@@ -146,7 +146,7 @@ def _write_microphonics(d: Path, res):
 def _write_operation(d: Path, res):
     """operation.json (excitation per record, every prediction, the closure, the margins) and operation.csv
     (one row per record, weight, dim and scale)."""
-    doc = dict(res.operation)
+    doc = res.operation.to_dict()
     loop = doc.pop("loop", None)
     _write_json(d / "operation.json", doc)
     _write_csv(d / "operation.csv", pd.DataFrame(doc["rows"]))

@@ -12,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 
 from benchfit.fits.damper_off import DamperOffResult
+from benchfit.operation.result import OperationResult
 
 
 @dataclass
@@ -53,7 +54,7 @@ class CampaignResult:
     fit_json: dict | None = None
     projection_rows: list | None = None
     microphonics: dict | None = None
-    operation: dict | None = None  # the what-if (operation.json; "loop": operation_loop.json), when configured
+    operation: OperationResult | None = None  # the what-if (operation.json; its loop operation_loop.json)
     run_dir: Path | None = None
     stages: dict = field(default_factory=dict)
     #: record name -> RecordAnalysis computed elsewhere (a batch workflow's per-record stage)
@@ -76,7 +77,7 @@ class CampaignResult:
     def operation_loop(self):
         """The RF loop under each candidate (``operation_loop.csv``: one row per record, weight, dim and loaded Q) as
         a DataFrame, or None when the campaign has no ``rf`` section."""
-        loop = (self.operation or {}).get("loop")
+        loop = self.operation.loop if self.operation is not None else None
         if loop is None:
             return None
         from benchfit.operation.loop import LOOP_COLUMNS

@@ -48,6 +48,7 @@ from benchfit.fits.damper_off import DamperOffResult
 from benchfit.ingest import read_table
 from benchfit.microphonics.analysis import mode_tolerance
 from benchfit.operation import RESULTS_REVISION as OPERATION_REVISION
+from benchfit.operation.result import OperationResult
 from benchfit.results import CampaignResult
 from benchfit.stages import analysis, steps
 
@@ -274,7 +275,8 @@ def _status(res, done):
     CLI exits 1 on "not determined")."""
     if not res.fit_json["converged"]:
         return f"{done}, fit not determined (see the report)"
-    refused = [e["record"] for e in (res.operation or {}).get("excitation", []) if not e.get("mode_accepted", True)]
+    excitation = res.operation.excitation if res.operation is not None else []
+    refused = [e["record"] for e in excitation if not e.get("mode_accepted", True)]
     if refused:
         return f"{done}, excitation not determined for {', '.join(refused)}: no mode in the spectrum (see the report)"
     return done
@@ -375,9 +377,9 @@ def _load_stage(prev: Path, stage, res):
     elif stage == "microphonics":
         res.microphonics = json.loads((prev / "microphonics.json").read_text())
     elif stage == "operation":
-        res.operation = json.loads((prev / "operation.json").read_text())
-        if (prev / "operation_loop.json").is_file():
-            res.operation["loop"] = json.loads((prev / "operation_loop.json").read_text())
+        loop_json = prev / "operation_loop.json"
+        res.operation = OperationResult.from_dict(json.loads((prev / "operation.json").read_text()),
+                                                  json.loads(loop_json.read_text()) if loop_json.is_file() else None)
 
 
 STAGES = ("analysis", "project", "microphonics", "operation", "report")
@@ -433,7 +435,10 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
                 path = d / f"{before}.json"
                 doc = json.loads(path.read_text()) if path.is_file() else {}
                 if doc.get("configured", True) and doc:
-                    setattr(res, before, doc)
+                    if before == "operation":  # with its RF loop, as a run's stage reuse reads it
+                        _load_stage(d, "operation", res)
+                    else:
+                        res.microphonics = doc
                 continue
             _load_stage(d, before, res)
         if stage == "operation-record":

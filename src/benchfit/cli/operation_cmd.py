@@ -76,26 +76,25 @@ def operate(args):
     loop = _loop(run, args)
     recs = _records(run, args.records)
     weights = args.weights or run.cfg.settings["projection"]["candidates_g"]
-    doc = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
+    op = compute(run.cfg, run.dfit, analysis.constants(run.cfg, run.cal), run.damper_off, recs, weights,
                   args.scales, realisations=args.realisations, max_realisations=args.max_realisations,
                   seed=args.seed, dims=args.dim,
                   progress=progress_callback("operation", args.quiet), loop=loop)
     if out is not None:
         import os
 
-        import pandas as pd
 
         tmp = out.with_name(f".{out.name}.part-{os.getpid()}")
         try:
-            pd.DataFrame(doc["rows"]).to_csv(tmp, index=False, float_format="%.6g")
+            op.rows.to_csv(tmp, index=False, float_format="%.6g")
             tmp.replace(out)
         finally:
             tmp.unlink(missing_ok=True)
     if args.json:
-        print_json(doc)
+        print_json(op.to_dict())
     else:
-        _print(doc)
-    bad = [e for e in doc["excitation"] if not e["reliable"]]
+        _print(op)
+    bad = [e for e in op.excitation if not e["reliable"]]
     for e in bad:
         sys.stderr.write(f"benchfit operate: warning: {e['record']}: the excitation inference is unreliable: "
                          f"{'; '.join(e['unreliable_because'])}\n")
@@ -145,42 +144,42 @@ def _out_path(text):
     return out
 
 
-def _print(doc):
-    for e in doc["excitation"]:
+def _print(op):
+    for e in op.excitation:
         m, f = e["mode"], e["force"]
         print(f"{e['record']}: mode {m['f_mode_hz']:.3f} +/- {m['f_mode_stderr_hz']:.2g} Hz, damping ratio "
               f"{m['zeta']:.3g} +/- {m['zeta_stderr']:.2g}; tip force {f['s0_n2_per_hz']:.3g} +/- "
               f"{f['s0_stderr']:.2g} N^2/Hz; measured rms {e['measured_rms_hz']:.3g} Hz")
-    margins = sorted({k for r in doc["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
+    margins = sorted({k for r in op.row_records for k in r if k.startswith("over_bandwidth_fraction_m")})
     head = f"{'record':<10} {'g':>5} {'dim':>3} {'scale':>5} {'rms Hz':>8} {'95% interval':>15} {'99% Hz':>7} " \
            f"{'peak Hz':>8} {'slip %':>6} {'uncontr %':>9} " \
            + " ".join(f"{'>bw ' + m.split('_m')[1]:>8}" for m in margins)
     print(head)
-    for r in doc["rows"]:
+    for r in op.row_records:
         print(f"{r['record']:<10} {r['weight_g']:>5g} {r['dim']:>3d} {r['scale']:>5g} {r['rms_hz']:>8.3f} "
               f"{r['rms_lo_hz']:>7.3f}..{r['rms_hi_hz']:<7.3f} {r['p99_hz']:>7.3f} {r['peak_hz']:>8.3f} "
               f"{100 * r['slip_fraction']:>6.2f} {100 * r['uncontrolled_fraction']:>9.2f} "
               + " ".join(f"{100 * r[m]:>7.2f}%" for m in margins))
-    for c in doc["closure"]:
+    for c in op.closure:
         print(f"closure {c['record']} ({c['dim']}D): installed {c['weight_g']:g} g predicts "
               f"{c['predicted_rms_hz']:.3g} Hz rms "
               f"({c['predicted_lo_hz']:.3g}..{c['predicted_hi_hz']:.3g}), measured {c['measured_rms_hz']:.3g} Hz: "
               f"{'consistent' if c['within'] else 'OUTSIDE the range'}")
     from benchfit.report.operation_text import scale_text
 
-    for name, per in doc["margins"].items():
+    for name, per in op.margins.items():
         for w, v in per.items():
             ex = "".join(f", breaks the excursion limit (margin {m}) from scale "
                          f"{scale_text(v, 'excursion_limit_from_scale', m)}"
                          for m in (v.get("excursion_limit_from_scale") or {}))
             print(f"margin {name} {w} g: slips from scale {scale_text(v, 'slips_from_scale')}, loses control from "
                   f"scale {scale_text(v, 'uncontrolled_from_scale')}{ex}")
-    for key, rec in doc["recommendation"].items():
+    for key, rec in op.decision_common.items():
         print(f"decision for every cavity, margin {key}: {rec['summary']}")
-    for key, per in (doc.get("decision_per_record") or {}).items():
+    for key, per in (op.decision_per_record or {}).items():
         for v in per["records"].values():
             print(f"decision per cavity, margin {key}: {v['summary']}")
-    loop = doc.get("loop")
+    loop = op.loop
     if loop:
         st = loop["settings"]
         print(f"RF loop at {loop['safety_factor']:g} times the excitation (amplifier {st['amplifier_max_w']:g} W, "
@@ -195,4 +194,4 @@ def _print(doc):
                 print(f"  {name} {w} g{'' if v['stuck'] else ' (slips)'}: {needs}; {best}")
         for line in loop["summary"]:
             print(f"RF loop decision: {line}")
-    print(doc["assumptions"])
+    print(op.assumptions)

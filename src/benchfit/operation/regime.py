@@ -8,13 +8,14 @@ run log read it from here.
 
 def whatif_regimes(op):
     """Per record, the installed damper's regime under the measured excitation as the what-if simulated it (scale
-    1, the highest dimension computed): "stick", or how much of the time it slips. Empty without a what-if."""
-    if not op or not op.get("rows"):
+    1, the highest dimension computed): "stick", or how much of the time it slips. ``op``: an
+    :class:`~benchfit.operation.result.OperationResult`, or None (then empty)."""
+    if op is None or not op.row_records:
         return {}
-    installed = op.get("installed_weight_g")
+    installed = op.installed_weight_g
     out = {}
-    for name in {r["record"] for r in op["rows"]}:
-        mine = [r for r in op["rows"] if r["record"] == name and r["weight_g"] == installed and r["scale"] == 1.0]
+    for name in {r["record"] for r in op.row_records}:
+        mine = [r for r in op.row_records if r["record"] == name and r["weight_g"] == installed and r["scale"] == 1.0]
         if not mine:
             continue
         r = max(mine, key=lambda r: r.get("dim", 1))

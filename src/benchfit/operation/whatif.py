@@ -41,6 +41,7 @@ from benchfit.operation.montecarlo import (
     mode_frequency_hz,
     predict_weight,
 )
+from benchfit.operation.result import OperationResult
 from benchfit.operation.scales import REALISATIONS as SEARCH_REALISATIONS
 from benchfit.operation.scales import criteria, find_scales
 from benchfit.pools import process_pool
@@ -158,13 +159,12 @@ def operate(cfg, dfit, const, damper_off, records, weights_g, scales, *, realisa
     :class:`~benchfit.operation.estimate.Precision`; the config's ``operation.precision`` without one), at most
     ``max_realisations`` (the config's without it).
     ``loop``: (RFCavity, LoopSettings, realisations) to run the RF loop on each weight's detuning at the safety factor
-    (:mod:`benchfit.rfloop`): the result then has ``"loop"`` (:func:`loop_summary`).
+    (:mod:`benchfit.rfloop`): the result's ``loop`` is then :func:`loop_summary`'s.
 
     The same as :func:`gather` of one :func:`operate_records` per record (a workflow engine runs those as separate
     jobs: ``benchfit stage operation-record``).
 
-    Returns ``{"excitation": [...], "rows": [...], "closure": [...], "margins": {...}, "histograms": [...],
-    "measured_histograms": {...}, "recommendation": {...}, "assumptions": ...}``.
+    Returns an :class:`~benchfit.operation.result.OperationResult`.
     """
     plan = plan_operation(cfg, dfit, const, damper_off, weights_g, scales, realisations=realisations,
                           precision=precision, max_realisations=max_realisations, seed=seed, dims=dims, loop=loop)
@@ -298,7 +298,8 @@ def operate_records(plan, records, *, progress=None, workers=None):
 
 def gather(plan, parts):
     """The what-if's document from the parts of :func:`operate_records` (in the records' order): the rows of all,
-    the decision for every cavity and for each, and the RF loop's summary."""
+    the decision for every cavity and for each, and the RF loop's summary: an
+    :class:`~benchfit.operation.result.OperationResult`."""
     doc = {k: [x for part in parts for x in part[k]] for k in ("excitation", "rows", "closure", "histograms")}
     doc["margins"] = {k: v for part in parts for k, v in part["margins"].items()}
     doc["measured_histograms"] = {k: v for part in parts for k, v in part["measured_histograms"].items()}
@@ -313,27 +314,29 @@ def gather(plan, parts):
     else:
         what = (" and ".join(f"{d}D" for d in dims) + " stick-slip with the fitted elastic (Jenkins) contact, "
                 f"kappa_contact = {cold.kappa_contact:.3g}")
-    extra = {}
+    loop = None
     if plan.loop is not None:
         results = [tuple(r) for part in parts for r in part["loop_results"]]
         verdicts = {(rec, float(m)): {c["weight_g"]: c["passes"] for c in v["candidates"]}
                     for m, per in per_record.items() for rec, v in per["records"].items()}
-        extra["loop"] = loop_summary(results, plan.loop[0], plan.loop[1], safety, plan.installed,
-                                     realisations=min(plan.loop[2], plan.first), verdicts=verdicts)
-    return {**extra, **doc,
-            "installed_weight_g": plan.installed, "dims": dims, "recommendation": decision,
-            "precision": dataclasses.asdict(plan.precision), "fixed_realisations": plan.realisations,
-            "max_realisations": plan.max_realisations, "max_excursions_per_hour": max_rate,
-            "decision_common": decision, "decision_per_record": per_record,
-            "contact": "rigid" if cold.kappa_contact is None else "elastic", "kappa_contact": cold.kappa_contact,
-            "assumptions": (f"{what} Monte Carlo; white tip force of the inferred density"
-                            + ("; in 2D two independent components of that density (an isotropic excitation), the "
-                               "detuning from the displacement along the record's direction" if 2 in dims else "")
-                            + "; the cold cavity: detuning per force and plateau / (1 + rise), "
-                            "frequencies x sqrt(1 + rise); the viscous damping scaled so that the stuck mode has the "
-                            "record's damping ratio; the record's broadband background added unchanged; each weight's "
-                            "loaded bandwidth from the projection (bench plateau); the common decision takes the "
-                            "worst record and dimension, each cavity's its own worst dimension")}
+        loop = loop_summary(results, plan.loop[0], plan.loop[1], safety, plan.installed,
+                            realisations=min(plan.loop[2], plan.first), verdicts=verdicts)
+    return OperationResult(
+        excitation=doc["excitation"], row_records=rows, closure=doc["closure"], margins=doc["margins"],
+        histograms=doc["histograms"], measured_histograms=doc["measured_histograms"],
+        installed_weight_g=plan.installed, dims=dims, decision_common=decision, decision_per_record=per_record,
+        precision=dataclasses.asdict(plan.precision), fixed_realisations=plan.realisations,
+        max_realisations=plan.max_realisations, max_excursions_per_hour=max_rate,
+        contact="rigid" if cold.kappa_contact is None else "elastic", kappa_contact=cold.kappa_contact,
+        assumptions=(f"{what} Monte Carlo; white tip force of the inferred density"
+                     + ("; in 2D two independent components of that density (an isotropic excitation), the "
+                        "detuning from the displacement along the record's direction" if 2 in dims else "")
+                     + "; the cold cavity: detuning per force and plateau / (1 + rise), "
+                     "frequencies x sqrt(1 + rise); the viscous damping scaled so that the stuck mode has the "
+                     "record's damping ratio; the record's broadband background added unchanged; each weight's "
+                     "loaded bandwidth from the projection (bench plateau); the common decision takes the "
+                     "worst record and dimension, each cavity's its own worst dimension"),
+        loop=loop)
 
 
 class _Job(NamedTuple):

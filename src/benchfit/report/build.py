@@ -126,8 +126,8 @@ def build_report(d: Path, res, log):
             job("choice", "damper_choice",
                 lambda fig: figures.damper_choice(fig.add_subplot(), online["damper_choice"]), right=0.8)
     op = res.operation
-    if op and op.get("histograms") is not None and op["rows"]:
-        names = [e["record"] for e in op["excitation"] if e.get("mode_accepted", True)][:4]
+    if op is not None and op.row_records:
+        names = [e["record"] for e in op.excitation if e.get("mode_accepted", True)][:4]
 
         def op_hist(fig):
             for i, name in enumerate(names):
@@ -136,14 +136,14 @@ def build_report(d: Path, res, log):
         def op_scan(fig):
             for i, name in enumerate(names):
                 figures.operation_scan(fig.add_subplot(len(names), 2, 2 * i + 1),
-                                       fig.add_subplot(len(names), 2, 2 * i + 2), op, name)
+                                       fig.add_subplot(len(names), 2, 2 * i + 2), op.row_records, name)
 
         job("op_hist", "operation_histograms", op_hist, (9.0, 3.4 * ((len(names) + 1) // 2)),
             cost=0.5 + 0.3 * len(names), wspace=0.25, hspace=0.45)
         job("op_scan", "operation_scan", op_scan, (9.0, 3.0 * len(names)), cost=0.5 + 0.3 * len(names),
             wspace=0.25, hspace=0.5)
 
-    loop = (op or {}).get("loop")
+    loop = op.loop if op is not None else None
     if loop and loop.get("power_histograms"):
         loop_names = sorted({h["record"] for h in loop["power_histograms"]})[:4]
 
@@ -185,10 +185,10 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     """The report's content as plain data (sections of rows), rendered to Markdown and HTML."""
     s = cfg.settings
     sections = []
-    if operation and operation.get("recommendation"):
+    if operation is not None and operation.decision_common:
         sections.append(_decision_section(operation, fitjson))
-    if operation and operation.get("loop"):
-        sections += _loop_sections(operation["loop"], figs)
+    if operation is not None and operation.loop:
+        sections += _loop_sections(operation.loop, figs)
     head = [("campaign", s["campaign"]["name"]), ("cavity", s["campaign"]["cavity_id"]),
             ("notes", s["campaign"]["notes"]), ("config", str(cfg.path)), ("benchfit", __version__),
             ("fit model", fitjson["model"]),
@@ -319,8 +319,8 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
             ("exact minus analytic along u", f"{du:+.4g} ({du / ellipse.da:+.2f} dA)"),
         ]))
     if online:
-        sections += _online_sections(online, figs, superseded=bool(operation), operation=operation)
-    if operation:
+        sections += _online_sections(online, figs, superseded=operation is not None, operation=operation)
+    if operation is not None:
         sections += _operation_sections(operation)
     if truth is not None:
         sections.append(("Fitted values next to the truth (synthetic campaign)", None, _truth_rows(fitjson, truth)))

@@ -238,11 +238,11 @@ def damper_choice(ax, choice):
 def operation_histogram(ax, op, record):
     """The record's detuning histogram against each weight's predicted one under the measured excitation (2D where
     computed, else 1D)."""
-    meas = op["measured_histograms"].get(record)
+    meas = op.measured_histograms.get(record)
     if meas:
         ax.stairs(meas["density"], meas["edges_hz"], fill=True, alpha=0.35, color="gray", label="record")
-    dim = max(op.get("dims") or [1])
-    for i, h in enumerate(sorted((h for h in op["histograms"] if h["record"] == record and h["dim"] == dim),
+    dim = max(op.dims or [1])
+    for i, h in enumerate(sorted((h for h in op.histograms if h["record"] == record and h["dim"] == dim),
                                  key=lambda h: h["weight_g"])):
         ax.stairs(h["density"], h["edges_hz"], color=f"C{i}", lw=1.2,
                   label=f"{h['weight_g']:g} g" + (f" ({100 * h['outside_fraction']:.2g} % beyond)"
@@ -255,9 +255,10 @@ def operation_histogram(ax, op, record):
     return ax
 
 
-def operation_scan(ax_rms, ax_slip, op, record):
-    """Detuning rms and slip fraction against the excitation scale, per weight (solid 2D, dashed 1D)."""
-    rows = [r for r in op["rows"] if r["record"] == record]
+def operation_scan(ax_rms, ax_slip, rows, record):
+    """Detuning rms and slip fraction against the excitation scale, per weight (solid 2D, dashed 1D); ``rows``: the
+    what-if's rows (operation.csv's, as dicts)."""
+    rows = [r for r in rows if r["record"] == record]
     weights = sorted({r["weight_g"] for r in rows})
     for i, w in enumerate(weights):
         for dim, ls in ((1, "--"), (2, "-")):

@@ -9,11 +9,11 @@ from benchfit.report.page import _fmt, _pm
 def _decision_section(op, fitjson):
     """What a lab manager reads first: the weight to machine, what it gives against today's damper, how sure."""
     rows = []
-    for key, rec in op["recommendation"].items():
+    for key, rec in op.decision_common.items():
         total = rec.get("total_forward_power_w")
         rows.append((f"one weight for every cavity, margin {key}", rec["summary"]
                      + (f"; {rec['n_cavities']} cavities, {total:.4g} W forward in all" if total else "")))
-    for key, per in (op.get("decision_per_record") or {}).items():
+    for key, per in (op.decision_per_record or {}).items():
         for record, v in per["records"].items():
             rows.append((f"{record} its own weight, margin {key}", v["verdict"]))
         total = per["total_forward_power_w"]
@@ -21,17 +21,17 @@ def _decision_section(op, fitjson):
             rows.append((f"each cavity its own weight, margin {key}", f"{total:.4g} W forward in all for the cavities "
                          "with a weight" + (f" ({', '.join(per['without_a_weight'])} without one)"
                                             if per["without_a_weight"] else "")))
-    closure = op["closure"]
+    closure = op.closure
     sure = [realisations_text(op),
             f"closure on the installed damper holds for {sum(c['within'] for c in closure)} of {len(closure)} "
-            + ("(record, dimension) checks" if len(op.get("dims") or [1]) > 1 else "records"),
+            + ("(record, dimension) checks" if len(op.dims or [1]) > 1 else "records"),
             "the bench fit is " + ("determined by its data" if fitjson["converged"] else "NOT determined by its data")]
-    bad = [e["record"] for e in op["excitation"] if not e["reliable"]]
+    bad = [e["record"] for e in op.excitation if not e["reliable"]]
     if bad:
         sure.append("the excitation inference is unreliable for " + ", ".join(bad))
     rows.append(("how sure", "; ".join(sure)))
-    rows.append(("model", op["assumptions"]))
-    dims = " and ".join(f"{d}D" for d in op.get("dims") or [1])
+    rows.append(("model", op.assumptions))
+    dims = " and ".join(f"{d}D" for d in op.dims or [1])
     return (f"Decision: the damper to machine ({dims} operation what-if)", None, rows)
 
 
@@ -92,7 +92,7 @@ def _operation_sections(op):
     out = []
     e_rows = [("record", "mode (Hz)", "bench predicts (Hz)", "damping ratio", "tip force (N^2/Hz)",
                "measured rms (Hz)", "inference")]
-    for e in op["excitation"]:
+    for e in op.excitation:
         m, f = e["mode"], e["force"]
         expected = (f"{e['mode_expected_hz']:.4g} +/- {100 * e['mode_tolerance']:g} %" if "mode_expected_hz" in e
                     else "")
@@ -105,15 +105,15 @@ def _operation_sections(op):
     c_rows += [(c["record"], f"{c['weight_g']:g}", f"{c.get('dim', 1)}D", _fmt(c["measured_rms_hz"]),
                 _fmt(c["predicted_rms_hz"]),
                 f"{_fmt(c['predicted_lo_hz'], 3)} .. {_fmt(c['predicted_hi_hz'], 3)}",
-                "holds" if c["within"] else "FAILS") for c in op["closure"]]
-    drawn = op.get("histograms") is not None and bool(op["rows"])  # the figures exist (build_report draws them)
-    out.append(("Operation: closure on the installed damper", "op_hist" if drawn and op["histograms"] else None,
+                "holds" if c["within"] else "FAILS") for c in op.closure]
+    drawn = bool(op.row_records)  # the figures exist (build_report draws them)
+    out.append(("Operation: closure on the installed damper", "op_hist" if drawn and op.histograms else None,
                 c_rows))
-    margins = sorted({k for r in op["rows"] for k in r if k.startswith("over_bandwidth_fraction_m")})
+    margins = sorted({k for r in op.row_records for k in r if k.startswith("over_bandwidth_fraction_m")})
     p_rows = [("record", "weight (g)", "dim", "scale", "rms (Hz)", "99 % (Hz)", "peak (Hz)", "slipping",
                "uncontrolled") + tuple(f"beyond bandwidth, margin {m.split('_m')[1]}" for m in margins)
               + tuple(f"excursions per hour, margin {m.split('_m')[1]}" for m in margins)]
-    for r in op["rows"]:
+    for r in op.row_records:
         p_rows.append((r["record"], f"{r['weight_g']:g}", f"{r.get('dim', 1)}D", f"{r['scale']:g}",
                        f"{_fmt(r['rms_hz'], 3)} ({_fmt(r['rms_lo_hz'], 3)}..{_fmt(r['rms_hi_hz'], 3)})",
                        _interval(r, "p99_hz", "p99_lo_hz", "p99_hi_hz"), _fmt(r["peak_hz"], 3),
@@ -121,21 +121,21 @@ def _operation_sections(op):
                        f"{100 * r['uncontrolled_fraction']:.2g} %") + tuple(f"{100 * r[m]:.2g} %" for m in margins)
                       + tuple(_excursions(r, m.split("_m")[1]) for m in margins))
     out.append(("Operation: every weight under the excitation, scaled (estimates with their 95 % intervals; "
-                f"{realisations_text(op)})" if op["rows"] else "Operation: predictions",
+                f"{realisations_text(op)})" if op.row_records else "Operation: predictions",
                 "op_scan" if drawn else None, p_rows))
-    first = next((v for per in op["margins"].values() for v in per.values()), {})
+    first = next((v for per in op.margins.values() for v in per.values()), {})
     ex_margins = list(first.get("excursion_limit_from_scale") or {})
-    limit = op.get("max_excursions_per_hour")
+    limit = op.max_excursions_per_hour
     m_rows = [("record", "weight (g)", "slips from scale", "loses control from scale")
               + tuple(f"more than {limit:g} excursions per hour from scale, margin {m}" if limit is not None
                       else f"breaks the excursion limit from scale, margin {m}" for m in ex_margins)]
-    for name, per in op["margins"].items():
+    for name, per in op.margins.items():
         m_rows += [(name, w, scale_text(v, "slips_from_scale"), scale_text(v, "uncontrolled_from_scale"))
                    + tuple(scale_text(v, "excursion_limit_from_scale", m) for m in ex_margins)
                    for w, v in per.items()]
-    m_rows.append(("assumptions", op["assumptions"], "", "") + ("",) * len(ex_margins))
+    m_rows.append(("assumptions", op.assumptions, "", "") + ("",) * len(ex_margins))
     out.append(("Operation: the margin each damper has", None, m_rows))
-    for key, rec in (op.get("recommendation") or {}).items():
+    for key, rec in (op.decision_common or {}).items():
         r_rows = [("weight (g)", "beyond bandwidth", "uncontrolled", "forward power (W)", "verdict")]
         r_rows += [(f"{v['weight_g']:g}", f"{100 * v['over_bandwidth_fraction']:.2g} %",
                     f"{100 * v['uncontrolled_fraction']:.2g} %", _fmt(v["forward_power_w"]), v["why"])
@@ -165,21 +165,22 @@ def scale_text(v, name, margin=None):
 
 
 def realisations_text(op):
-    """How many realisations the rows took, and whether they met the stated precision."""
-    rows = op["rows"]
+    """How many realisations the rows took, and whether they met the stated precision (``op``: an
+    :class:`~benchfit.operation.result.OperationResult`)."""
+    rows = op.row_records
     if not rows:
         return "no Monte Carlo rows"
     n = [r["n_realisations"] for r in rows]
     count = f"{min(n)}" if min(n) == max(n) else f"{min(n)} to {max(n)}"
-    if op.get("fixed_realisations") is not None or not op.get("precision"):
+    if op.fixed_realisations is not None or not op.precision:
         return f"{count} Monte Carlo realisations per weight and scale (a fixed count)"
-    p = op["precision"]
+    p = op.precision
     met = sum(bool(r.get("precision_met", True)) for r in rows)
     text = (f"{count} Monte Carlo realisations per weight and scale, as many as the precision needs (rms and 99 % "
             f"to +-{100 * p['rms_rel']:g} % and +-{100 * p['p99_rel']:g} %, slip fraction to +-{p['slip_abs']:g} or "
             f"+-{100 * p['slip_rel']:g} %, at {100 * p['level']:g} %)")
     if met < len(rows):
-        text += (f"; {len(rows) - met} of {len(rows)} rows did NOT reach it within {op.get('max_realisations')} "
+        text += (f"; {len(rows) - met} of {len(rows)} rows did NOT reach it within {op.max_realisations} "
                  "realisations (precision_met false in operation.csv)")
     return text
 

@@ -133,23 +133,23 @@ def compute_operation(result, log=None, parts=None):
         return result
     if parts is None:
         parts = [operation_part(result, plan)]
-    doc = gather(plan, parts)
-    recs = doc["excitation"]
-    result.operation = doc
-    bad = [e["record"] for e in doc["excitation"] if not e["reliable"]]
-    for e in doc["excitation"]:
+    op = gather(plan, parts)
+    recs = op.excitation
+    result.operation = op
+    bad = [e["record"] for e in op.excitation if not e["reliable"]]
+    for e in op.excitation:
         if not e.get("mode_accepted", True):
             log.info(f"operation: {e['record']}: {e['unreliable_because'][0]}")
     from benchfit.operation.regime import whatif_regimes
 
-    slipping = [f"{k}: {v}" for k, v in sorted(whatif_regimes(doc).items()) if v.startswith("slips")]
+    slipping = [f"{k}: {v}" for k, v in sorted(whatif_regimes(op).items()) if v.startswith("slips")]
     log.info("operation: the installed damper under the measured excitation: "
              + ("; ".join(slipping) if slipping else "stuck in every record"))
-    if doc.get("loop"):
-        for line in doc["loop"]["summary"]:
+    if op.loop:
+        for line in op.loop["summary"]:
             log.info(f"operation (RF loop): {line}")
-    ok = [c["record"] for c in doc["closure"] if c["within"]]
-    log.info(f"operation: {len(doc['rows'])} predictions ({len(recs)} records); closure on the installed damper "
-             f"holds for {len(ok)} of {len(doc['closure'])}"
+    ok = [c["record"] for c in op.closure if c["within"]]
+    log.info(f"operation: {len(op.row_records)} predictions ({len(recs)} records); closure on the installed damper "
+             f"holds for {len(ok)} of {len(op.closure)}"
              + (f"; excitation inference unreliable for {', '.join(bad)}" if bad else ""))
     return result
