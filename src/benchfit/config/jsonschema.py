@@ -76,7 +76,10 @@ def markdown_reference():
     """Every key with its type, unit, default and meaning."""
     lines = [f"# Campaign configuration reference (schema_version {SCHEMA_VERSION})", "",
              "Generated from `benchfit.config.schema` (`benchfit schema --markdown`). Paths are relative to the "
-             "config file. Units in brackets; canonical data units are V (peak), Hz and s.", "",
+             "config file. Units in brackets; canonical data units are V (peak), Hz and s. In code the validated "
+             "settings read as typed objects generated from the same schema, `cfg.<section>.<key>` "
+             "(`benchfit.config.typed`): a key the settings lack reads as the default below, which is the only place "
+             "a default is written.", "",
              "| key | type | required | default | unit | meaning |", "|---|---|---|---|---|---|"]
 
     def walk(sec, prefix):

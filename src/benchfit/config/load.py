@@ -15,6 +15,7 @@ import yaml
 
 from benchfit.config.schema import CAMPAIGN, SCHEMA_VERSION, Field, Section
 from benchfit.config.schema import PRECISION_FIRST_BATCH as FIRST_BATCH
+from benchfit.config.typed import typed_entry
 from benchfit.errors import ConfigError
 from benchfit.ingest.readers import BINARY_RECORDS, KINDS, ExcludeRule, TableSpec
 from benchfit.ingest.units import UNITS
@@ -147,6 +148,14 @@ class CampaignConfig:
     @property
     def runs_dir(self):
         return Path(self.settings["output"]["runs_dir"])
+
+    def __getattr__(self, name):
+        """A section or key of the schema, typed (:mod:`benchfit.config.typed`): ``cfg.microphonics.safety_factor``;
+        a key the settings lack (recorded by an older benchfit) reads as the schema's default, an absent optional
+        section as None."""
+        if name.startswith("_") or name not in CAMPAIGN.fields:
+            raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
+        return typed_entry(self.settings, name)
 
 
 class _Ctx:

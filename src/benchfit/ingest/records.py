@@ -37,11 +37,11 @@ def sample_rate(table, rec_settings):
 MIN_RECORD_SAMPLES = 64
 
 
-def check_record(rec, table):
-    """What a record needs before anything is computed: a sample rate, and after ``decimate`` at least
-    MIN_RECORD_SAMPLES samples."""
+def check_record(rec, table, decimate):
+    """What a record needs before anything is computed: a sample rate, and after its decimation by ``decimate`` at
+    least MIN_RECORD_SAMPLES samples."""
     sample_rate(table, rec)
-    k = rec.get("decimate") or 1
+    k = decimate
     if len(table) // k < MIN_RECORD_SAMPLES:
         raise InputError(f"{table.path}: decimate {k} leaves {len(table) // k} of its {len(table)} samples, at "
                          f"least {MIN_RECORD_SAMPLES} needed for a spectrum (record {rec['name']})")

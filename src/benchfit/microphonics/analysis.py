@@ -20,7 +20,7 @@ import numpy as np
 from scipy import signal
 
 from benchfit.calibration import DetectorCalibration
-from benchfit.config.schema import default_of
+from benchfit.config.typed import section_or_defaults, typed
 from benchfit.errors import InputError
 from benchfit.ingest.records import MIN_RECORD_SAMPLES
 from benchfit.microphonics.gaussianity import gaussianity, peak_kind
@@ -304,5 +304,10 @@ def lightest_safe_weight(excitation_force_n, mu_n_per_kg, phi_d, safety_factor, 
 def mode_tolerance(cfg):
     """How far the online mode may lie from the bench's cold stuck mode (``microphonics.mode_tolerance``; the
     schema's default for settings recorded before the key existed)."""
-    return float((cfg.settings.get("microphonics") or {}).get("mode_tolerance")
-                 or default_of("microphonics", "mode_tolerance"))
+    return float(section_or_defaults(cfg.settings, "microphonics").mode_tolerance)
+
+
+def decimation(rec):
+    """A record's decimation factor (``microphonics.records[].decimate``; the schema's default where its settings
+    predate the key)."""
+    return typed(rec, ("microphonics", "records")).decimate

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from benchfit.config.schema import default_of
+
 #: degrees of freedom a control-variate regression must leave for its residual scatter
 CV_MIN_DOF = 3
 
@@ -81,11 +83,11 @@ class Precision:
     """What every row must reach (issue 27): rms and p99 to +-``rms_rel`` / ``p99_rel`` relative, the slip
     fraction to +-``slip_abs`` or +-``slip_rel`` of itself, whichever is larger, at ``level``."""
 
-    rms_rel: float = 0.01
-    p99_rel: float = 0.01
-    slip_abs: float = 0.005
-    slip_rel: float = 0.10
-    level: float = 0.95
+    rms_rel: float = default_of("operation", "precision", "rms_rel")
+    p99_rel: float = default_of("operation", "precision", "p99_rel")
+    slip_abs: float = default_of("operation", "precision", "slip_abs")
+    slip_rel: float = default_of("operation", "precision", "slip_rel")
+    level: float = default_of("operation", "precision", "level")
 
     @classmethod
     def from_settings(cls, d):

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from benchfit.config.schema import PRECISION_FIRST_BATCH
+from benchfit.config.schema import PRECISION_FIRST_BATCH, default_of
 from benchfit.errors import InputError
 from benchfit.model import stuck_resonance
 from benchfit.operation.estimate import Estimate, Precision, mean_interval
@@ -58,7 +58,7 @@ RTOL_2D = 1e-7
 FIRST_BATCH = PRECISION_FIRST_BATCH
 BATCH = 8
 #: the most realisations a row runs to meet the precision (operation.max_realisations)
-MAX_REALISATIONS = 200
+MAX_REALISATIONS = default_of("operation", "max_realisations")
 #: the realisations whose records the excursion estimates pool (each a record's length)
 EXCURSION_RECORDS = 48
 

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from benchfit.config.schema import default_of
+from benchfit.config.typed import section_or_defaults
 from benchfit.errors import InputError
 from benchfit.fits.damper import exact_shape_parameters
 from benchfit.microphonics.analysis import check_mode_in_band, mode_tolerance, usable_band_hz
@@ -58,7 +58,7 @@ def cold_system(cfg, dfit, const, damper_off, rise):
     """The cavity at 4.2 K from a campaign's fit and constants."""
     if damper_off is None:
         raise InputError("the run has no damper-off results (f0): rerun the campaign")
-    eps = cfg.settings["constants"]["eps"]["value"]
+    eps = cfg.constants.eps.value
     shape = exact_shape_parameters(dfit.free, eps)
     kappa = (dfit.free.extra.get("shape") or {}).get("kappa_contact")
     if kappa is not None:  # the elastic contact's own shape (p and xi2 follow from its common mode)
@@ -114,23 +114,21 @@ def plan_operation(cfg, dfit, const, damper_off, weights_g, scales, *, realisati
     dims = sorted({int(d) for d in dims})
     if not dims or any(d not in (1, 2) for d in dims):
         raise InputError(f"dims must be 1 and/or 2, got {dims}")
-    s = cfg.settings
-    mic = s.get("microphonics") or {}
-    rise = mic.get("youngs_modulus_rise", default_of("microphonics", "youngs_modulus_rise"))
+    mic, op = section_or_defaults(cfg.settings, "microphonics"), section_or_defaults(cfg.settings, "operation")
+    rise = mic.youngs_modulus_rise
     cold = cold_system(cfg, dfit, const, damper_off, rise)
-    installed = mic.get("installed_weight_g") or s["projection"].get("reference_weight_g") or max(dfit.weights_g)
-    safety = float(mic.get("safety_factor") or default_of("microphonics", "safety_factor"))
-    op = s.get("operation") or {}
-    max_rate = float(op.get("max_excursions_per_hour") or default_of("operation", "max_excursions_per_hour"))
+    installed = mic.installed_weight_g or cfg.projection.reference_weight_g or max(dfit.weights_g)
+    safety = float(mic.safety_factor)
+    max_rate = float(op.max_excursions_per_hour)
     if precision is None:
-        precision = Precision.from_settings(op.get("precision"))
+        precision = Precision.from_settings(dataclasses.asdict(op.precision))
     if max_realisations is None:
-        max_realisations = int(op.get("max_realisations") or default_of("operation", "max_realisations"))
+        max_realisations = int(op.max_realisations)
     # the decision is taken at the safety factor, the closure on the installed damper at the measured excitation
     # (scale 1): both are always simulated (scales: [5] used to skip the closure without a word)
     scales = sorted({float(x) for x in scales} | {safety, 1.0})
     weights = sorted(set(float(w) for w in weights_g) | {float(installed)})
-    margins = s["projection"]["margins"]
+    margins = cfg.projection.margins
     rows_p = project_campaign(cfg, dfit, const, cavity(cfg), weights, margins, two_d=False)
     per_kg = mu_n_per_kg(dfit, const)
     f_guess = mode_frequency_hz(cold)
@@ -145,7 +143,7 @@ def plan_operation(cfg, dfit, const, damper_off, weights_g, scales, *, realisati
                 installed=float(installed), safety=safety, max_rate=max_rate, precision=precision,
                 realisations=realisations, max_realisations=max_realisations,
                 first=realisations if realisations is not None else FIRST_BATCH,
-                find=bool(op.get("find_scales", default_of("operation", "find_scales"))), scales=scales,
+                find=bool(op.find_scales), scales=scales,
                 weights=weights, margins=list(margins), dims=dims, seed=seed, projection_rows=rows_p,
                 half={(r["weight_g"], r["margin"]): r["loaded_bandwidth_hz"] / 2 for r in rows_p}, per_kg=per_kg,
                 f_guess=f_guess, zeta_bench=zeta_bench,

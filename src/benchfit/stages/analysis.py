@@ -24,6 +24,7 @@ from benchfit.fits.damper import (
 from benchfit.fits.damper_off import DamperOffResult
 from benchfit.ingest import read_table
 from benchfit.ingest.records import check_record
+from benchfit.microphonics.analysis import decimation
 from benchfit.projection import Constants, Measured, fit_json, weight_results
 
 
@@ -32,7 +33,7 @@ def ingest(cfg: CampaignConfig):
     decimation, enough samples for a spectrum (what ``validate`` passes, ``run`` does not reject later)."""
     tables = {name: read_table(spec) for name, spec in cfg.tables.items()}
     for rec in (cfg.settings.get("microphonics") or {}).get("records", []):
-        check_record(rec, tables[f"record_{rec['name']}"])
+        check_record(rec, tables[f"record_{rec['name']}"], decimation(rec))
     return tables
 
 

@@ -16,7 +16,7 @@ from benchfit.calibration import DetectorCalibration
 from benchfit.errors import InputError
 from benchfit.ingest.records import sample_rate
 from benchfit.microphonics import analyse_record, lightest_safe_weight, place_on_bench_curve
-from benchfit.microphonics.analysis import check_mode_in_band, mode_tolerance
+from benchfit.microphonics.analysis import check_mode_in_band, decimation, mode_tolerance
 from benchfit.progress import progress
 from benchfit.projection.campaign import cavity, project_campaign
 from benchfit.projection.weights import mu_n_per_kg
@@ -45,12 +45,12 @@ def analyse_one(rec, table, detector, f_cold_hz, tolerance=None):
     With ``tolerance``, a record whose band (after decimation) cannot hold the cold mode at ``f_cold_hz`` is refused
     (:func:`benchfit.microphonics.analysis.check_mode_in_band`)."""
     fs = sample_rate(table, rec)
-    k = rec.get("decimate") or 1
+    k = decimation(rec)
     try:
         if tolerance is not None:
             check_mode_in_band(rec["name"], f_cold_hz, tolerance, fs / k, k)
         return analyse_record(rec["name"], table.column("phase_v"), fs, detector,
-                              decimation=rec.get("decimate") or 1, spectrogram_f_max_hz=3.0 * f_cold_hz)
+                              decimation=k, spectrogram_f_max_hz=3.0 * f_cold_hz)
     except InputError as exc:
         raise InputError(f"{table.path}: {exc}") from None
 
@@ -140,7 +140,7 @@ def record_series(cfg, tables, dfit, off, names=None, analysed=None):
         table = tables[f"record_{rec['name']}"]
         fs = sample_rate(table, rec)
         det = record_detuning(table.column("phase_v"), detector)
-        k = rec.get("decimate") or 1
+        k = decimation(rec)
         if k > 1:
             try:
                 det, fs = decimate(det, k), fs / k

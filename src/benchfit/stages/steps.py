@@ -100,13 +100,13 @@ def operation_plan(result):
     from benchfit.operation.whatif import plan_operation
 
     cfg = result.config
-    op = cfg.settings.get("operation")
-    if not op:
+    op = cfg.operation
+    if op is None:
         return None
-    weights = op.get("weights_g") or cfg.settings["projection"]["candidates_g"]
-    return plan_operation(cfg, result.fit, result.constants, result.damper_off, weights, op["scales"],
-                          realisations=op["realisations"], seed=op["seed"], dims=op["dims"],
-                          max_realisations=op["max_realisations"], loop=loop_of(cfg))
+    weights = op.weights_g or cfg.projection.candidates_g
+    return plan_operation(cfg, result.fit, result.constants, result.damper_off, weights, op.scales,
+                          realisations=op.realisations, seed=op.seed, dims=op.dims,
+                          max_realisations=op.max_realisations, loop=loop_of(cfg))
 
 
 def operation_part(result, plan, names=None):
