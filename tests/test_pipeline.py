@@ -100,22 +100,36 @@ def test_rerun_unchanged_recomputes_nothing_and_changes_reuse_stages(campaign, t
         ("      sample_rate_hz: 1000\n", "", "microphonics.records[0]: give a time_s column or sample_rate_hz"),
     ],
 )
-def test_config_mistakes_one_line_exit_2_earlier_runs_untouched(campaign, finished_example_run, tmp_path, old, new,
-                                                              needle):
+def test_config_mistakes_one_line_exit_2_earlier_runs_untouched(campaign, finished_example_run, tmp_path, capsys,
+                                                              old, new, needle):
+    # in this process (the command's own entry, main): the same handling as a shell's, without an interpreter's
+    # start-up per case; test_a_config_mistake_from_the_shell runs one through a real process
     cfg, edit = campaign
     shutil.copytree(finished_example_run, tmp_path / "runs" / "camp" / "run-001")  # an earlier run of this campaign
     before = sorted(p.name for p in (tmp_path / "runs" / "camp").iterdir())
     edit(old, new)
-    proc = _run_cli("run", str(cfg))
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+    capsys.readouterr()
+    assert main(["run", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert needle in lines[0], lines[0]
     assert str(cfg) in lines[0] or "camp.yaml" in lines[0] or "damper_on" in lines[0]
-    assert "Traceback" not in proc.stderr
+    assert "Traceback" not in err
     assert sorted(p.name for p in (tmp_path / "runs" / "camp").iterdir()) == before
-    proc = _run_cli("validate", str(cfg))
-    assert proc.returncode == 2 and needle in proc.stderr
+    assert main(["validate", str(cfg)]) == 2 and needle in capsys.readouterr().err
+
+
+def test_a_config_mistake_from_the_shell_is_one_line_exit_2(campaign, tmp_path):
+    """The parametrised mistakes above, once through a real interpreter: its exit code and all it prints."""
+    cfg, edit = campaign
+    edit("  bench_loaded_q: 3000", "  bench_loded_q: 3000")
+    for command in ("run", "validate"):
+        proc = _run_cli(command, str(cfg))
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "unknown key 'bench_loded_q'" in lines[0] and "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs").exists()
 
 
 def test_negative_weight_message_says_what_was_expected(campaign):
