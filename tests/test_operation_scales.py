@@ -93,3 +93,21 @@ def test_the_report_writes_each_state_of_a_found_scale():
     assert scale_text({**v, "slips_from_scale_state": "not resolved"}, "slips_from_scale").endswith("not resolved")
     assert scale_text({"slips_from_scale": 3.0}, "slips_from_scale") == "3"  # from the grid
     assert scale_text({"slips_from_scale": None}, "slips_from_scale") == "beyond the scan"
+
+
+def test_interpolated_steps_close_a_smooth_bracket_sooner_than_halving():
+    """On smooth figures (a power law in the scale, as a Monte Carlo's with common random numbers nearly is) the
+    interpolated, nudged steps find every crossing within the tolerance in fewer evaluations than halving: a plain
+    test (no figure to interpolate) is halved, and the same crossings take more evaluations."""
+    evaluate = _fake(2.7, 13.0, 1.7)
+    grid = [(s, evaluate(s)) for s in (1.0, 2.0, 3.0, 10.0, 30.0)]
+    tests = criteria(0.01, [0.1])
+    interpolated = find_scales(evaluate, grid, tests)
+    halved = find_scales(evaluate, grid, {k: (lambda p, t=t: t(p)) for k, t in tests.items()})
+    for name, truth in (("slips_from_scale", 2.7), ("uncontrolled_from_scale", 13.0),
+                        ("excursion_limit_from_scale_m0.1", 1.7)):
+        for found in (interpolated, halved):
+            lo, hi = found[name]["bracket"]
+            assert found[name]["state"] == "found" and lo <= truth <= hi
+    assert interpolated["evaluations"] <= 7 < halved["evaluations"], (interpolated["evaluations"],
+                                                                      halved["evaluations"])

@@ -1,18 +1,24 @@
 """The excitation scale at which a weight starts to slip, stops controlling the motion, and breaks the excursion
-limit: found by bisection to +-5 %, not read off the grid of scales (issue 27, item 4).
+limit: found to +-5 %, not read off the grid of scales (issue 27, item 4).
 
 Each criterion is a threshold on a Monte Carlo figure that grows with the excitation: the slip fraction and the
 uncontrolled fraction above THRESHOLD (the grid's :func:`~benchfit.operation.montecarlo.excitation_margins`
 definition), the excursions beyond a margin's half-bandwidth above the decision's limit per hour. The grid's
 rows give each criterion's first bracket (the largest scale where it is false below the smallest where it is
-true); the bracket is then halved in log scale, at its geometric midpoint, until its ends are within a factor
-(1 + TOLERANCE) / (1 - TOLERANCE) of each other, and the scale reported is its geometric centre: within +-5 %
-of both ends. The evaluations are fixed-count Monte Carlo runs with the rows' seeds (common random numbers:
-the same forces at every scale), so each figure is a smooth, deterministic function of the scale and the
-bisection is well defined; one evaluation serves every criterion whose bracket contains it, and the widest
-bracket is halved first. A criterion already true at the grid's smallest scale is looked for below it (by
-factors of EXPAND, at most MAX_EXPANSIONS times); one never true within the grid is "beyond the scan" (its
-bracket open above).
+true); the bracket is then narrowed until its ends are within a factor (1 + TOLERANCE) / (1 - TOLERANCE) of each
+other, and the scale reported is its geometric centre: within +-5 % of both ends.
+
+Each step is the crossing interpolated from the bracket's ends (the figure against the scale, both in logs;
+linearly where the figure is zero at the lower end, as a stuck damper's slip fraction is), moved by NUDGE past it
+towards the bracket's longer side: where the interpolation is right, two evaluations close the bracket (halving
+it needs three or four from the grid's). A step that did not narrow its bracket by a third is followed by a halving
+at the geometric midpoint, so the search is never much slower than bisection.
+
+The evaluations are fixed-count Monte Carlo runs with the rows' seeds (common random numbers: the same forces at
+every scale), so each figure is a smooth, deterministic function of the scale and the search is well defined; one
+evaluation serves every criterion whose bracket contains it, and the widest bracket is narrowed first. A criterion
+already true at the grid's smallest scale is looked for below it (by factors of EXPAND, at most MAX_EXPANSIONS
+times); one never true within the grid is "beyond the scan" (its bracket open above).
 """
 
 import math
@@ -29,14 +35,47 @@ EXPAND = 3.0
 MAX_EXPANSIONS = 2
 
 
+#: a step is moved this far (in log scale) past the interpolated crossing, towards the bracket's longer side
+NUDGE = math.log1p(0.9 * TOLERANCE)
+
+
+class Criterion:
+    """A test on a Prediction, ``figure(p) > threshold``, whose figure the search interpolates."""
+
+    def __init__(self, figure, threshold):
+        self.figure, self.threshold = figure, float(threshold)
+
+    def __call__(self, p):
+        return self.figure(p) > self.threshold
+
+
 def criteria(max_rate, margins):
-    """name -> (what it says, a test on a Prediction)."""
-    out = {"slips_from_scale": lambda p: p.slip_fraction > THRESHOLD,
-           "uncontrolled_from_scale": lambda p: p.uncontrolled_fraction > THRESHOLD}
+    """name -> :class:`Criterion` on a Prediction."""
+    out = {"slips_from_scale": Criterion(lambda p: p.slip_fraction, THRESHOLD),
+           "uncontrolled_from_scale": Criterion(lambda p: p.uncontrolled_fraction, THRESHOLD)}
     for m in margins:
-        out[f"excursion_limit_from_scale_m{m:g}"] = (
-            lambda p, m=m: p.excursions_per_hour[m]["rate"] > max_rate)
+        out[f"excursion_limit_from_scale_m{m:g}"] = Criterion(lambda p, m=m: p.excursions_per_hour[m]["rate"], max_rate)
     return out
+
+
+def _step(at, test, lo, hi):
+    """The next scale for the bracket (lo, hi) of ``test``: interpolated and nudged (see the module docstring) where
+    the test is a :class:`Criterion` whose figure rises across the bracket, else the geometric midpoint."""
+    xl, xh = math.log(lo), math.log(hi)
+    figure, threshold = getattr(test, "figure", None), getattr(test, "threshold", None)
+    if figure is None:
+        return math.sqrt(lo * hi)
+    f_lo, f_hi = figure(at[lo]), figure(at[hi])
+    if not (f_hi > f_lo and f_lo <= threshold < f_hi):
+        return math.sqrt(lo * hi)
+    if f_lo > 0 and threshold > 0:
+        t = (math.log(threshold) - math.log(f_lo)) / (math.log(f_hi) - math.log(f_lo))
+    else:
+        t = (threshold - f_lo) / (f_hi - f_lo)
+    x = xl + t * (xh - xl)
+    x = x + NUDGE if xh - x > x - xl else x - NUDGE
+    w = xh - xl
+    return math.exp(min(max(x, xl + 0.1 * w), xh - 0.1 * w))
 
 
 def _bracket(points, test):
@@ -73,12 +112,18 @@ def find_scales(evaluate, grid, tests):
             break
         run(low / EXPAND)
         expansions += 1
+    last = {}  # name -> the bracket's log width before its last step
     while runs < MAX_EVALUATIONS:
-        open_ = [(hi / lo, lo, hi) for lo, hi in (_bracket(points, t) for t in tests.values()) if not _done(lo, hi)]
+        open_ = [(hi / lo, name, lo, hi) for name, (lo, hi) in ((n, _bracket(points, t)) for n, t in tests.items())
+                 if not _done(lo, hi)]
         if not open_:
             break
-        _, lo, hi = max(open_)
-        run(math.sqrt(lo * hi))
+        _, name, lo, hi = max(open_)
+        width = math.log(hi / lo)
+        slow = name in last and width > 2.0 / 3.0 * last[name]
+        last[name] = width
+        at = dict(points)
+        run(math.sqrt(lo * hi) if slow else _step(at, tests[name], lo, hi))
     out = {}
     for name, test in tests.items():
         lo, hi = _bracket(points, test)
