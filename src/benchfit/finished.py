@@ -8,7 +8,7 @@ import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchfit.artifacts import _finite, _json_default
+from benchfit.artifacts import finite, json_default
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import load_config
 from benchfit.errors import ConfigError
@@ -76,7 +76,7 @@ class FinishedRun:
 
 def normalised_settings(cfg):
     """A config's validated settings as settings.json records them (JSON types, non-finite numbers null)."""
-    return json.loads(json.dumps(_finite(cfg.settings), default=_json_default))
+    return json.loads(json.dumps(finite(cfg.settings), default=json_default))
 
 
 def _first_difference(old, new, path=""):
@@ -106,7 +106,7 @@ def _reject_constant(name):
     raise ValueError(f"{name} is not a number benchfit writes")
 
 
-def _read_json(path: Path):
+def read_json(path: Path):
     try:
         return json.loads(path.read_text(encoding="utf-8"), parse_constant=_reject_constant)
     except (OSError, UnicodeDecodeError) as exc:
@@ -128,17 +128,17 @@ def load_finished_run(d) -> FinishedRun:
         if not (d / n).is_file():
             raise ConfigError(f"{d}: not a finished benchfit run directory (no {n})")
     try:
-        doc = _read_json(d / "settings.json")
+        doc = read_json(d / "settings.json")
         cfg = CampaignConfig(path=Path(doc["config"]), settings=doc["settings"], tables={},
                              weights_g=tuple(doc["weights_g"]))
-        dfit = DamperFit.from_dict(_read_json(d / "damper_fit.json"))
-        cal = DetectorCalibration.from_dict(_read_json(d / "calibration.json"))
-        fitjson = _read_json(d / "fit.json")
+        dfit = DamperFit.from_dict(read_json(d / "damper_fit.json"))
+        cal = DetectorCalibration.from_dict(read_json(d / "calibration.json"))
+        fitjson = read_json(d / "fit.json")
         if not isinstance(fitjson["converged"], bool):  # a fit.json without its verdict is not a benchfit run
             raise ConfigError(f"{d / 'fit.json'}: converged is {fitjson['converged']!r}, not true or false; the run "
                               "directory is damaged, rerun the campaign")
-        manifest = _read_json(d / "manifest.json")
-        off = DamperOffResult.from_dict(_read_json(d / "damper_off.json")) if (d / "damper_off.json").is_file() \
+        manifest = read_json(d / "manifest.json")
+        off = DamperOffResult.from_dict(read_json(d / "damper_off.json")) if (d / "damper_off.json").is_file() \
             else None
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(f"{d}: a run file lacks what benchfit wrote there ({type(exc).__name__}: {exc}); "

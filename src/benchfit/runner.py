@@ -27,22 +27,22 @@ import pandas as pd
 
 from benchfit import __version__
 from benchfit.artifacts import (
-    _check_base,
-    _close,
-    _logger,
-    _stage_report,
-    _versions,
-    _write_analysis,
-    _write_json,
-    _write_microphonics,
-    _write_operation,
-    _write_project,
+    build_report_files,
+    check_base,
+    close_log,
+    library_versions,
+    run_logger,
+    write_analysis,
+    write_json,
+    write_microphonics,
+    write_operation,
+    write_project,
     write_settings,
 )
 from benchfit.calibration import DetectorCalibration
 from benchfit.config import load_config
 from benchfit.errors import ConfigError
-from benchfit.finished import _read_json, sha256_file
+from benchfit.finished import read_json, sha256_file
 from benchfit.fits.damper import DamperFit
 from benchfit.fits.damper_off import DamperOffResult
 from benchfit.ingest import read_table
@@ -151,7 +151,7 @@ def _claim_run_name(tmp: Path, base: Path, name: str, manifest: dict):
                     raise
         name = _next_run_name(base)
         manifest["run"] = name
-        _write_json(tmp / "manifest.json", manifest)
+        write_json(tmp / "manifest.json", manifest)
     raise OSError(f"{base}: could not claim a free run directory name")
 
 
@@ -164,7 +164,7 @@ def run_campaign(config_path, out_dir=None, force=False, quiet=False, workers=No
     from types import SimpleNamespace
 
     cfg = load_config(config_path)
-    _check_base(_runs_base(cfg, out_dir))  # a runs folder that cannot exist is said before any data is read
+    check_base(_runs_base(cfg, out_dir))  # a runs folder that cannot exist is said before any data is read
     loaded = SimpleNamespace(config=cfg, tables=analysis.ingest(cfg))  # every file checked before computing
     return run_loaded(loaded, out_dir=out_dir, force=force, quiet=quiet, workers=workers)
 
@@ -211,7 +211,7 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
     log = None
     try:  # from the folder's creation on: a signal arriving at any point leaves nothing behind
         tmp.mkdir()
-        log = _logger(tmp / "run.log", quiet)
+        log = run_logger(tmp / "run.log", quiet)
         log.info(f"benchfit {__version__}: campaign {cfg.name!r} from {cfg.path}")
         shutil.copyfile(cfg.path, tmp / "config.yaml")
         write_settings(tmp, cfg)
@@ -250,10 +250,10 @@ def run_loaded(campaign, out_dir=None, force=False, quiet=False, workers=None):
             "campaign": cfg.name, "config": {"path": str(cfg.path), "sha256": sha256_file(cfg.path)},
             "inputs": {n: {"path": str(cfg.tables[n].path) if n in cfg.tables else cfg.settings["truth"],
                            "sha256": h} for n, h in input_hashes.items()},
-            "versions": _versions(), "stages": stages,
+            "versions": library_versions(), "stages": stages,
             "converged": res.fit_json["converged"], "warnings": res.fit_json["warnings"],
         }
-        _write_json(tmp / "manifest.json", manifest)
+        write_json(tmp / "manifest.json", manifest)
         for h in list(log.handlers):
             h.close()
             log.removeHandler(h)
@@ -284,7 +284,7 @@ def _status(res, done):
 
 def _make_base(base: Path):
     """Create the campaign's runs folder."""
-    _check_base(base)
+    check_base(base)
     try:
         base.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -293,22 +293,26 @@ def _make_base(base: Path):
 
 def _stage_analysis(d: Path, res, log):
     steps.compute_analysis(res, log)
-    _write_analysis(d, res)
+    write_analysis(d, res)
 
 
 def _stage_project(d: Path, res, log):
     steps.compute_projection(res, log)
-    _write_project(d, res)
+    write_project(d, res)
 
 
 def _stage_microphonics(d: Path, res, log):
     steps.compute_microphonics(res, log)
-    _write_microphonics(d, res)
+    write_microphonics(d, res)
+
+
+def _stage_report(d: Path, res, log):
+    build_report_files(d, res, log)
 
 
 def _stage_operation(d: Path, res, log):
     steps.compute_operation(res, log)
-    _write_operation(d, res)
+    write_operation(d, res)
 
 
 def _parts_fingerprint(d: Path, cfg):
@@ -328,7 +332,7 @@ def _stage_operation_record(d: Path, res, name):
         raise ConfigError(f"{res.config.path}: no operation section: there is no what-if to run per record")
     part = steps.operation_part(res, steps.operation_plan(res), [name])
     (d / "operation_records").mkdir(parents=True, exist_ok=True)
-    _write_json(d / "operation_records" / f"{name}.json",
+    write_json(d / "operation_records" / f"{name}.json",
                 {"fingerprint": _parts_fingerprint(d, res.config), "record": name, "part": part})
 
 
@@ -343,7 +347,7 @@ def _operation_parts(d: Path, res):
         if not p.is_file():
             raise ConfigError(f"{d}: no operation part for record {rec['name']!r} (run stage operation-record "
                               f"--record {rec['name']} first)")
-        doc = _read_json(p)
+        doc = read_json(p)
         if doc.get("fingerprint") != want or doc.get("record") != rec["name"]:
             raise ConfigError(f"{p}: made from other settings or another fit; rerun stage operation-record "
                               f"--record {rec['name']}")
@@ -427,7 +431,7 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
     analysed = _record_results(d, cfg) if stage == "microphonics" else {}
     tables = {n: read_table(spec) for n, spec in cfg.tables.items() if wanted(n) and n[len("record_"):] not in analysed}
     d.mkdir(parents=True, exist_ok=True)
-    log = _logger(d / (f"{stage}-{record}.log" if stage == "operation-record" else f"{stage}.log"), quiet)
+    log = run_logger(d / (f"{stage}-{record}.log" if stage == "operation-record" else f"{stage}.log"), quiet)
     res = CampaignResult(config=cfg, tables=tables, workers=workers, analysed_records=analysed)
     try:
         for before in STAGES[:position]:
@@ -444,10 +448,10 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
         if stage == "operation-record":
             _stage_operation_record(d, res, record)
         elif stage in ("microphonics", "operation") and not cfg.settings.get(stage):
-            _write_json(d / f"{stage}.json", {"configured": False})
+            write_json(d / f"{stage}.json", {"configured": False})
         elif stage == "operation" and gather:
             steps.compute_operation(res, log, parts=_operation_parts(d, res))
-            _write_operation(d, res)
+            write_operation(d, res)
         else:
             if stage == "analysis":
                 if (d / "data").exists():
@@ -456,7 +460,7 @@ def run_stage(stage, config_path, directory, workers=None, quiet=True, record=No
             {"analysis": _stage_analysis, "project": _stage_project, "microphonics": _stage_microphonics,
              "operation": _stage_operation, "report": _stage_report}[stage](d, res, log)
     finally:
-        _close(log)
+        close_log(log)
 
 
 def _run_record_stage(config_path, d: Path, name):
@@ -475,7 +479,7 @@ def _run_record_stage(config_path, d: Path, name):
     f_cold = online.cold_common_mode_hz(cfg, res.fit, res.damper_off)[2]
     ra = online.analyse_one(recs[name], table, online.online_detector(cfg), f_cold, mode_tolerance(cfg))
     (d / "records").mkdir(parents=True, exist_ok=True)
-    _write_json(d / "records" / f"{name}.json", ra.to_dict(with_arrays=True))
+    write_json(d / "records" / f"{name}.json", ra.to_dict(with_arrays=True))
 
 
 def _record_results(d: Path, cfg):
@@ -486,7 +490,7 @@ def _record_results(d: Path, cfg):
     for rec in (cfg.settings.get("microphonics") or {}).get("records", []):
         p = d / "records" / f"{rec['name']}.json"
         if p.is_file():
-            out[rec["name"]] = RecordAnalysis.from_dict(_read_json(p))
+            out[rec["name"]] = RecordAnalysis.from_dict(read_json(p))
     return out
 
 
