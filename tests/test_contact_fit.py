@@ -91,6 +91,24 @@ def test_the_contact_curves_locate_the_jump_and_the_large_motion_peak():
         assert r.amplitude == pytest.approx(ref, rel=1e-3), (qq, r.amplitude, ref, r.message)
 
 
+def test_the_contact_curves_follow_a_second_peak_and_the_knee_within_their_tolerance():
+    """The curve at the best contact of the kappa_contact = 5 reproduction (issue 30's campaign, its fitted shape):
+    a second peak over frequency overtakes the first near q = 0.19 (the peak's frequency jumps from 1.120 to
+    1.108) and the knee above the slip onset is steep. Interpolated between the levels alone the curve was 2.3 %
+    off there, and the error moved with kappa; refined, it is within 0.3 % of the direct peak search."""
+    from benchfit.fits.contact_curves import Curves
+    from benchfit.fits.shape_response import shape_at
+    from benchfit.simulate import peak_over_frequency
+
+    eps, om_c, xi1, c, kappa = 0.08, 1.1054185, 0.001389, 0.0010425, 4.7778
+    curves = Curves(eps, om_c, xi1, c, 3e-4, 6.0, workers=2)
+    shape = shape_at(kappa, eps, om_c, xi1, c)
+    q = np.array([0.026, 0.0277, 0.0315, 0.034, 0.17, 0.185, 0.19, 0.195, 0.203, 0.21, 0.23, 0.6])
+    direct = np.array([peak_over_frequency(*shape, qq, kappa_contact=kappa).amplitude for qq in q])
+    err = curves.amplitude(q, 1 / kappa) / direct - 1
+    assert np.max(np.abs(err)) < 0.003, np.round(100 * err, 3)
+
+
 def test_the_rigid_model_cannot_represent_the_elastic_data(elastic_result):
     """How wrong the rigid contact is on these data, in numbers: its chi-square per point is far above the
     elastic one's (the shape of the ramp in partial slip, not the friction scale, is what it misses)."""

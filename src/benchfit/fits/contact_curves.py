@@ -66,7 +66,7 @@ class Curves:
         kc = None if math.isinf(kappa) else kappa
         q = _row_drives(shape, kc, self.q_lo, self.q_hi)
         return shape, kc, q, {"shape": shape, "kappa": str(kappa), "q": q, "method": _row_method(kc),
-                              "jumps": "bisected"}
+                              "jumps": "bisected" if kc is None else REFINED}
 
     def row(self, u, smooth=None):
         """log A as a function of log q for the contact u (built once per contact)."""
@@ -185,34 +185,130 @@ def _solve_row(job):
     """One tabulated contact: the peak over frequency at every level, tracked for the rigid contact
     (:mod:`benchfit.simulate.tracking`) and searched for an elastic one (:func:`_row_method`).
 
-    An elastic contact's curve can jump in partial slip (about 5 % near q ~ 0.1 at kappa 3: the slip pattern
-    changes at the same frequency). Interpolated across one grid step, such a jump puts an error of a few % on
-    the points inside it, which moves with kappa and made the profile ragged (contacts 2 % apart 66 apart in
-    chi-square); so each jump (:func:`_jumps`) is located by bisection with the peak search (JUMP_BISECTIONS
-    levels: to 1/128 of the step) and its sides are tabulated."""
+    An elastic contact's curve has features between levels: it can jump in partial slip (about 5 % near q ~ 0.1
+    at kappa 3: the slip pattern changes at the same frequency), and where a second peak over frequency
+    overtakes the first the curve is the larger of two and has a kink (the peak's frequency jumps: at kappa
+    4.78, 1.1175 at q = 0.152, 1.1084 at 0.191 and 1.1183 at 0.241). Interpolated across one level step, either
+    puts an error of a few % on the points inside it (2 % at kappa 4.78, q = 0.208), which moves with kappa and
+    made the profile ragged; so can a steep rise inside one step (at kappa 5.03, 1.7 % between q = 0.030 and
+    0.038, just above the slip onset). So every step in partial slip (below 0.95 * 4/pi) and every step with a
+    jump (:func:`_jumps`) or a switch of peak (:func:`_switches`) is refined (:func:`_refine`): halved until the
+    monotone cubic through the levels is within REFINE_LOG_A of the curve at each step's midpoint (and a switch
+    is bracketed within SWITCH_OMEGA in the peak's frequency), or the step is 2 ** -REFINE_DEPTH of the level
+    step."""
     from benchfit.simulate import master_curve
     from benchfit.simulate.sweep import peak_over_frequency
 
     shape, kappa, q = job
     curve = master_curve(*shape, q, method=_row_method(kappa), workers=1, kappa_contact=kappa)
     rows = [(float(qq), r.amplitude if r.converged else math.nan, r.omega) for qq, r in zip(q, curve, strict=True)]
-    extra = []
-    for i in _jumps(np.asarray(q, float), np.array([t[1] for t in rows])):
-        lo, hi = rows[i - 1], rows[i]
-        for _ in range(JUMP_BISECTIONS):
-            m = math.sqrt(lo[0] * hi[0])
-            r = peak_over_frequency(*shape, m, kappa_contact=kappa)
-            if not r.converged:
-                break
-            mid = (m, r.amplitude, r.omega)
-            extra.append(mid)
-            # the jump is on the side whose log A differs more from the midpoint's
-            if abs(math.log(r.amplitude / lo[1])) < abs(math.log(hi[1] / r.amplitude)):
-                lo = mid
-            else:
-                hi = mid
+
+    def peak(m):
+        r = peak_over_frequency(*shape, m, kappa_contact=kappa)
+        return (m, r.amplitude, r.omega) if r.converged else None
+
+    q_arr, a_arr = np.asarray(q, float), np.array([t[1] for t in rows])
+    if kappa is None:  # the rigid contact's tracked curve: its jumps bisected (its cached rows keep this rule)
+        extra = []
+        for i in _jumps(q_arr, a_arr):
+            extra += _bisect_jump(rows[i - 1], rows[i], peak)
+    else:
+        from benchfit.model import FOUR_OVER_PI
+
+        partial = [i for i in range(1, len(rows)) if q_arr[i] < 0.95 * FOUR_OVER_PI]
+        switches = set(_switches(q_arr, a_arr, np.array([t[2] for t in rows])))
+        extra = _refine(rows, sorted(set(partial) | set(_jumps(q_arr, a_arr)) | switches), switches, peak)
     rows = sorted(rows + extra)
     return {"q": [t[0] for t in rows], "amplitude": [t[1] for t in rows], "omega": [t[2] for t in rows]}
+
+
+def _bisect_jump(lo, hi, peak):
+    """A jump between the levels lo and hi located by JUMP_BISECTIONS bisections (the points solved)."""
+    extra = []
+    for _ in range(JUMP_BISECTIONS):
+        mid = peak(math.sqrt(lo[0] * hi[0]))
+        if mid is None:
+            break
+        extra.append(mid)
+        # the jump is on the side whose log A differs more from the midpoint's
+        if abs(math.log(mid[1] / lo[1])) < abs(math.log(hi[1] / mid[1])):
+            lo = mid
+        else:
+            hi = mid
+    return extra
+
+
+#: where a second peak over frequency overtakes the first, the peak's frequency moves by more than this between
+#: levels (the stuck peak's half-width zeta Omega_c is about 0.003 for the paper's cavity) ...
+SWITCH_OMEGA = 2e-3
+#: ... and by more than this many times as much as over either neighbouring step
+SWITCH_RATIO = 2.0
+#: a refined step is split until the monotone cubic through the levels solved so far is within this of the curve
+#: at its midpoint
+REFINE_LOG_A = 3e-3
+#: or until it is 2 ** -REFINE_DEPTH of the level step; beyond every step's midpoint at most REFINE_BUDGET points are
+#: solved, the worst steps first (the contact mode's resonances with odd harmonics of the drive put narrow features
+#: about the stability boundary: at kappa 4.78 the unbounded refinement solved 85 points between q = 0.95 and 1.2)
+REFINE_DEPTH = 7
+REFINE_BUDGET = 32
+#: the refinement rule, part of an elastic row's cache key
+REFINED = (f"partial slip, jumps and peak switches refined against the monotone cubic to {REFINE_LOG_A:g} in log A, "
+           f"depth {REFINE_DEPTH}, budget {REFINE_BUDGET}")
+
+
+def _switches(q, amp, omega):
+    """Indices i where the peak's frequency jumps between levels i - 1 and i in partial slip (below 0.95 *
+    4/pi): by more than SWITCH_OMEGA and SWITCH_RATIO times both neighbouring steps' (a second peak overtakes,
+    or gives way)."""
+    from benchfit.model import FOUR_OVER_PI
+
+    d = np.abs(np.diff(np.asarray(omega, float)))
+    out = []
+    for i in range(d.size):
+        finite = np.isfinite(d[i]) and np.isfinite(amp[i]) and np.isfinite(amp[i + 1])
+        if q[i + 1] >= 0.95 * FOUR_OVER_PI or not finite:
+            continue
+        if d[i] <= SWITCH_OMEGA:
+            continue
+        nb = [j for j in (i - 1, i + 1) if 0 <= j < d.size and np.isfinite(d[j])]
+        # one level on the other peak: its frequency jumps there and back
+        back = any(d[j] > SWITCH_OMEGA and (omega[j + 1] - omega[j]) * (omega[i + 1] - omega[i]) < 0 for j in nb)
+        if back or d[i] > SWITCH_RATIO * max((d[j] for j in nb), default=0.0):
+            out.append(i + 1)
+    return out
+
+
+def _refine(rows, steps, switches, peak):
+    """Points solved in the steps ``rows[i - 1]``-``rows[i]`` (levels (q, A, omega)) for i in ``steps``: each
+    step's midpoint (in log q), then the halves of every step whose midpoint is more than REFINE_LOG_A off the
+    monotone cubic through the levels solved so far or, in the ``switches`` steps, across which the peak's
+    frequency moves by more than SWITCH_OMEGA; the worst first, to REFINE_DEPTH halvings and REFINE_BUDGET
+    points beyond the midpoints."""
+    import heapq
+
+    nodes = {t[0]: t for t in rows if np.isfinite(t[1])}
+    extra = []
+    work = [(-math.inf, k, rows[i - 1], rows[i], REFINE_DEPTH, i in switches) for k, i in enumerate(steps)
+            if np.isfinite(rows[i - 1][1]) and np.isfinite(rows[i][1])]
+    heapq.heapify(work)
+    count, budget = len(work), len(work) + REFINE_BUDGET
+    while work and len(extra) < budget:
+        _, _, lo, hi, depth, switch = heapq.heappop(work)
+        mid = peak(math.sqrt(lo[0] * hi[0]))
+        if mid is None:
+            continue
+        pts = sorted(nodes.values())
+        cubic = PchipInterpolator(np.log([t[0] for t in pts]), np.log([t[1] for t in pts]))
+        err = abs(math.log(mid[1]) - float(cubic(math.log(mid[0]))))
+        nodes[mid[0]] = mid
+        extra.append(mid)
+        jump = switch and abs(hi[2] - lo[2]) > SWITCH_OMEGA
+        if depth > 1 and (err > REFINE_LOG_A or jump):
+            key = -max(err, REFINE_LOG_A * 1.01 if jump else 0.0)
+            for a, b in ((lo, mid), (mid, hi)):
+                count += 1
+                heapq.heappush(work, (key, count, a, b, depth - 1, switch))
+    return extra
 
 
 def _solve_rows(jobs, workers):
