@@ -225,3 +225,53 @@ def test_the_example_report_shows_the_contact_comparison(finished_example_run):
     report = (finished_example_run / "report.md").read_text()
     assert "Contact model: rigid slider or elastic (Jenkins) contact" in report
     assert "likelihood ratio" in report
+
+
+# kappa's profile of issue 30's reproduction (synth --seed 3 --eps 0.08 --p 0.33 --xi1 0.001389 --xi2 0.007 --mu 0.36
+# --weights 120 90 55 --contact elastic --kappa-contact 5), as benchfit fitted it: (kappa, chi-square)
+ISSUE30_PROFILE = [(60.0, 123.1), (25.0, 110.38), (12.0, 103.59), (9.165, 94.74), (7.0, 96.17), (6.268, 91.37),
+                   (5.965, 89.51), (5.612, 83.44), (5.303, 81.45), (5.026, 78.33), (5.023, 78.35), (4.87, 73.19),
+                   (4.772, 72.04), (4.767, 72.05), (4.748, 72.11), (4.697, 72.64), (4.679, 72.62), (4.545, 74.38),
+                   (4.5, 74.96), (4.338, 78.2), (3.977, 91.31), (3.795, 93.57), (3.2, 99.13), (2.771, 104.04),
+                   (2.4, 93.6), (2.02, 90.67), (1.7, 117.81), (1.2, 152.81)]
+
+
+def _interval_of(profile):
+    from benchfit.fits.contact_profile import RISE_95, _crossing, _widen_to_the_evidence
+
+    table = sorted((1.0 / k, x) for k, x in profile)
+    us = np.array([t[0] for t in table])
+    d = np.array([t[1] for t in table]) - min(t[1] for t in table)
+    i0 = int(np.argmin(d))
+    raw = (1.0 / _crossing(us, d, i0, +1, RISE_95), 1.0 / _crossing(us, d, i0, -1, RISE_95))
+    doc = {"value": 1.0 / us[i0], "lo95": raw[0], "hi95": raw[1], "determined": True}
+    _widen_to_the_evidence(doc, us, d, i0)
+    return raw, doc
+
+
+def test_kappas_interval_covers_the_basin_not_one_points_crossing():
+    """The reproduction's raw 3.84 interval (4.49-4.94) excluded the truth, 5: the rise past 4.87 is one data
+    point's residual changing as a feature of the curve crosses it. The interval of the smooth curve through the
+    basin holds it, and says how rough the profile is."""
+    raw, doc = _interval_of(ISSUE30_PROFILE)
+    assert raw[1] < 5.0  # what the raw rise gave
+    assert doc["lo95"] <= 5.0 <= doc["hi95"] and doc["lo95"] <= raw[0] and doc["hi95"] >= raw[1], doc
+    assert doc["basins"] == 1 and doc["determined"] and doc["intervals"] == [[doc["lo95"], doc["hi95"]]]
+    assert 1.0 < doc["profile_roughness"] < 3.0  # units of chi-square about the smooth curve
+    assert doc["hi95"] < 6.0  # the basin, not the whole profile
+
+
+def test_two_basins_within_the_threshold_give_a_union_that_is_not_a_determination():
+    """A second basin as low as the best (the independent integrator's kappa 5 campaign chose 2.12 over 4.5):
+    both intervals are reported, their hull is lo95-hi95, kappa is not determined between them, and the
+    report says so instead of one number."""
+    from benchfit.report.build import kappa_text
+    from benchfit.report.page import _fmt
+
+    second = [(k, x - 18.0 if 1.9 < k < 2.6 else x) for k, x in ISSUE30_PROFILE]  # 2.02 at 72.67
+    _, doc = _interval_of(second)
+    assert doc["basins"] == 2 and not doc["determined"], doc
+    (a, b), (c, d) = doc["intervals"]
+    assert a < 2.02 < b < c < 4.772 < d and (doc["lo95"], doc["hi95"]) == (a, d)
+    text = kappa_text(doc)
+    assert text.startswith(f"not determined between {_fmt(a)} and {_fmt(d)}") and "2 basins" in text, text

@@ -15,9 +15,12 @@ The fit: at each u, g, D_w per weight, the repeats' gains and the smooth shape b
 peak-tracked points (and the damper-off sweep) with the campaign's loss; u minimises that profile chi-square,
 a profile likelihood in kappa with every other parameter refitted. The rigid model is the
 profile at u = 0, so the two are nested and compared by chi-square, AIC, BIC and the likelihood ratio (the
-boundary case: half a chi-square with one degree of freedom). kappa's interval is where the profile rises by
-3.84; where it does not rise that much towards the rigid contact, the data cannot tell the contact from rigid
-and only a lower bound (the one-sided 95 % point, a rise of 2.71) is given.
+boundary case: half a chi-square with one degree of freedom). The comparison and kappa's interval count
+chi-square in the larger of the richer fit's own residual scale and the determination gate's noise model (the
+chain's noise and the exact model's 1 % form allowance). kappa's interval is where the profile rises by 3.84,
+widened to a smooth curve through its basin and joined by every other basin as low (the profile is rough:
+:mod:`benchfit.fits.contact_profile`); where it does not rise that much towards the rigid contact, the data
+cannot tell the contact from rigid and only a lower bound (the one-sided 95 % point, a rise of 2.71) is given.
 """
 
 import dataclasses
@@ -138,12 +141,24 @@ class _Profile:
         self._costs = {}
 
     def fit(self, u):
+        """The fit at the contact u: started from the nearest contact solved on each side (warm starts; the
+        configured start when there is none), the lower chi-square kept, so that a profile point is the minimum
+        over the other parameters and not the end of one descent."""
         u = float(min(max(u, 0.0), U_GRID[-1]))
         key = round(u, 10)
         if key not in self.fits:
             sl = self.slopes[min(self.slopes, key=lambda r: abs(r - u))] if self.slopes else None
-            self.fits[key] = _fit(self.prep, self.curves, self.data, self.start, u, sl)
+            below = [k for k in self.fits if k < key]
+            above = [k for k in self.fits if k > key]
+            near = ([max(below)] if below else []) + ([min(above)] if above else [])
+            starts = [self._start_of(self.fits[k]) for k in near] or [self.start]
+            fits = [_fit(self.prep, self.curves, self.data, st, u, sl) for st in starts]
+            self.fits[key] = min(fits, key=lambda f: _chi2(self.prep, self.curves, self.data, f, self.noise))
         return self.fits[key]
+
+    def _start_of(self, f):
+        return {**self.start, "g": f.g, "d_w": list(f.d_w), "gains": list(f.gains) if self.prep.n_gains else None,
+                "theta": f.theta or self.start.get("theta")}
 
     def chi2(self, u):
         f = self.fit(u)
@@ -207,7 +222,7 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     if contact != "rigid":
         fits["elastic"] = prof.fit(_minimum(prof, curves))
     richer = fits.get("elastic", rigid)
-    prof.noise = _noise_scale(_raw(prep, curves, richer), richer.n_params, view.loss)
+    prof.noise = max(_noise_scale(_raw(prep, curves, richer), richer.n_params, view.loss), _gate_noise(prep, view))
     comparison = []
     for name, f in fits.items():
         f.chi2 = prof.chi2(f.u)
@@ -253,6 +268,19 @@ def fit_contact(data: DamperData, exact_fit, workers=None, contact="auto"):
     return out
 
 
+def _gate_noise(prep, data):
+    """The determination gate's noise model (the chain's noise and the exact model's form allowance,
+    :func:`benchfit.fits.gate.chain_noise`, SIGMA_MODEL) as one scale in the units of ``prep``'s residuals (the
+    log residuals over each point's relative error, where the tables give them): the rms over the points."""
+    from benchfit.fits.gate import SIGMA_MODEL, chain_noise
+
+    s_off, s_w = chain_noise(data)
+    sm = SIGMA_MODEL["exact"]
+    parts = [np.hypot(s_off, sm) / prep.off_s] + [np.hypot(s, sm) / c[2] for s, c in zip(s_w, prep.curves,
+                                                                                           strict=True)]
+    return float(np.sqrt(np.mean(np.concatenate(parts) ** 2)))
+
+
 def _raw(prep, curves, f):
     """Data residuals of a fit at unit noise (before the robust transform)."""
     return np.concatenate(prep.data_residual(f.g, f.xi1, f.d_w, _amplitude(curves, f.u, f.slopes, f.theta),
@@ -287,14 +315,14 @@ def plateau_centre(fit):
 
 
 def plateau_stderr(out, rigid_fit):
-    """The elastic plateau's standard error from kappa's 95 % profile interval (its half-width / 1.96), or None
-    when the interval does not close."""
+    """The elastic plateau's standard error from kappa's 95 % profile interval (the spread of the plateau over the
+    ends of every basin's interval, / (2 * 1.96)), or None when the interval does not close."""
     k = out.get("kappa_contact") or {}
     if not k.get("lo95"):
         return None
     curves = out["curves"]
     q = np.array([plateau_centre(rigid_fit)])
-    u_hi = 1.0 / k["lo95"]
-    u_lo = 1.0 / k["hi95"] if k.get("hi95") else 0.0
-    a_hi, a_lo = float(curves.amplitude(q, u_hi)[0]), float(curves.amplitude(q, u_lo)[0])
-    return abs(a_hi - a_lo) / (2 * 1.96)
+    spans = k.get("intervals") or [[k["lo95"], k.get("hi95")]]
+    us = {1.0 / kk if kk else 0.0 for span in spans for kk in span}
+    amps = [float(curves.amplitude(q, u)[0]) for u in sorted(us)]
+    return (max(amps) - min(amps)) / (2 * 1.96)

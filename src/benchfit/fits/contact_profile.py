@@ -1,5 +1,17 @@
 """The contact profile's minimum in u = 1 / kappa and kappa's interval read off it, for the contact comparison
-(:mod:`benchfit.fits.contact`; ``prof`` is its profile: chi-square at any u, every other parameter refitted)."""
+(:mod:`benchfit.fits.contact`; ``prof`` is its profile: chi-square at any u, every other parameter refitted).
+
+The profile is rough on a scale of a few units of chi-square, and that is physics, not numerics: an elastic
+contact's curve A(q; kappa) has narrow features (a steep knee above the slip onset, a second peak over frequency
+that overtakes the first, the contact mode's resonances with odd harmonics of the drive), which an independent
+integrator reproduces (tests/test_jenkins_reference.py), and as kappa moves they cross single data points, each
+of which changes chi-square by a few units (issue 30's kappa 5 campaign: 4.78 at 72.0, 4.87 at 73.2, 5.02 at 78.3,
+with the inner fits converged from every start). The rise of 3.84 read off such a profile is the curvature of one
+point's crossing, not of the evidence (that campaign's interval, 4.49-4.94, excluded the truth). So kappa's
+interval about the best basin is the wider of the raw profile's and that of a smooth curve through the basin (a
+quadratic in u fitted to its points up to BASIN_RISE above the minimum, the profile's roughness their rms about
+it); every other basin whose minimum lies within 3.84 of the best adds its own interval, and the result is their
+union (``intervals``)."""
 
 import math
 
@@ -18,6 +30,12 @@ CANDIDATE_RISE = 20.0
 #: REFINE_RISE of the best
 REFINE_RATIO = 1.2
 REFINE_RISE = 8.0
+#: the rise of a 95 % profile-likelihood interval (one parameter), and of the one-sided 95 % bound
+RISE_95 = 3.84
+RISE_95_ONE_SIDED = 2.71
+#: the smooth curve through the best basin is fitted to its points up to this rise above the minimum (and the first
+#: point beyond on each side); on issue 30's campaign rises of 10, 15 and 20 gave 4.25-5.20, 4.26-5.32, 4.27-5.46
+BASIN_RISE = 15.0
 
 
 def _minimum(prof, curves):
@@ -87,16 +105,18 @@ def _minimum(prof, curves):
 def _kappa_interval(prof, el):
     """kappa's value, a curvature error and its 95 % interval: the outermost contacts about the minimum where
     the profile has risen by less than 3.84 (read on INTERVAL_STEPS, walked outwards on both sides together
-    until it has risen past 3.84 on each, solved in parallel, linearly interpolated
-    to the crossing); where it does not rise that much towards the rigid contact, a lower bound on kappa (the
-    one-sided 95 % point, a rise of 2.71)."""
+    until it has risen past BASIN_RISE on each, solved in parallel, linearly interpolated to the crossing), widened
+    to the smooth curve through the basin and joined by the other basins within 3.84 (the module docstring);
+    where it does not rise that much towards the rigid contact, a lower bound on kappa (the one-sided 95 % point, a
+    rise of 2.71)."""
     u0 = el.u
     steps = np.array(INTERVAL_STEPS)
     # relative steps about the minimum, continued by the coarse grid's contacts beyond them
     ups = sorted({*(u0 * (1 + steps) if u0 > 0 else []), *(u for u in U_GRID if u > u0 * (1 + steps[-1]))})
     downs = sorted({*(u0 * (1 - steps) if u0 > 0 else []), *(u for u in U_GRID if u < u0 * (1 - steps[-1]))},
                    reverse=True)
-    # outwards on both sides together (in parallel), each side until the profile has risen past 3.84 there
+    # outwards on both sides together (in parallel), each side until the profile has risen past BASIN_RISE there
+    # (the smooth curve through the basin is fitted to the points up to it)
     up, down = list(ups), list(downs)
     while up or down:
         batch = [(side, side.pop(0)) for side in (up, down) if side]
@@ -104,7 +124,7 @@ def _kappa_interval(prof, el):
         values = [(side, prof.chi2(u)) for side, u in batch]
         best_now = min(x for _, x in prof.table())
         for side, x in values:
-            if x - best_now > 3.84:
+            if x - best_now > BASIN_RISE:
                 side.clear()
     table = prof.table()  # every contact evaluated so far, by u; the minimum may have moved
     u0, best = min(table, key=lambda t: t[1])
@@ -115,16 +135,11 @@ def _kappa_interval(prof, el):
     def edge(target, side):
         """The crossing of best + target walking from the minimum towards larger (side > 0) or smaller u,
         interpolated linearly; None when the profile stays below it to the end of what was evaluated."""
-        k = i0
-        while 0 <= k + side < us.size:
-            if d[k + side] > target:
-                return us[k] + (us[k + side] - us[k]) * (target - d[k]) / (d[k + side] - d[k])
-            k += side
-        return None
+        return _crossing(us, d, i0, side, target)
 
-    lo_u = edge(3.84, -1) if u0 > 0 else None
+    lo_u = edge(RISE_95, -1) if u0 > 0 else None
     closes_at_rigid = u0 > 0 and lo_u is not None and lo_u > 0
-    hi_u = edge(3.84, +1)
+    hi_u = edge(RISE_95, +1)
     kappa = 1.0 / u0 if u0 > 0 else math.inf
     stderr = None
     inside = [(u, x - best) for u, x in table if x - best <= 4.0]
@@ -140,8 +155,10 @@ def _kappa_interval(prof, el):
            # (the profile still falling beyond the last contact evaluated) is a bound, not a value
            "determined": bool(closes_at_rigid and hi_u is not None),
            "at_bound": bool(u0 == 0 or hi_u is None)}
+    if doc["determined"]:
+        _widen_to_the_evidence(doc, us, d, i0)
     if not closes_at_rigid:  # only a one-sided statement: kappa above this at 95 %
-        one = edge(2.71, +1)
+        one = edge(RISE_95_ONE_SIDED, +1)
         if one is not None:  # read the crossing on two more contacts between its grid neighbours
             right = min((u for u in us if u > one), default=one)
             left = max((u for u in us if u < one), default=0.0)
@@ -153,7 +170,72 @@ def _kappa_interval(prof, el):
             us = np.array([t[0] for t in table])
             d = np.array([t[1] for t in table]) - best
             i0 = int(np.argmin(d))
-            one = edge(2.71, +1)
+            one = edge(RISE_95_ONE_SIDED, +1)
         doc["lower_bound"] = None if not one else 1.0 / one
         doc["lo95"] = doc["lower_bound"]
     return doc
+
+
+def _crossing(us, d, i0, side, target):
+    """u where the profile d (above its minimum, on the sorted contacts us) first rises past ``target`` walking
+    from i0 towards larger (side > 0) or smaller u, interpolated linearly; None when it does not."""
+    k = i0
+    while 0 <= k + side < us.size:
+        if d[k + side] > target:
+            return us[k] + (us[k + side] - us[k]) * (target - d[k]) / (d[k + side] - d[k])
+        k += side
+    return None
+
+
+def smooth_basin(us, d, i0, rise=BASIN_RISE):
+    """The quadratic in u through the basin about i0 (its points up to ``rise`` above the minimum and the first
+    beyond on each side, least squares): (u at its minimum, the u interval where it is within RISE_95 of its
+    minimum, the rms of the points about it); None when it has fewer than four points or does not curve upwards."""
+    lo = hi = i0
+    while lo > 0 and d[lo] <= rise:
+        lo -= 1
+    while hi < us.size - 1 and d[hi] <= rise:
+        hi += 1
+    x, y = us[lo:hi + 1], d[lo:hi + 1]
+    if x.size < 4:
+        return None
+    a, b, c = np.polyfit(x, y, 2)
+    if a <= 0:
+        return None
+    u_min = -b / (2 * a)
+    half = math.sqrt(RISE_95 / a)
+    rms = float(np.sqrt(np.mean((np.polyval([a, b, c], x) - y) ** 2)))
+    return float(u_min), (float(u_min - half), float(u_min + half)), rms
+
+
+def _widen_to_the_evidence(doc, us, d, i0):
+    """Widen kappa's interval (``doc``, from the raw profile about its minimum i0) to the smooth curve's through the
+    basin, and add every other basin within RISE_95 (a local minimum of the profile): ``intervals`` (kappa, ascending,
+    merged where they overlap), ``lo95``/``hi95`` their hull, ``profile_roughness`` and ``basins``."""
+    raw = (_crossing(us, d, i0, -1, RISE_95), _crossing(us, d, i0, +1, RISE_95))
+    spans = [raw]
+    sm = smooth_basin(us, d, i0)
+    if sm is not None:
+        u_min, (s_lo, s_hi), rms = sm
+        spans[0] = (min(raw[0], max(s_lo, 1e-12)), max(raw[1], s_hi))
+        doc["profile_roughness"] = rms
+        if u_min > 0:  # the smooth curve's curvature: sigma_u = half-width / 1.96 = 1 / sqrt(its u^2 coefficient)
+            doc["stderr"] = float((s_hi - s_lo) / (2 * 1.96) / u_min**2)
+    minima = [i for i in range(us.size) if us[i] > 0 and d[i] <= RISE_95 and i != i0
+              and (i == 0 or d[i] <= d[i - 1]) and (i == us.size - 1 or d[i] <= d[i + 1])]
+    for i in minima:
+        lo, hi = _crossing(us, d, i, -1, RISE_95), _crossing(us, d, i, +1, RISE_95)
+        spans.append((lo if lo is not None else us[0], hi if hi is not None else us[-1]))
+    spans = [(max(a, 1e-12), b) for a, b in spans if b > 0]
+    merged = []
+    for a, b in sorted(spans):
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], b))
+        else:
+            merged.append((a, b))
+    intervals = sorted([1.0 / b, 1.0 / a] for a, b in merged)
+    doc["intervals"] = intervals
+    doc["lo95"], doc["hi95"] = intervals[0][0], intervals[-1][1]
+    doc["basins"] = len(intervals)
+    if len(intervals) > 1:
+        doc["determined"] = False

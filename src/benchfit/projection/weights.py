@@ -298,11 +298,16 @@ def _repeats_json(fit, gate):
 
 
 def _kappa_json(k):
-    """kappa_contact as a parameter object {value, stderr, fixed, lo95, hi95} (null for the rigid contact)."""
+    """kappa_contact as a parameter object {value, stderr, fixed, lo95, hi95} (null for the rigid contact), with
+    its 95 % ``intervals`` (one per basin of the profile, their hull lo95-hi95) and the profile's roughness."""
     if not k:
         return None
-    return {"value": k.get("value"), "stderr": k.get("stderr"), "fixed": bool(k.get("fixed", False)),
-            "lo95": k.get("lo95"), "hi95": k.get("hi95"), "determined": k.get("determined")}
+    out = {"value": k.get("value"), "stderr": k.get("stderr"), "fixed": bool(k.get("fixed", False)),
+           "lo95": k.get("lo95"), "hi95": k.get("hi95"), "determined": k.get("determined")}
+    for key in ("intervals", "basins", "profile_roughness"):
+        if key in k:
+            out[key] = k[key]
+    return out
 
 
 def fit_json(dfit: DamperFit, weights, eps_value, eps_stderr):

@@ -329,6 +329,19 @@ def _document(cfg, cal, off, dfit, fitjson, rows, truth, figs, sim1, online=None
     return {"title": f"benchfit report: {s['campaign']['name']}", "sections": sections}
 
 
+def kappa_text(k):
+    """kappa_contact with its 95 % interval, or, where the profile has more than one basin within it, the range
+    it is not determined in and the basins' intervals."""
+    spans = k.get("intervals") or []
+    rough = k.get("profile_roughness")
+    tail = f"; the profile's roughness {rough:.1f} in chi-square" if rough is not None else ""
+    if len(spans) > 1:
+        parts = ", ".join(f"{_fmt(a)} .. {_fmt(b)}" for a, b in spans)
+        return (f"not determined between {_fmt(k['lo95'])} and {_fmt(k['hi95'])} ({len(spans)} basins of the "
+                f"profile within 95 %: {parts}; the fit uses the lowest, {_fmt(k['value'])}){tail}")
+    return f"{_fmt(k['value'])} (95 % {_fmt(k['lo95'])} .. {_fmt(k['hi95'])}{tail})"
+
+
 def _contact_section(fitjson, rows):
     """Which contact the fit assumes, why, and what the other contact would give."""
     c = fitjson.get("contact") or {"model": "rigid", "reason": "not compared"}
@@ -337,8 +350,7 @@ def _contact_section(fitjson, rows):
     out = [("contact model", "metric", "value")]
     out.append(("chosen", c["model"], c["reason"]))
     if k:
-        out.append(("elastic", "kappa_contact = kt / k1",
-                    f"{_fmt(k['value'])} (95 % {_fmt(k['lo95'])} .. {_fmt(k['hi95'])})"))
+        out.append(("elastic", "kappa_contact = kt / k1", kappa_text(k)))
     el = detail.get("kappa_contact_elastic")
     if el and not k:
         bound = el.get("lower_bound")
