@@ -2,6 +2,8 @@
 
 Run: python benchmarks/bench_contact.py [--kappas 2 3 5 10] [--seeds 1 2 3 4] [--rigid-seeds 1 2 3 4 5] [--json]
        python benchmarks/bench_contact.py --example [--repeat 3]   (the example campaign's auto fit only)
+       python benchmarks/bench_contact.py --independent [--kappas ...] [--seeds ...] [--rigid-seeds]
+           (the elastic campaigns made by tests/jenkins_reference.py, an integrator sharing no code with benchfit's)
 
 For every (kappa_contact, seed): a campaign (paper parameters, three weights, 2 % noise; tests/campaigns.py),
 the rigid exact fit (the baseline, timed in the same process) and the contact comparison
@@ -22,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.campaigns import TRUTH, campaign, elastic_campaign  # noqa: E402
+from tests.campaigns import TRUTH, campaign, elastic_campaign, independent_elastic_campaign  # noqa: E402
 
 from benchfit.fits.contact import fit_contact  # noqa: E402
 from benchfit.fits.damper import fit_damper  # noqa: E402
@@ -64,6 +66,13 @@ def _plateau_errors(out, el, data, kappa):
     return plateau, candidate
 
 
+def _covered(k, kappa):
+    """kappa inside one of the reported 95 % intervals (the union over the profile's basins), or inside the one
+    interval or above the lower bound."""
+    spans = k.get("intervals") or [[k.get("lo95"), k.get("hi95")]]
+    return any(lo and lo <= kappa <= (hi or float("inf")) for lo, hi in spans)
+
+
 def example(repeat):
     import os
     import tempfile
@@ -96,10 +105,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kappas", type=float, nargs="+", default=[2.0, 3.0, 5.0, 10.0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4])
-    ap.add_argument("--rigid-seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--rigid-seeds", type=int, nargs="*", default=[1, 2, 3, 4, 5])
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--example", action="store_true", help="time the example campaign's auto fit only")
+    ap.add_argument("--independent", action="store_true",
+                    help="elastic campaigns made by tests/jenkins_reference.py (an integrator sharing no code with "
+                         "benchfit's) instead of benchfit's own solver")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     if args.example:
@@ -107,7 +119,7 @@ def main(argv=None):
     rows = []
     for kappa in args.kappas:
         for seed in args.seeds:
-            data = elastic_campaign(kappa, seed)
+            data = (independent_elastic_campaign if args.independent else elastic_campaign)(kappa, seed)
             exact, out, t_rigid, t_contact = one(data, args.workers)
             el = out["fits"]["elastic"]
             k = out["kappa_contact_elastic"]
@@ -116,7 +128,8 @@ def main(argv=None):
             rig = [d / TRUTH.d_w_hz(w) - 1 for w, d in zip(exact.weights_g, exact.free.extra["d_w_hz"], strict=True)]
             rows.append({"truth": kappa, "seed": seed, "picked": out["contact"]["model"], "kappa": k["value"],
                          "lo95": k["lo95"], "hi95": k["hi95"],
-                         "covered": bool(k["lo95"] and k["lo95"] <= kappa <= (k["hi95"] or float("inf"))),
+                         "intervals": k.get("intervals"), "roughness": k.get("profile_roughness"),
+                         "covered": _covered(k, kappa),
                          "max_d_w_error": max(abs(e) for e in errs),
                          "max_plateau_error": plateau, "candidate_error": candidate,
                          "rigid_exact_max_d_w_error": max(abs(e) for e in rig),

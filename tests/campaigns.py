@@ -240,3 +240,58 @@ def sweep_campaign(seed, rel=0.01):
             truth[table] = (w, drive, oms, a)
         weights.append(join_sweeps(curves) if len(curves) > 1 else curves[0])
     return dataclasses.replace(base, weights=weights), truth
+
+
+# -- the same elastic campaign made by an integrator that shares no code with benchfit's (tests/jenkins_reference.py:
+#    fixed trapezoidal steps, the return mapping, settling swept upwards), for the coverage of kappa's interval
+def _independent_peak(args):
+    from tests.jenkins_reference import peak
+
+    shape, kappa, q = args
+    return peak(shape, kappa, q)[0]
+
+
+@functools.lru_cache(maxsize=4)
+def independent_amplitudes(kappa, workers=2):
+    """Peak responses per weight with the contact kappa, from the independent integrator (noise-free). Kept in
+    the suite's cache folder (BENCHFIT_CACHE_DIR, seeded from tests/data/exact_cache) under a name that holds the
+    integrator's source and the drives, so that a changed integrator recomputes them."""
+    import hashlib
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+    from pathlib import Path
+
+    shape = (TRUTH.eps, TRUTH.p, TRUTH.xi1, TRUTH.xi2)
+    jobs = [(w, v) for w in TRUTH.weights_g for v in drives_for(w, True)]
+    args = [(shape, float(kappa), float(TRUTH.q_of_drive(np.array([v]), w)[0])) for w, v in jobs]
+    source = (Path(__file__).parent / "jenkins_reference.py").read_bytes()
+    key = hashlib.sha256(source + repr(args).encode()).hexdigest()[:16]
+    folder = os.environ.get("BENCHFIT_CACHE_DIR")
+    path = Path(folder) / f"independent-{key}.npz" if folder else None
+    if path is not None and path.is_file():
+        amps = list(np.load(path)["amplitude"])
+    else:
+        if workers > 1:
+            _independent_peak(args[0])  # compile once here, so that the workers load the cached kernel
+            with ProcessPoolExecutor(workers) as pool:
+                amps = list(pool.map(_independent_peak, args, chunksize=4))
+        else:
+            amps = [_independent_peak(a) for a in args]
+        if path is not None:
+            np.savez(path, amplitude=np.array(amps))
+    out = {}
+    for w in TRUTH.weights_g:
+        v = drives_for(w, True)
+        out[w] = (v, np.array([a for (ww, _), a in zip(jobs, amps, strict=True) if ww == w]))
+    return out
+
+
+def independent_elastic_campaign(kappa, seed, rel=0.02):
+    """:func:`elastic_campaign` with its damper-on curves from the independent integrator."""
+    base = elastic_campaign(kappa, seed, rel)
+    rng = np.random.default_rng(seed)
+    weights = []
+    for w, (v, a) in independent_amplitudes(kappa).items():
+        df = TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
+        weights.append(WeightCurve(w, v, df, detuning_err_hz=rel * df))
+    return dataclasses.replace(base, weights=weights)

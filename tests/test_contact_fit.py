@@ -13,7 +13,7 @@ import pytest
 from benchfit.fits.contact import fit_contact
 from benchfit.fits.damper import fit_damper
 from benchfit.fits.residuals import _dkey
-from tests.campaigns import TRUTH, campaign, elastic_campaign
+from tests.campaigns import TRUTH, campaign, elastic_campaign, independent_elastic_campaign
 
 
 def _d_w_errors(data, d_w):
@@ -275,3 +275,18 @@ def test_two_basins_within_the_threshold_give_a_union_that_is_not_a_determinatio
     assert a < 2.02 < b < c < 4.772 < d and (doc["lo95"], doc["hi95"]) == (a, d)
     text = kappa_text(doc)
     assert text.startswith(f"not determined between {_fmt(a)} and {_fmt(d)}") and "2 basins" in text, text
+
+
+def test_on_a_campaign_an_independent_integrator_made_kappas_interval_covers_the_truth():
+    """Issue 30: kappa 5, its damper-on curves from tests/jenkins_reference.py (no code shared with benchfit's
+    solver; its curve agrees with benchfit's within 0.05 % in partial slip and 0.23 % on the second peak). The
+    comparison picks the elastic contact, kappa's interval holds 5, and D_w (mu N) stays within today's 2.1 %.
+    benchmarks/bench_contact.py --independent runs kappa 2-10 over several seeds."""
+    data = independent_elastic_campaign(5.0, seed=1)
+    exact = fit_damper(data, model="exact", workers=2)
+    out = fit_contact(data, exact.free, workers=2)
+    assert out["contact"]["model"] == "elastic", out["contact"]["reason"]
+    k = out["kappa_contact"]
+    assert any(lo <= 5.0 <= hi for lo, hi in k["intervals"]), k
+    errors = _d_w_errors(data, out["fits"]["elastic"].d_w)
+    assert max(abs(e) for e in errors) < 0.021, errors
