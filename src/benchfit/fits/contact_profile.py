@@ -217,7 +217,8 @@ def _widen_to_the_evidence(doc, us, d, i0):
     sm = smooth_basin(us, d, i0)
     if sm is not None:
         u_min, (s_lo, s_hi), rms = sm
-        spans[0] = (min(raw[0], max(s_lo, 1e-12)), max(raw[1], s_hi))
+        # a smooth curve that reaches the rigid contact (u <= 0) does not widen that side: the raw crossing stands
+        spans[0] = (min(raw[0], s_lo) if s_lo > 0 else raw[0], max(raw[1], s_hi))
         doc["profile_roughness"] = rms
         if u_min > 0:  # the smooth curve's curvature: sigma_u = half-width / 1.96 = 1 / sqrt(its u^2 coefficient)
             doc["stderr"] = float((s_hi - s_lo) / (2 * 1.96) / u_min**2)

@@ -137,12 +137,15 @@ def _sig(err, y):
 
 
 def _minimize(residual, params, **kw):
-    """lmfit least squares; lmfit's warnings about a covariance with negative variances are not repeated
-    here: the determination gate reports such a covariance as not determined."""
+    """lmfit least squares; lmfit's warnings about a covariance with negative or zero variances (a square root
+    of a negative number, a correlation divided by a zero error) are not repeated here: the determination gate
+    reports such a covariance as not determined."""
     import warnings
 
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="invalid value encountered in sqrt", category=RuntimeWarning)
+        warnings.filterwarnings("ignore", message="divide by zero encountered in scalar divide",
+                                category=RuntimeWarning)
         return lmfit.minimize(residual, params, method="least_squares", **kw)
 
 
