@@ -161,11 +161,16 @@ def elastic_amplitudes(kappa):
 def elastic_campaign(kappa, seed, rel=0.02):
     """A campaign like :func:`campaign` whose damper has the elastic contact kappa; the common mode read on
     the bench is the elastic stuck mode."""
+    return _elastic_data(kappa, seed, rel, elastic_amplitudes(kappa))
+
+
+def _elastic_data(kappa, seed, rel, amplitudes):
+    """The elastic campaign's DamperData from its noise-free peak responses ({weight: (drives, amplitudes)})."""
     from benchfit.model import elastic
 
     rng = np.random.default_rng(seed)
     weights = []
-    for w, (v, a) in elastic_amplitudes(kappa).items():
+    for w, (v, a) in amplitudes.items():
         df = TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
         weights.append(WeightCurve(w, v, df, detuning_err_hz=rel * df))
     off_v = np.geomspace(1e-3, 1.0, 20)
@@ -287,11 +292,5 @@ def independent_amplitudes(kappa, workers=2):
 
 
 def independent_elastic_campaign(kappa, seed, rel=0.02):
-    """:func:`elastic_campaign` with its damper-on curves from the independent integrator."""
-    base = elastic_campaign(kappa, seed, rel)
-    rng = np.random.default_rng(seed)
-    weights = []
-    for w, (v, a) in independent_amplitudes(kappa).items():
-        df = TRUTH.d_w_hz(w) * a * (1 + rel * rng.standard_normal(a.size))
-        weights.append(WeightCurve(w, v, df, detuning_err_hz=rel * df))
-    return dataclasses.replace(base, weights=weights)
+    """:func:`elastic_campaign` with its damper-on curves from the independent integrator (the same noise)."""
+    return _elastic_data(kappa, seed, rel, independent_amplitudes(kappa))

@@ -153,7 +153,8 @@ class _Profile:
             near = ([max(below)] if below else []) + ([min(above)] if above else [])
             starts = [self._start_of(self.fits[k]) for k in near] or [self.start]
             fits = [_fit(self.prep, self.curves, self.data, st, u, sl) for st in starts]
-            self.fits[key] = min(fits, key=lambda f: _chi2(self.prep, self.curves, self.data, f, self.noise))
+            self.fits[key] = fits[0] if len(fits) == 1 else min(
+                fits, key=lambda f: _chi2(self.prep, self.curves, self.data, f, self.noise))
         return self.fits[key]
 
     def _start_of(self, f):

@@ -191,8 +191,8 @@ def _solve_row(job):
     4.78, 1.1175 at q = 0.152, 1.1084 at 0.191 and 1.1183 at 0.241). Interpolated across one level step, either
     puts an error of a few % on the points inside it (2 % at kappa 4.78, q = 0.208), which moves with kappa and
     made the profile ragged; so can a steep rise inside one step (at kappa 5.03, 1.7 % between q = 0.030 and
-    0.038, just above the slip onset). So every step in partial slip (below 0.95 * 4/pi) and every step with a
-    jump (:func:`_jumps`) or a switch of peak (:func:`_switches`) is refined (:func:`_refine`): halved until the
+    0.038, just above the slip onset). So every step in partial slip (below 0.95 * 4/pi, where the jumps of
+    :func:`_jumps` and the switches of peak of :func:`_switches` lie) is refined (:func:`_refine`): halved until the
     monotone cubic through the levels is within REFINE_LOG_A of the curve at each step's midpoint (and a switch
     is bracketed within SWITCH_OMEGA in the peak's frequency), or the step is 2 ** -REFINE_DEPTH of the level
     step."""
@@ -215,9 +215,10 @@ def _solve_row(job):
     else:
         from benchfit.model import FOUR_OVER_PI
 
+        # the jumps and the switches lie in partial slip too: every step there is refined, a switch also bracketed
         partial = [i for i in range(1, len(rows)) if q_arr[i] < 0.95 * FOUR_OVER_PI]
         switches = set(_switches(q_arr, a_arr, np.array([t[2] for t in rows])))
-        extra = _refine(rows, sorted(set(partial) | set(_jumps(q_arr, a_arr)) | switches), switches, peak)
+        extra = _refine(rows, partial, switches, peak)
     rows = sorted(rows + extra)
     return {"q": [t[0] for t in rows], "amplitude": [t[1] for t in rows], "omega": [t[2] for t in rows]}
 
