@@ -132,6 +132,31 @@ def test_a_config_mistake_from_the_shell_is_one_line_exit_2(campaign, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_a_config_mistake_on_a_fresh_machine_compiles_nothing_and_prints_one_line(campaign, monkeypatch, capsys):
+    """Where no kernel is compiled yet (a fresh machine), a mistaken config is still one line: the compile note
+    (and the compile) wait for a config that loads; a config that loads gets the note first."""
+    from benchfit.simulate import fast, forced, forced2d, jenkins2d
+
+    cfg, edit = campaign
+    for module in (fast, forced, forced2d, jenkins2d):
+        monkeypatch.setattr(module, "needs_compiling", lambda: True)
+    started = []
+    monkeypatch.setattr("benchfit.simulate.compile_ahead.start", started.append)
+    monkeypatch.setattr("benchfit.cli.campaign_cmd.run", lambda args: 0)  # the note is all this test looks at
+    assert main(["run", str(cfg)]) == 0
+    assert "compiling the simulator once" in capsys.readouterr().err and started
+    started.clear()
+    edit("  bench_loaded_q: 3000", "  bench_loded_q: 3000")
+    monkeypatch.undo()
+    for module in (fast, forced, forced2d, jenkins2d):
+        monkeypatch.setattr(module, "needs_compiling", lambda: True)
+    monkeypatch.setattr("benchfit.simulate.compile_ahead.start", started.append)
+    assert main(["run", str(cfg)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "unknown key 'bench_loded_q'" in lines[0], lines
+    assert not started
+
+
 def test_negative_weight_message_says_what_was_expected(campaign):
     cfg, edit = campaign
     edit("    - weight_g: 60", "    - weight_g: -60")

@@ -113,6 +113,8 @@ def _compile_note(args):
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
         return []
+    if not _some_config_loads(args):
+        return []  # nothing will simulate: the handler reports the mistake in its one line, without a compile
     from benchfit.simulate import fast, fast_steady, forced, forced2d, jenkins, jenkins2d
     from benchfit.simulate.compile_ahead import FAMILIES
     from benchfit.simulate.fast import kernel_needs_compiling as needs
@@ -137,6 +139,27 @@ def _compile_note(args):
         sys.stderr.write(f"benchfit: compiling the simulator once ({what}, about {sum(s for _, _, s in todo)} s"
                          + (", partly in a second process" if ahead else "") + "); later runs reuse it\n")
     return [family for _, family, _ in todo]
+
+
+def _some_config_loads(args):
+    """Whether any campaign config the command names passes validation (True when it names none): a mistake in
+    every one of them is reported before any kernel is compiled, and the compile note is not printed with it."""
+    if args.command == "run":
+        paths = list(args.configs)
+    elif args.command == "stage":
+        paths = [args.config]
+    else:
+        return True  # synth writes its config; operate reads a finished run's
+    from benchfit.config import load_config
+    from benchfit.errors import BenchfitError
+
+    for path in paths:
+        try:
+            load_config(path)
+        except (BenchfitError, OSError, ValueError):
+            continue
+        return True
+    return False
 
 
 def _ahead_workers(args):
