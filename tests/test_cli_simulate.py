@@ -8,7 +8,10 @@ import sys
 import pytest
 
 from benchfit.cli import main
-from tests.conftest import PAPER
+from tests.conftest import EXAMPLE, PAPER
+
+#: a campaign config that loads (the compile note waits for one: a mistaken config compiles nothing)
+CONFIG = str(EXAMPLE)
 
 ARGS = ["simulate", *[f"--{k}={v}" for k, v in PAPER.items()]]
 
@@ -86,9 +89,9 @@ def test_first_run_says_the_simulator_is_compiled_once(monkeypatch, capsys):
     monkeypatch.setattr(fast, "needs_compiling", lambda: True)
     monkeypatch.delenv("BENCHFIT_PURE_PYTHON", raising=False)
     parser = build_parser()
-    _compile_note(parser.parse_args(["run", "x.yaml"]))
+    _compile_note(parser.parse_args(["run", CONFIG]))
     assert "compiling the simulator once" in capsys.readouterr().err
-    _compile_note(parser.parse_args(["run", "x.yaml", "--quiet"]))
+    _compile_note(parser.parse_args(["run", CONFIG, "--quiet"]))
     _compile_note(parser.parse_args(["model", "--eps", "0.07", "--p", "0.3", "--xi1", "0.001", "--xi2", "0.006"]))
     assert capsys.readouterr().err == ""
 
@@ -102,16 +105,16 @@ def test_each_command_compiles_the_kernel_families_it_reaches_in_order(monkeypat
         monkeypatch.setattr(mod, "needs_compiling", lambda: True)
     monkeypatch.setattr(fast, "kernel_needs_compiling", lambda kernel: True)
     parser = build_parser()
-    assert _compile_note(parser.parse_args(["run", "x.yaml", "--quiet"])) == [
+    assert _compile_note(parser.parse_args(["run", CONFIG, "--quiet"])) == [
         "rigid", "elastic", "forced", "forced2d", "elastic2d"]
     assert capsys.readouterr().err == ""  # --quiet: the families still, without the note
-    assert _compile_note(parser.parse_args(["stage", "operation", "x.yaml", "--dir", "d"])) == [
+    assert _compile_note(parser.parse_args(["stage", "operation", CONFIG, "--dir", "d"])) == [
         "forced", "forced2d", "elastic2d"]
     assert "partly in a second process" in capsys.readouterr().err or _ahead_cpus() < 2
-    assert _compile_note(parser.parse_args(["stage", "analysis", "x.yaml", "--dir", "d", "--workers", "1"])) == [
+    assert _compile_note(parser.parse_args(["stage", "analysis", CONFIG, "--dir", "d", "--workers", "1"])) == [
         "rigid", "elastic"]
     assert "second process" not in capsys.readouterr().err  # one worker: all in this process
-    assert _compile_note(parser.parse_args(["stage", "project", "x.yaml", "--dir", "d"])) == []
+    assert _compile_note(parser.parse_args(["stage", "project", CONFIG, "--dir", "d"])) == []
 
 
 def _ahead_cpus():
