@@ -79,6 +79,30 @@ def test_the_monte_carlos_slip_onset_agrees_with_a_fine_scan(cold):  # noqa: F81
     assert abs(first / got["scale"] - 1) <= 2 * TOLERANCE
 
 
+def test_a_search_reads_the_grid_as_its_evaluations_do_whatever_the_rows_count(cold):  # noqa: F811
+    """A grid row's figures for the search are its first two realisations alone, which are what a two-realisation
+    evaluation at its scale gives (the same seeds, the same forces); so the scales found from rows of 4 or of 8
+    realisations are the same, where the rows' own figures (which the search read before) differ."""
+    from benchfit.operation.montecarlo import predict_weight
+    from benchfit.operation.scales import REALISATIONS
+
+    def run(scale, n, first=0):
+        return predict_weight(cold, 60, _mu_n(60), 5.6e-7, 2000.0, 10.0, half_bandwidths_hz={0.1: 9.1, 0.3: 3.0},
+                              scale=scale, realisations=n, seed=1, first_figures=first)
+
+    row, two = run(3.0, 8, REALISATIONS), run(3.0, REALISATIONS)
+    seen = row.as_first()
+    assert 0 < two.slip_fraction and row.slip_fraction != two.slip_fraction  # the rows' own figure is another
+    assert (seen.slip_fraction, seen.uncontrolled_fraction) == (two.slip_fraction, two.uncontrolled_fraction)
+    assert seen.excursions_per_hour == two.excursions_per_hour and seen.n_realisations == REALISATIONS
+    assert run(3.0, REALISATIONS, REALISATIONS).first is None  # the row is its own first realisations
+    tests = criteria(0.01, [0.1, 0.3])
+    found = [find_scales(lambda sc: run(sc, REALISATIONS), [(sc, run(sc, n, REALISATIONS).as_first())
+                                                            for sc in (1.0, 3.0, 10.0)], tests) for n in (4, 8)]
+    assert found[0] == found[1]
+    assert found[0]["slips_from_scale"]["state"] == "found"
+
+
 def test_the_report_writes_each_state_of_a_found_scale():
     from benchfit.report.operation_text import scale_text
 

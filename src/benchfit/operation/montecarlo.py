@@ -35,7 +35,7 @@ EXCURSION_RECORDS realisations: counted where they are many, from Rice's formula
 """
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -115,10 +115,13 @@ class Prediction:
     detunings: list | None = None
     #: whether each of those realisations stayed stuck throughout (its detuning is then the linear stuck response)
     stuck: list | None = None
+    #: the figures of the first ``n`` realisations alone, when asked for (``first_figures``): what a fixed-count run
+    #: of n realisations at this scale gives (the same seeds, the same forces), for the scale searches; not in the row
+    first: dict | None = None
 
     def to_row(self):
         d = {f.name: getattr(self, f.name) for f in fields(self)
-             if f.name not in ("histogram", "detunings", "stuck")}
+             if f.name not in ("histogram", "detunings", "stuck", "first")}
         if math.isinf(d["variance_reduction"]):
             d["variance_reduction"] = None  # the residuals vanished: every realisation stayed stuck
         intervals = d.pop("over_bandwidth_interval")
@@ -133,6 +136,17 @@ class Prediction:
             d[f"excursions_per_hour_hi_m{m:g}"] = v["hi"]
             d[f"excursion_method_m{m:g}"] = v["method"]
         return d
+
+    def as_first(self):
+        """This prediction with the figures the scale searches read (slip, uncontrolled fraction, excursions per
+        hour) from its first realisations (:attr:`first`), as a fixed-count run of that many gives them; itself
+        when it has none."""
+        if self.first is None:
+            return self
+        f = self.first
+        return replace(self, n_realisations=f["n"], slip_fraction=f["slip_fraction"],
+                                   uncontrolled_fraction=f["uncontrolled_fraction"],
+                                   excursions_per_hour=f["excursions_per_hour"], first=None)
 
 
 def white_force(s0_n2_per_hz, fs, n, rng):
@@ -246,7 +260,8 @@ class _Realiser:
 
 def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, seconds, *, half_bandwidths_hz,
                    scale=1.0, realisations=None, precision=None, max_realisations=MAX_REALISATIONS, seed=1,
-                   background_hz2_per_hz=0.0, dim=1, hist_edges_hz=None, rtol_2d=RTOL_2D, keep_detunings=0):
+                   background_hz2_per_hz=0.0, dim=1, hist_edges_hz=None, rtol_2d=RTOL_2D, keep_detunings=0,
+                   first_figures=0):
     """The Monte Carlo for one weight (see the module docstring). ``half_bandwidths_hz``: margin -> the loaded
     half-bandwidth f_r / (2 Q_L) the detuning must stay within. ``background_hz2_per_hz``: the record's
     broadband detuning beside the mode (the mode fit's flat background), which no damper changes: added to
@@ -254,7 +269,8 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
     components of density s0 each). ``realisations``: a fixed count; without it realisations are added in
     batches until ``precision`` (:class:`~benchfit.operation.estimate.Precision`, its defaults without one) is
     met or ``max_realisations`` are done. ``keep_detunings``: return the first so many realisations' detuning
-    records (``Prediction.detunings``, for the RF loop) and whether each stayed stuck."""
+    records (``Prediction.detunings``, for the RF loop) and whether each stayed stuck. ``first_figures``: also
+    the figures of the first so many realisations alone (``Prediction.first``, for the scale searches)."""
     if not (weight_g > 0 and mu_n_n > 0):
         raise InputError(f"weight and mu N must be > 0, got {weight_g} g, {mu_n_n} N")
     if not (scale > 0 and math.isfinite(scale)):
@@ -297,6 +313,13 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
     m_hz = mode_frequency_hz(system)
     excursions = excursion_rates(records[:EXCURSION_RECORDS], fs, dict(half_bandwidths_hz), m_hz,
                                  gaussian=all(stuck), seed=int(seed))
+    first = None
+    if 0 < first_figures < len(ys):
+        k = int(first_figures)
+        sub = _estimates(ys[:k], xs[:k], rz, precision.level)
+        first = {"n": k, "slip_fraction": sub["slip"].value, "uncontrolled_fraction": sub["unc"].value,
+                 "excursions_per_hour": excursion_rates(records[:k], fs, dict(half_bandwidths_hz), m_hz,
+                                                        gaussian=all(stuck[:k]), seed=int(seed))}
     hist = None
     if edges is not None:
         total = len(ys) * n
@@ -315,7 +338,7 @@ def predict_weight(system: ColdSystem, weight_g, mu_n_n, s0_n2_per_hz, fs, secon
         over_bandwidth_interval={m: (est[("over", m)].lo, est[("over", m)].hi) for m in half_bandwidths_hz},
         precision_met=bool(short <= 1.0), variance_reduction=est["ms"].reduction,
         stuck_realisations=int(sum(stuck)), excursions_per_hour=excursions, histogram=hist,
-        detunings=records[:keep_detunings] or None, stuck=stuck[:keep_detunings] or None)
+        detunings=records[:keep_detunings] or None, stuck=stuck[:keep_detunings] or None, first=first)
 
 
 def mode_frequency_hz(system):

@@ -235,7 +235,7 @@ def operate_records(plan, records, *, progress=None, workers=None):
         keep = min(loop[2], plan.first) if loop is not None and sc == safety and dim == plan.dims[-1] else 0
         jobs.append(_Job(system, w, plan.per_kg * w * 1e-3, s0, fs, seconds, {m: plan.half[(w, m)] for m in margins},
                          sc, plan.realisations, plan.precision, plan.max_realisations, plan.seed, bg, dim,
-                         edges if sc == 1.0 else None, keep))
+                         edges if sc == 1.0 else None, keep, SEARCH_REALISATIONS if plan.find else 0))
     by_record = {(name, dim): [] for name, *_ in used for dim in plan.dims}
     histograms = []
     loop_cases = []
@@ -270,9 +270,13 @@ def operate_records(plan, records, *, progress=None, workers=None):
         for (name, dim), preds in by_record.items():
             for w in plan.weights:
                 job = template[(name, w, dim)]
-                grid = [(p.scale, dataclasses.replace(p, histogram=None, detunings=None, stuck=None))
+                # the grid's points as the search's evaluations see them: the rows' first SEARCH_REALISATIONS
+                # realisations alone (the same forces), so that every point of a search is the same figure of
+                # the scale, and the rows' count (a fixed one, or the precision's) does not move the scales found
+                grid = [(p.scale, dataclasses.replace(p.as_first(), histogram=None, detunings=None, stuck=None))
                         for p in preds if p.weight_g == w]
-                searches.append(_Search(job._replace(realisations=SEARCH_REALISATIONS, edges=None, keep_detunings=0),
+                searches.append(_Search(job._replace(realisations=SEARCH_REALISATIONS, edges=None, keep_detunings=0,
+                                                     first_figures=0),
                                         grid, plan.max_rate, tuple(margins)))
                 keys.append((name, f"{w:g}" if dim == 1 else f"{w:g} (2D)"))
         done = (lambda j: progress(len(jobs) + j, len(jobs) + n_search)) if progress else None
@@ -356,6 +360,7 @@ class _Job(NamedTuple):
     dim: int
     edges: object
     keep_detunings: int = 0  # at the safety factor when the RF loop runs: the realisations it runs on
+    first_figures: int = 0  # with the scales searched: the figures of the first SEARCH_REALISATIONS alone too
 
 
 def _job(j):
@@ -363,7 +368,7 @@ def _job(j):
                           scale=j.scale, realisations=j.realisations, precision=j.precision,
                           max_realisations=j.max_realisations, seed=j.seed,
                           background_hz2_per_hz=j.background, dim=j.dim, hist_edges_hz=j.edges,
-                          keep_detunings=j.keep_detunings)
+                          keep_detunings=j.keep_detunings, first_figures=j.first_figures)
 
 
 class _Search(NamedTuple):
