@@ -17,7 +17,8 @@ def _fake(slip_from, unc_from, rate_from):
     def evaluate(scale):
         return SimpleNamespace(scale=scale, slip_fraction=0.01 * (scale / slip_from) ** 3,
                                uncontrolled_fraction=0.01 * (scale / unc_from) ** 2,
-                               excursions_per_hour={0.1: {"rate": 0.01 * math.exp(8 * (scale / rate_from - 1))}})
+                               excursions_per_hour={0.1: {"rate": 0.01 * math.exp(8 * (scale / rate_from - 1)),
+                                                          "method": "tail (generalised Pareto above 5 Hz)"}})
     return evaluate
 
 
@@ -34,6 +35,35 @@ def test_each_crossing_is_found_within_five_percent_from_the_grids_bracket():
         assert abs(got["scale"] / truth - 1) <= TOLERANCE and hi / lo <= (1 + TOLERANCE) / (1 - TOLERANCE)
     assert found["evaluations"] == len(calls) <= MAX_EVALUATIONS
     assert all(1.0 < s < 30.0 for s in calls)  # only inside the grid's brackets
+
+
+def test_a_bracket_across_the_rates_change_of_estimate_says_so():
+    """The rate's estimate is Rice's below 1.6 (a tiny rate: every realisation stuck) and the tail's from 1.6 on
+    (above the limit): the search closes its bracket on that step and says that the estimate changes there, and
+    the report's text with it; where one estimate holds across the bracket (the smooth fake, the slip onset) there
+    is no such note."""
+    from benchfit.operation.whatif import scales_of
+    from benchfit.report.operation_text import scale_text
+
+    def evaluate(scale):
+        tail = scale >= 1.6
+        return SimpleNamespace(scale=scale, slip_fraction=0.01 * (scale / 2.7) ** 3, uncontrolled_fraction=0.0,
+                               excursions_per_hour={0.1: {
+                                   "rate": (0.5 if tail else 1e-13) * scale,
+                                   "method": "tail (generalised Pareto above 5 Hz, 60 passages)" if tail
+                                   else "Rice (Gaussian, stuck)"}})
+
+    found = find_scales(evaluate, [(s, evaluate(s)) for s in (1.0, 3.0, 10.0)], criteria(0.01, [0.1]))
+    ex = found["excursion_limit_from_scale_m0.1"]
+    assert ex["state"] == "found" and ex["bracket"][0] < 1.6 <= ex["bracket"][1]
+    assert ex["estimate_switch"] == ["Rice", "tail"]
+    assert found["slips_from_scale"]["estimate_switch"] is None
+    text = scale_text(scales_of(found, [0.1]), "excursion_limit_from_scale", "0.1")
+    assert text.endswith(", where the estimate changes from Rice to tail"), text
+    smooth = find_scales(_fake(2.7, 13.0, 1.7), [(s, _fake(2.7, 13.0, 1.7)(s)) for s in (1.0, 3.0, 10.0)],
+                         criteria(0.01, [0.1]))
+    assert smooth["excursion_limit_from_scale_m0.1"]["estimate_switch"] is None
+    assert "estimate" not in scale_text(scales_of(smooth, [0.1]), "excursion_limit_from_scale", "0.1")
 
 
 def test_below_and_beyond_the_scan_and_an_exhausted_search_say_so():

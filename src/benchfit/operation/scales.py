@@ -19,6 +19,12 @@ every scale), so each figure is a smooth, deterministic function of the scale an
 evaluation serves every criterion whose bracket contains it, and the widest bracket is narrowed first. A criterion
 already true at the grid's smallest scale is looked for below it (by factors of EXPAND, at most MAX_EXPANSIONS
 times); one never true within the grid is "beyond the scan" (its bracket open above).
+
+The excursion rate's estimate changes with the scale: Rice's formula while every realisation stays stuck, the
+generalised Pareto tail once one slips (:mod:`benchfit.operation.excursions`). The two extrapolate the same
+records very differently (on the example, from 1e-13 to above 0.01 per hour between scales 5 % apart), so a
+bracket across that change holds the estimates' step, not a rise of the rate: the search says so
+(``estimate_switch``), and the report with it.
 """
 
 import math
@@ -40,10 +46,11 @@ NUDGE = math.log1p(0.9 * TOLERANCE)
 
 
 class Criterion:
-    """A test on a Prediction, ``figure(p) > threshold``, whose figure the search interpolates."""
+    """A test on a Prediction, ``figure(p) > threshold``, whose figure the search interpolates; ``method(p)``: how
+    the figure was estimated, where that can change with the scale (the excursion rate: counted, Rice or tail)."""
 
-    def __init__(self, figure, threshold):
-        self.figure, self.threshold = figure, float(threshold)
+    def __init__(self, figure, threshold, method=None):
+        self.figure, self.threshold, self.method = figure, float(threshold), method
 
     def __call__(self, p):
         return self.figure(p) > self.threshold
@@ -54,8 +61,20 @@ def criteria(max_rate, margins):
     out = {"slips_from_scale": Criterion(lambda p: p.slip_fraction, THRESHOLD),
            "uncontrolled_from_scale": Criterion(lambda p: p.uncontrolled_fraction, THRESHOLD)}
     for m in margins:
-        out[f"excursion_limit_from_scale_m{m:g}"] = Criterion(lambda p, m=m: p.excursions_per_hour[m]["rate"], max_rate)
+        out[f"excursion_limit_from_scale_m{m:g}"] = Criterion(
+            lambda p, m=m: p.excursions_per_hour[m]["rate"], max_rate,
+            method=lambda p, m=m: p.excursions_per_hour[m]["method"].split(" ")[0])
     return out
+
+
+def estimate_switch(test, at_lo, at_hi):
+    """[method at the bracket's lower end, at its upper end] where the figure's estimate changes across the bracket
+    (the crossing found is then the estimates' step, not the figure's rise), else None."""
+    method = getattr(test, "method", None)
+    if method is None:
+        return None
+    a, b = method(at_lo), method(at_hi)
+    return None if a == b else [a, b]
 
 
 def _step(at, test, lo, hi):
@@ -96,7 +115,8 @@ def find_scales(evaluate, grid, tests):
     pairs computed already; ``tests``: name -> test (:func:`criteria`). Returns name -> {"scale", "bracket",
     "state"}: "found" (the scale within +-TOLERANCE), "beyond the scan" (never true; bracket [largest scale tried,
     None]), "below the scan" (true at the smallest scale tried; bracket [None, it]), or "not resolved" (the
-    evaluations ran out; the bracket's centre); and "evaluations": how many were run."""
+    evaluations ran out; the bracket's centre), with "estimate_switch" (:func:`estimate_switch`) where a bracket
+    closed; and "evaluations": how many were run."""
     points = list(grid)
     runs = 0
 
@@ -132,7 +152,9 @@ def find_scales(evaluate, grid, tests):
         elif lo is None:
             out[name] = {"scale": None, "bracket": [None, hi], "state": "below the scan"}
         else:
+            at = dict(points)
             out[name] = {"scale": math.sqrt(lo * hi), "bracket": [lo, hi],
-                         "state": "found" if _done(lo, hi) else "not resolved"}
+                         "state": "found" if _done(lo, hi) else "not resolved",
+                         "estimate_switch": estimate_switch(test, at[lo], at[hi])}
     out["evaluations"] = runs
     return out

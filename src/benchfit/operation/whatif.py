@@ -418,6 +418,8 @@ def scales_of(found, margins):
     out["excursion_limit_from_scale"] = {k: v["scale"] for k, v in ex.items()}
     out["excursion_limit_from_scale_bracket"] = {k: v["bracket"] for k, v in ex.items()}
     out["excursion_limit_from_scale_state"] = {k: v["state"] for k, v in ex.items()}
+    # where the rate's estimate changes across the bracket (operation.scales.estimate_switch): [below, above]
+    out["excursion_limit_from_scale_switch"] = {k: v.get("estimate_switch") for k, v in ex.items()}
     return out
 
 

@@ -146,8 +146,9 @@ def _operation_sections(op):
 
 
 def scale_text(v, name, margin=None):
-    """A weight's scale for one criterion as the search found it (operation.scales): "2.31 (2.2 .. 2.43)", "beyond
-    the scan (> 5)", "below the scan (< 0.333)"; from the grid (no bracket): the scale, or "beyond the scan"."""
+    """A weight's scale for one criterion as the search found it (operation.scales): "2.31 (2.2 .. 2.43)", "2.31
+    (2.2 .. 2.43), where the estimate changes from Rice to tail", "beyond the scan (> 5)", "below the scan
+    (< 0.333)"; from the grid (no bracket): the scale, or "beyond the scan"."""
     value = v.get(name)
     bracket = v.get(f"{name}_bracket")
     state = v.get(f"{name}_state")
@@ -161,6 +162,12 @@ def scale_text(v, name, margin=None):
     if state == "below the scan":
         return f"below the scan (< {_fmt(hi, 3)})"
     text = f"{_fmt(value, 3)} ({_fmt(lo, 3)} .. {_fmt(hi, 3)})"
+    switch = v.get(f"{name}_switch")
+    if margin is not None and switch is not None:
+        switch = switch.get(margin)
+    if switch:
+        # the crossing is where the rate's estimate changes (operation.scales.estimate_switch), not a rise of the rate
+        text += f", where the estimate changes from {switch[0]} to {switch[1]}"
     return text + (", not resolved" if state == "not resolved" else "")
 
 
