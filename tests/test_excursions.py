@@ -14,6 +14,7 @@ import pytest
 from scipy import integrate, linalg, optimize, signal
 
 from benchfit.operation import excursions as ex
+from tests.test_operation_mc import cold as cold  # noqa: F401  (the fixture)
 
 F1, ZETA, FS, Q = 70.0, 0.002, 2000.0, 1.0
 W1 = 2 * math.pi * F1
@@ -97,19 +98,50 @@ def test_rice_extrapolates_100x_below_the_runs_reach_within_a_factor_2():
 
 def test_the_tail_fit_extrapolates_10x_below_reach_with_honest_intervals():
     """Treated as not Gaussian (the peaks-over-threshold path), the same kind of runs at the level whose true
-    rate is 10 times below their reach, over eight seeds: the bootstrap interval contains the truth for at least
-    six (20 of 20 when written) and the median estimate is within a factor 2 of it (0.8 when written; single
-    estimates range from 0.14 to 11 times the truth: a tail fit is far less precise than Rice's formula, which
-    is why a stuck damper uses the latter)."""
+    rate is 10 times below their reach, over 24 seeds: the bootstrap interval contains the truth for at least 21
+    (24 when written) and the median estimate is within a factor 2 of it (0.81 when written; single estimates
+    range over a factor 30: a tail fit is far less precise than Rice's formula, which is why a stuck damper uses
+    the latter)."""
     truth = 3600.0 / 960.0 / 10
     level = _level_at(truth)
     ratios, covered = [], 0
-    for seed, records in _campaigns(8, 200):
+    for seed, records in _campaigns(24, 200):
         got = ex.excursion_rate(records, FS, level, F1, gaussian=False, seed=seed)
         assert got["method"].startswith("tail"), got
         ratios.append(got["rate"] / truth)
         covered += got["lo"] <= truth <= got["hi"]
-    assert covered >= 6 and 0.5 < float(np.median(ratios)) < 2.0, (covered, ratios)
+    assert covered >= 21 and 0.5 < float(np.median(ratios)) < 2.0, (covered, ratios)
+
+
+def test_a_slipping_dampers_tail_rate_agrees_with_a_long_run(cold):  # noqa: F811
+    """The 60 g damper slipping 1.7 % of the time (benchfit's exact solver, 1D): 160 realisations of 60 s (2.7 h)
+    count the envelope's passages of the highest level they pass at least 30 times. From two realisations at a
+    time (a scale search's evaluation: that rate about 10 times below their reach) the tail estimate's interval
+    holds the long run's rate (14.6 an hour, 39 events) for at least 85 % of the 80 pairs (97.5 % when written)
+    and its median is within a factor 3 (1.95: the fit from below the slip overstates the lighter tail above it);
+    from eight at a time (a row's), for at least 85 % of the 20 and within a factor 1.5 (100 %, 1.05). With the
+    threshold at 60 passages instead of 30 the pairs covered it 39 % of the time, 7.0 times too high."""
+    from benchfit.operation.montecarlo import mode_frequency_hz, predict_weight
+    from tests.test_operation_mc import _mu_n
+
+    n = 160
+    pr = predict_weight(cold, 60, _mu_n(60), 5.6e-7, 2000.0, 60.0, half_bandwidths_hz={0.1: 9.1}, scale=1.3,
+                        realisations=n, seed=3, keep_detunings=n)
+    assert 0.01 < pr.slip_fraction < 0.03 and pr.stuck_realisations == 0
+    f_mode = mode_frequency_hz(cold)
+    env = [ex.envelope(x, 2000.0, (ex.BAND[0] * f_mode, ex.BAND[1] * f_mode)) for x in pr.detunings]
+    hours = n * 60.0 / 3600.0
+    levels = np.quantile(np.concatenate(env), [0.9999, 0.99995, 0.99997, 0.99998, 0.99999])
+    counts = [sum(ex.upcrossings(e, lv).size for e in env) for lv in levels]
+    level, count = max((lv, c) for lv, c in zip(levels, counts, strict=True) if c >= 30)
+    truth = count / hours
+    for k, least, factor in ((2, 0.85, 3.0), (8, 0.85, 1.5)):
+        got = [ex.excursion_rate(pr.detunings[j:j + k], 2000.0, level, f_mode, gaussian=False, seed=j)
+               for j in range(0, n, k)]
+        assert all(g["method"].startswith("tail") for g in got)
+        covered = np.mean([g["lo"] <= truth <= g["hi"] for g in got])
+        median = float(np.median([g["rate"] / truth for g in got]))
+        assert covered >= least and 1 / factor < median < factor, (k, covered, median, count)
 
 
 def test_a_level_nothing_reaches_gives_zero_with_garwoods_upper_bound():

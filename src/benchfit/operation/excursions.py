@@ -48,8 +48,11 @@ MIN_COUNT = 30
 #: the peaks-over-threshold fit needs at least this many passages above its threshold
 MIN_EXCEEDANCES = 25
 #: the threshold is the level the envelope passes about this many times in the pooled records (at least
-#: MIN_EXCEEDANCES), never above the level asked for
-TAIL_PASSAGES = 60
+#: MIN_EXCEEDANCES), never above the level asked for: the highest such level, since a slipping damper's envelope
+#: has a lighter tail above the slip than a fit from below it extrapolates (against a long run of a damper slipping
+#: 1.7 % of the time, 2 records at 60 passages put a rate 7.6 times below their reach 7.0 times too high and
+#: covered it 39 % of the time; at 30, 1.95 times and 97.5 %; tests/test_excursions.py)
+TAIL_PASSAGES = 30
 #: resamples of the tail's interval
 BOOTSTRAP = 200
 #: the mode's band, as multiples of its frequency (a slipping damper's mode sits between the inner conductor's
