@@ -145,8 +145,8 @@ class Prediction:
             return self
         f = self.first
         return replace(self, n_realisations=f["n"], slip_fraction=f["slip_fraction"],
-                                   uncontrolled_fraction=f["uncontrolled_fraction"],
-                                   excursions_per_hour=f["excursions_per_hour"], first=None)
+                       uncontrolled_fraction=f["uncontrolled_fraction"], excursions_per_hour=f["excursions_per_hour"],
+                       first=None)
 
 
 def white_force(s0_n2_per_hz, fs, n, rng):

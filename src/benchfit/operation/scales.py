@@ -21,10 +21,10 @@ already true at the grid's smallest scale is looked for below it (by factors of 
 times); one never true within the grid is "beyond the scan" (its bracket open above).
 
 The excursion rate's estimate changes with the scale: Rice's formula while every realisation stays stuck, the
-generalised Pareto tail once one slips (:mod:`benchfit.operation.excursions`). The two extrapolate the same
-records very differently (on the example, from 1e-13 to above 0.01 per hour between scales 5 % apart), so a
-bracket across that change holds the estimates' step, not a rise of the rate: the search says so
-(``estimate_switch``), and the report with it.
+generalised Pareto tail once one slips (:mod:`benchfit.operation.excursions`). The two extrapolate very
+differently (on the example's rows, cav2's 45 g damper: Rice 8e-14 per hour at scale 1, stuck; the tail 0.18 at
+scale 2, slipping 0.07 % of the time), so a bracket across that change may hold the estimates' step rather than a
+rise of the rate: the search says so (``estimate_switch``), and the report with it.
 """
 
 import math
