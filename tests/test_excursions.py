@@ -114,17 +114,18 @@ def test_the_tail_fit_extrapolates_10x_below_reach_with_honest_intervals():
 
 
 def test_a_slipping_dampers_tail_rate_agrees_with_a_long_run(cold):  # noqa: F811
-    """The 60 g damper slipping 1.7 % of the time (benchfit's exact solver, 1D): 160 realisations of 60 s (2.7 h)
-    count the envelope's passages of the highest level they pass at least 30 times. From two realisations at a
-    time (a scale search's evaluation: that rate about 10 times below their reach) the tail estimate's interval
-    holds the long run's rate (14.6 an hour, 39 events) for at least 85 % of the 80 pairs (97.5 % when written)
-    and its median is within a factor 3 (1.95: the fit from below the slip overstates the lighter tail above it);
-    from eight at a time (a row's), for at least 85 % of the 20 and within a factor 1.5 (100 %, 1.05). With the
-    threshold at 60 passages instead of 30 the pairs covered it 39 % of the time, 7.0 times too high."""
+    """The 60 g damper slipping 1.7 % of the time (benchfit's exact solver, 1D): 96 realisations of 60 s (1.6 h)
+    count the envelope's passages of the highest level they pass at least 30 times (21 an hour, 34 events). From
+    two realisations at a time (a scale search's evaluation: that rate 5.2 times below their reach) the tail
+    estimate's interval holds the long run's rate for at least 85 % of the 48 pairs (all when written) and its
+    median is within a factor 3 (1.68: the fit from below the slip overstates the lighter tail above it); from
+    eight at a time (a row's), for at least 85 % of the 12 and within a factor 1.5 (all, 1.04). With the
+    threshold at 60 passages instead of 30 the pairs covered it 33 % of the time, 5.6 times too high.
+    benchmarks/bench_excursions.py runs 40 hours of it."""
     from benchfit.operation.montecarlo import mode_frequency_hz, predict_weight
     from tests.test_operation_mc import _mu_n
 
-    n = 160
+    n = 96
     pr = predict_weight(cold, 60, _mu_n(60), 5.6e-7, 2000.0, 60.0, half_bandwidths_hz={0.1: 9.1}, scale=1.3,
                         realisations=n, seed=3, keep_detunings=n)
     assert 0.01 < pr.slip_fraction < 0.03 and pr.stuck_realisations == 0

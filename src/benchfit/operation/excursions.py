@@ -50,8 +50,9 @@ MIN_EXCEEDANCES = 25
 #: the threshold is the level the envelope passes about this many times in the pooled records (at least
 #: MIN_EXCEEDANCES), never above the level asked for: the highest such level, since a slipping damper's envelope
 #: has a lighter tail above the slip than a fit from below it extrapolates (against a long run of a damper slipping
-#: 1.7 % of the time, 2 records at 60 passages put a rate 7.6 times below their reach 7.0 times too high and
-#: covered it 39 % of the time; at 30, 1.95 times and 97.5 %; tests/test_excursions.py)
+#: 1.7 % of the time, 2 records at 60 passages put a rate 5.2 times below their reach 5.6 times too high and
+#: covered it 33 % of the time; at 30, 1.68 times and always; tests/test_excursions.py, and 40 hours of it in
+#: benchmarks/bench_excursions.py)
 TAIL_PASSAGES = 30
 #: resamples of the tail's interval
 BOOTSTRAP = 200
