@@ -30,6 +30,14 @@ def pytest_configure(config):
         shutil.copy2(f, folder / f.name)
     os.environ["BENCHFIT_CACHE_DIR"] = str(folder)
 
+def pytest_collection_modifyitems(config, items):
+    """With pytest-xdist (``--dist loadgroup``, the project's default), every test that uses the finished example
+    run goes to one worker, so that the session fixture is made once; the other tests spread over every worker."""
+    for item in items:
+        if "finished_example_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("example"))
+
+
 PAPER = {"eps": 0.073, "p": 0.34, "xi1": 0.0013, "xi2": 0.006}
 PAPER_PHYSICAL = {"k1": 1.11e5, "m1": 0.61, "phi_d": 0.31}
 

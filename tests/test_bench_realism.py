@@ -19,9 +19,6 @@ from benchfit.fits.damper import fit_damper
 from benchfit.synth.campaign import exact_plateau_amplitude
 from tests.campaigns import MESSY_FIXED_WEIGHT, MESSY_GAIN, TRUTH, messy_campaign
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 SEEDS = (1, 2)
 
 

@@ -15,9 +15,6 @@ from benchfit.fits.damper import fit_damper
 from benchfit.fits.residuals import _dkey
 from tests.campaigns import TRUTH, campaign, elastic_campaign, independent_elastic_campaign
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 
 def _d_w_errors(data, d_w):
     return [d / TRUTH.d_w_hz(w.weight_g) - 1 for w, d in zip(data.weights, d_w, strict=True)]

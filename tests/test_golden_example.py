@@ -18,9 +18,6 @@ from pathlib import Path
 
 import pytest
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 GOLDEN = Path(__file__).resolve().parent / "golden" / "example"
 FILES = ("fit.json", "projection.csv", "operation.csv")
 LIBRARIES = ("numpy", "scipy", "numba", "lmfit", "pandas")

@@ -18,9 +18,6 @@ import pytest
 from benchfit.cli import main
 from tests.conftest import _copy_example
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 HALF_BW = 106e6 / (2 * 5e6)  # the example's operating half-bandwidth, Hz: phase (rad) = atan(detuning / HALF_BW)
 
 

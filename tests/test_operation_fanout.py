@@ -8,9 +8,6 @@ import pytest
 from benchfit.cli import main
 from benchfit.synth.campaign import ONLINE_RECORDS, online_sigmas
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 
 def test_the_string_of_records_is_seeded_about_one_hertz_and_the_default_is_the_examples():
     assert online_sigmas(4) == ONLINE_RECORDS

@@ -13,9 +13,6 @@ from benchfit.synth import TrueParameters
 from benchfit.synth.campaign import exact_plateau_amplitude
 from tests.test_excitation import EPS, FS, K1, M1, MU_N, PHI_D, RISE, XI1, XI2, P, S, _record
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 
 @pytest.fixture(scope="module")
 def cold():

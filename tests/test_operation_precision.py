@@ -15,9 +15,6 @@ from benchfit.simulate.forced2d import simulate_forced_2d
 from tests.test_operation_mc import _mu_n
 from tests.test_operation_mc import cold as cold  # noqa: F401  (the fixture)
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 
 def test_a_second_order_system_under_held_white_samples_has_the_textbook_variance():
     """m x'' + c x' + k x = F, F white of one-sided density G: var x = G / (4 c k) (the integral of G |H|^2 over

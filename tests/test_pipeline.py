@@ -14,9 +14,6 @@ from benchfit.cli import main
 from benchfit.config import json_schema, load_config, markdown_reference
 from benchfit.errors import ConfigError
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "bench_configs" / "example_106mhz.yaml"
 

@@ -17,9 +17,6 @@ from benchfit.errors import InputError
 from benchfit.fits.damper import WeightCurve, fit_damper
 from tests import campaigns
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 
 def _replace_readings(folder: Path, make):
     """Rewrite every damper-on sweep's reading column with ``make(n, weight)`` (volts)."""

@@ -10,9 +10,6 @@ from benchfit.cli import main
 from benchfit.operation.loop import LOOP_COLUMNS
 from tests.conftest import _copy_example
 
-# with pytest-xdist, every module using the finished example run goes to one worker: it is made once
-pytestmark = pytest.mark.xdist_group("example")
-
 CONTRACT = ("record", "weight_g", "dim", "loaded_q", "amplitude_error_rms", "phase_error_rms_deg",
             "forward_power_mean_w", "forward_power_p999_w", "forward_power_max_w", "saturation_fraction",
             "lock_losses_per_hour", "lock_losses_per_hour_lo", "lock_losses_per_hour_hi")
