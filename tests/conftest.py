@@ -30,6 +30,7 @@ def pytest_configure(config):
         shutil.copy2(f, folder / f.name)
     os.environ["BENCHFIT_CACHE_DIR"] = str(folder)
 
+
 def pytest_collection_modifyitems(config, items):
     """With pytest-xdist (``--dist loadgroup``, the project's default), every test that uses the finished example
     run goes to one worker, so that the session fixture is made once; the other tests spread over every worker."""
