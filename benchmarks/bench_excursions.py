@@ -24,8 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.test_operation_mc import _mu_n  # noqa: E402
-from tests.test_operation_mc import cold as _cold  # noqa: E402
+from tests.test_operation_mc import _mu_n, cold_system  # noqa: E402
 
 from benchfit.operation import excursions as ex  # noqa: E402
 from benchfit.operation.montecarlo import mode_frequency_hz, predict_weight  # noqa: E402
@@ -40,7 +39,7 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, default=25)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    cold = _cold._get_wrapped_function()() if hasattr(_cold, "_get_wrapped_function") else _cold.__wrapped__()
+    cold = cold_system()
     f_mode = mode_frequency_hz(cold)
     band = (ex.BAND[0] * f_mode, ex.BAND[1] * f_mode)
     t0 = time.perf_counter()

@@ -14,11 +14,16 @@ from benchfit.synth.campaign import exact_plateau_amplitude
 from tests.test_excitation import EPS, FS, K1, M1, MU_N, PHI_D, RISE, XI1, XI2, P, S, _record
 
 
-@pytest.fixture(scope="module")
-def cold():
+def cold_system():
+    """The test cavity at 4.2 K (also benchmarks/bench_excursions.py's)."""
     f1c = math.sqrt(K1 / M1) / (2 * math.pi) * cold_frequency_factor(RISE)
     return ColdSystem(EPS, P, XI1, XI2, f1c, K1 / cold_detuning_factor(RISE), S, PHI_D,
                       exact_plateau_amplitude(TrueParameters())[1])
+
+
+@pytest.fixture(scope="module")
+def cold():
+    return cold_system()
 
 
 def _mu_n(w):

@@ -113,8 +113,6 @@ def _compile_note(args):
 
     if os.environ.get("BENCHFIT_PURE_PYTHON"):
         return []
-    if not _some_config_loads(args):
-        return []  # nothing will simulate: the handler reports the mistake in its one line, without a compile
     from benchfit.simulate import fast, fast_steady, forced, forced2d, jenkins, jenkins2d
     from benchfit.simulate.compile_ahead import FAMILIES
     from benchfit.simulate.fast import kernel_needs_compiling as needs
@@ -133,6 +131,8 @@ def _compile_note(args):
                ("2D forced-response", "forced2d", forced2d.needs_compiling, 4),
                ("2D elastic-contact", "elastic2d", jenkins2d.needs_compiling, 2)]
     todo = [(name, family, sec) for name, family, need, sec in kernels if family in uses and need()]
+    if todo and not _some_config_loads(args):
+        return []  # nothing will simulate: the handler reports the mistake in its one line, without a compile
     if todo and not getattr(args, "quiet", False):
         what = ", ".join(name for name, _, _ in todo) + (" kernels" if len(todo) > 1 else " kernel")
         ahead = _ahead_workers(args) > 1 and len(todo) > 1
