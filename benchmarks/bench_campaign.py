@@ -3,12 +3,13 @@
 Run: python benchmarks/bench_campaign.py [--repeat N] [--json]
 Each repeat runs `benchfit run --force` on a copy of the example in a fresh interpreter
 (imports included), one worker process, and reads the stage timings from the manifest.
-"Cold" runs bypass the exact-response cache (BENCHFIT_NO_CACHE=1); "warm" runs read it, as a
-rerun of a campaign does. "First run" also compiles the simulator kernel into an empty numba
-cache (NUMBA_CACHE_DIR), as the first run after installation does (one worker, and again with every CPU, as the
-README's command runs, where the kernels after the first are compiled ahead in a second process). Prints medians; the
-baseline for the ratio is the bare interpreter start plus imports of numpy, scipy, pandas,
-lmfit and matplotlib in the same kind of fresh process. ``--json`` adds one JSON object.
+"Cold" runs bypass the exact-response cache (BENCHFIT_NO_CACHE=1); "warm" runs read it but compute the operation
+what-if (BENCHFIT_NO_CACHE=operation); "rerun" runs read every cache, the what-if's results too, as a rerun of an
+unchanged campaign does (one worker, and with every CPU). "First run" also compiles the simulator kernel into an
+empty numba cache (NUMBA_CACHE_DIR), as the first run after installation does (one worker, and again with every
+CPU, as the README's command runs, where the kernels after the first are compiled ahead in a second process). Prints
+medians; the baseline for the ratio is the bare interpreter start plus imports of numpy, scipy, pandas, lmfit and
+matplotlib in the same kind of fresh process. ``--json`` adds one JSON object.
 """
 
 import argparse
@@ -56,9 +57,13 @@ def main():
             walls.append(wall)
             for k, v in st.items():
                 stages.setdefault(k, []).append(v)
-        _run(cfg, tmp, cache)  # fills the cache
+        warm_env = {**cache, "BENCHFIT_NO_CACHE": "operation"}
+        _run(cfg, tmp, warm_env)  # fills the exact-response cache
         for _ in range(args.repeat):
-            warm.append(_run(cfg, tmp, cache)[0])
+            warm.append(_run(cfg, tmp, warm_env)[0])
+        _run(cfg, tmp, cache)  # fills the what-if's
+        rerun = [_run(cfg, tmp, cache)[0] for _ in range(args.repeat)]
+        rerun_all = [_run(cfg, tmp, cache, workers=None)[0] for _ in range(args.repeat)]
         base = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
@@ -69,7 +74,9 @@ def main():
     print(f"example campaign, cold start, one worker: {wall:.2f} s wall (median of {args.repeat})")
     for k, v in stages.items():
         print(f"  stage {k:<9s} {statistics.median(v):.2f} s")
-    print(f"  rerun with the exact-response cache: {statistics.median(warm):.2f} s wall")
+    print(f"  rerun with the exact-response cache (the what-if computed): {statistics.median(warm):.2f} s wall")
+    print(f"  rerun of the unchanged campaign, every cache (the what-if read back): {statistics.median(rerun):.2f} s "
+          f"wall; with every CPU: {statistics.median(rerun_all):.2f} s")
     print(f"  first run after installation (kernels compiled, no caches): {first:.2f} s wall; with every CPU "
           f"({os.cpu_count()}, kernels compiled ahead in a second process): {first_all:.2f} s")
     b = statistics.median(base)
@@ -83,6 +90,8 @@ def main():
           f"(held-shape fit {fit['held_fit_s']:.2f} s)")
     if args.json:
         print(json.dumps({"campaign_cold_s": wall, "campaign_warm_s": statistics.median(warm),
+                          "campaign_rerun_s": statistics.median(rerun),
+                          "campaign_rerun_all_cpus_s": statistics.median(rerun_all),
                           "report_s": statistics.median(stages.get("report", [float("nan")])),
                           "analysis_s": statistics.median(stages.get("analysis", [float("nan")])),
                           "first_run_s": first, "first_run_all_cpus_s": first_all, "baseline_s": b,

@@ -21,6 +21,9 @@ the manifest, after a first run that compiles the kernels and caches the fit):
 - ``fixed_count_s``: the same campaign at the previous defaults (20 realisations per row, margins from the grid),
   timed on a share of its jobs (one candidate beside the installed weight) and scaled by the jobs' count.
 - ``example_operation_s``: the example campaign's operation stage as configured.
+- ``example_rerun_s``: the whole ``benchfit run --force`` of the unchanged example with every cache, the
+  what-if's results read back (:mod:`benchfit.operation.memo`): the warm rerun. Every other figure here turns that
+  cache off (``BENCHFIT_NO_CACHE=operation``), so that the stage is computed.
 - ``string40_operation_s``: ``benchfit synth --online-records 40`` with the example's operation section
   (``--skip-string40`` leaves it out).
 - ``variance_reduction``: in the two-record run, the median over the rows that slip a little (0 < slip fraction
@@ -47,11 +50,19 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _stage_seconds(cfg, tmp):
+def _stage_seconds(cfg, tmp, memo=False, wall=False):
+    """The operation stage's wall time of a ``benchfit run --force`` (``wall``: the whole command's). The what-if's
+    own cache of results (operation/memo.py) is off unless ``memo``, so that the stage is computed, not read back;
+    the exact-response cache and the compiled kernels are used."""
+    env = dict(os.environ)
+    if not memo:
+        env["BENCHFIT_NO_CACHE"] = "operation"
+    t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "benchfit.cli", "run", str(cfg), "--force", "--quiet"], check=True,
-                   capture_output=True, env=dict(os.environ))
+                   capture_output=True, env=env)
+    elapsed = time.perf_counter() - t0
     run = sorted((tmp / "runs" / cfg.stem).glob("run-*"))[-1]
-    return json.loads((run / "manifest.json").read_text())["stages"]["operation"]["wall_s"]
+    return elapsed if wall else json.loads((run / "manifest.json").read_text())["stages"]["operation"]["wall_s"]
 
 
 def _campaign_ratio(repeat):
@@ -184,6 +195,11 @@ def _issue27(repeat, string40):
         ex.write_text((ROOT / "bench_configs" / "example_106mhz.yaml").read_text().replace("../runs", "runs"))
         _stage_seconds(ex, tmp)
         figures["example_operation_s"] = statistics.median(_stage_seconds(ex, tmp) for _ in range(repeat))
+        # the warm rerun (issue 27): benchfit run --force on the unchanged example, every cache used (the what-if's
+        # results read back), the whole command's wall time
+        _stage_seconds(ex, tmp, memo=True)
+        figures["example_rerun_s"] = statistics.median(_stage_seconds(ex, tmp, memo=True, wall=True)
+                                                       for _ in range(repeat))
         if string40:
             s40 = _synth(tmp, "string40", 40)
             figures["string40_operation_s"] = _stage_seconds(s40, tmp)

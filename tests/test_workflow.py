@@ -21,7 +21,7 @@ def _snakemake(cwd, *extra):
                            "--cores", "1", *extra], cwd=cwd, env=env, capture_output=True, text=True, check=False)
 
 
-def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
+def test_dry_run_then_real_run_match_benchfit_run(tmp_path, monkeypatch):
     (tmp_path / "bench_configs").mkdir()
     shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp_path / "bench_configs" / "example_106mhz")
     cfg = tmp_path / "bench_configs" / "example_106mhz.yaml"
@@ -38,7 +38,16 @@ def test_dry_run_then_real_run_match_benchfit_run(tmp_path):
     assert real.returncode == 0, real.stderr
     out = tmp_path / "workflow_runs" / "example_106mhz"
     assert (out / "report.html").is_file()
+    # the reference computes its what-if afresh (the exact curves kept, not the workflow's Monte Carlo results): the
+    # comparison is of two computations, one fanned out over processes, not of one read back from the cache
+    fresh = tmp_path / "fresh-cache"
+    fresh.mkdir()
+    for f in Path(os.environ["BENCHFIT_CACHE_DIR"]).glob("*.npz"):
+        if not f.name.startswith("operation-"):
+            shutil.copy2(f, fresh / f.name)
+    monkeypatch.setenv("BENCHFIT_CACHE_DIR", str(fresh))
     assert main(["run", str(cfg), "--out", str(tmp_path / "cmp"), "--quiet"]) == 0
+    assert any(fresh.glob("operation-mc-*.npz"))  # it computed (and kept) its own
     ref = tmp_path / "cmp" / "example_106mhz" / "run-001"
     assert json.loads((out / "fit.json").read_text()) == json.loads((ref / "fit.json").read_text())
     assert (out / "projection.csv").read_text() == (ref / "projection.csv").read_text()

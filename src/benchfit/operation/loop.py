@@ -40,18 +40,37 @@ def _same(a, b):
         float(np.max(np.abs(y))) or 1.0)) for x, y in zip(a, b, strict=True))
 
 
+def _stored(result):
+    from benchfit.operation.memo import encode
+
+    return encode(result), {}
+
+
+def _loaded(doc, _arrays):
+    from benchfit.operation.memo import decode
+
+    return decode(doc)
+
+
 def _search(task):
+    """The least-power loaded Q of one set of realisations, from the what-if's cache when an earlier run found it."""
+    from benchfit.operation.memo import cached_doc
     from benchfit.rfloop.need import Realisations, best_loaded_q
 
     dets, fs, rfc, s = task
-    return best_loaded_q(Realisations(dets, fs, rfc, s))
+    return cached_doc("operation-loop-search", {"detunings": dets, "fs": fs, "cavity": rfc, "settings": s},
+                      lambda: best_loaded_q(Realisations(dets, fs, rfc, s)), _stored, _loaded)[0]
 
 
 def _assess(task):
+    """:func:`benchfit.rfloop.need.assess` of one case, from the what-if's cache when an earlier run made it."""
+    from benchfit.operation.memo import cached_doc
     from benchfit.rfloop.need import Realisations, assess
 
     dets, fs, rfc, s, design, search = task
-    return assess(Realisations(dets, fs, rfc, s), design, search)
+    inputs = {"detunings": dets, "fs": fs, "cavity": rfc, "settings": s, "design": design, "search": search}
+    return cached_doc("operation-loop-assess", inputs, lambda: assess(Realisations(dets, fs, rfc, s), design, search),
+                      _stored, _loaded)[0]
 
 
 def _map(fn, tasks, workers):

@@ -137,6 +137,22 @@ class Prediction:
             d[f"excursion_method_m{m:g}"] = v["method"]
         return d
 
+    def to_stored(self):
+        """(JSON-able document, arrays) for :mod:`benchfit.operation.memo`; :meth:`from_stored` inverts it exactly."""
+        from benchfit.operation.memo import encode
+
+        doc = {f.name: encode(getattr(self, f.name)) for f in fields(self) if f.name != "detunings"}
+        arrays = {} if self.detunings is None else {"detunings": np.stack(self.detunings)}
+        return doc, arrays
+
+    @classmethod
+    def from_stored(cls, doc, arrays):
+        from benchfit.operation.memo import decode
+
+        kw = {name: decode(v) for name, v in doc.items()}
+        kw["detunings"] = list(arrays["detunings"]) if "detunings" in arrays else None
+        return cls(**kw)
+
     def as_first(self):
         """This prediction with the figures the scale searches read (slip, uncontrolled fraction, excursions per
         hour) from its first realisations (:attr:`first`), as a fixed-count run of that many gives them; itself

@@ -37,6 +37,7 @@ from benchfit.operation.loop import LoopCase, loop_summary, run_loop_cases
 from benchfit.operation.montecarlo import (
     FIRST_BATCH,
     ColdSystem,
+    Prediction,
     excitation_margins,
     mode_frequency_hz,
     predict_weight,
@@ -243,7 +244,10 @@ def operate_records(plan, records, *, progress=None, workers=None):
     # one bar over the rows and the scales' searches after them (each search one step)
     n_search = len(by_record) * len(plan.weights) if plan.find else 0
     rows_progress = (lambda k, n: progress(k, n + n_search)) if progress and n_search else progress
-    for ((name, det, fs, _), w, sc, dim), pr in zip(tasks, _run_jobs(jobs, workers, rows_progress), strict=True):
+    cached = {"jobs": 0, "of": len(jobs), "search_evaluations": 0, "search_of": 0}
+    for ((name, det, fs, _), w, sc, dim), (pr, hit) in zip(tasks, _run_jobs(jobs, workers, rows_progress),
+                                                          strict=True):
+        cached["jobs"] += hit
         rows.append({"record": name, **pr.to_row()})
         if pr.detunings:
             loop_cases.append(LoopCase(name, w, dim, fs, pr.detunings, all(pr.stuck),
@@ -282,6 +286,8 @@ def operate_records(plan, records, *, progress=None, workers=None):
         done = (lambda j: progress(len(jobs) + j, len(jobs) + n_search)) if progress else None
         for (name, key), found in zip(keys, _run_searches(searches, workers, done), strict=True):
             margins_by_record.setdefault(name, {})[key] = scales_of(found, margins)
+            cached["search_evaluations"] += found["from_cache"]
+            cached["search_of"] += found["evaluations"]
     else:
         for (name, dim), preds in by_record.items():
             for w, v in excitation_margins(preds).items():
@@ -295,7 +301,7 @@ def operate_records(plan, records, *, progress=None, workers=None):
     results = run_loop_cases(loop_cases, loop[0], loop[1], workers) if loop is not None else []
     return {"records": [r[0] for r in records], "excitation": excitation, "rows": rows, "closure": closure,
             "margins": margins_by_record, "histograms": histograms, "measured_histograms": measured,
-            "loop_results": [list(r) for r in results]}
+            "loop_results": [list(r) for r in results], "from_cache": cached}
 
 
 def gather(plan, parts):
@@ -364,6 +370,14 @@ class _Job(NamedTuple):
 
 
 def _job(j):
+    """One job's prediction, and whether it came from the what-if's cache (an earlier run computed it:
+    :mod:`~benchfit.operation.memo`)."""
+    from benchfit.operation.memo import cached_doc
+
+    return cached_doc("operation-mc", j._asdict(), lambda: _compute(j), Prediction.to_stored, Prediction.from_stored)
+
+
+def _compute(j):
     return predict_weight(j.system, j.weight_g, j.mu_n, j.s0, j.fs, j.seconds, half_bandwidths_hz=j.half,
                           scale=j.scale, realisations=j.realisations, precision=j.precision,
                           max_realisations=j.max_realisations, seed=j.seed,
@@ -382,7 +396,16 @@ class _Search(NamedTuple):
 
 
 def _search(t):
-    return find_scales(lambda sc: _job(t.job._replace(scale=sc)), t.grid, criteria(t.max_rate, t.margins))
+    """find_scales' result, with "from_cache": how many of its evaluations an earlier run had computed."""
+    hits = []
+
+    def evaluate(sc):
+        pred, hit = _job(t.job._replace(scale=sc))
+        hits.append(hit)
+        return pred
+
+    found = find_scales(evaluate, t.grid, criteria(t.max_rate, t.margins))
+    return {**found, "from_cache": sum(hits)}
 
 
 def _run_searches(searches, workers, done=None):

@@ -72,15 +72,32 @@ def _path(kind, inputs):
     return cache_dir() / f"{kind}-{key(kind, inputs)[:32]}.npz"
 
 
+def load(path):
+    """The arrays stored at ``path``, or None when it is missing or cannot be read."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def store(path, arrays):
+    """Write ``arrays`` (name -> array) at ``path`` atomically (a reader never sees half a file); skipped silently
+    where the folder cannot be written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.part.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
 def lookup(kind, inputs):
     """The stored result of a computation with these inputs, or None (also when the cache is off)."""
     if not enabled():
         return None
-    try:
-        with np.load(_path(kind, inputs), allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
-        return None
+    return load(_path(kind, inputs))
 
 
 def cached(kind, inputs, compute):
@@ -90,13 +107,6 @@ def cached(kind, inputs, compute):
     found = lookup(kind, inputs)
     if found is not None:
         return found
-    path = _path(kind, inputs)
     out = {k: np.asarray(v) for k, v in compute().items()}
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.stem}.{os.getpid()}.part.npz")
-        np.savez(tmp, **out)
-        os.replace(tmp, path)
-    except OSError:
-        pass
+    store(_path(kind, inputs), out)
     return out

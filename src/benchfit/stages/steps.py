@@ -148,6 +148,11 @@ def compute_operation(result, log=None, parts=None):
     if op.loop:
         for line in op.loop["summary"]:
             log.info(f"operation (RF loop): {line}")
+    got = [p.get("from_cache") for p in parts if p.get("from_cache")]
+    if got and any(g["jobs"] or g["search_evaluations"] for g in got):
+        n = {k: sum(g[k] for g in got) for k in got[0]}
+        log.info(f"operation: from the cache of earlier runs (the same inputs and code): {n['jobs']} of {n['of']} "
+                 f"Monte Carlo rows, {n['search_evaluations']} of {n['search_of']} scale-search evaluations")
     ok = [c["record"] for c in op.closure if c["within"]]
     log.info(f"operation: {len(op.row_records)} predictions ({len(recs)} records); closure on the installed damper "
              f"holds for {len(ok)} of {len(op.closure)}"
