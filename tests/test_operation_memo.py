@@ -52,6 +52,11 @@ def test_keys_change_with_every_input_and_with_the_code(monkeypatch):
                    {"extra": None}):
         assert memo.key("k", {**base, **change}) != k, change
     assert memo.key("other", base) != k
+    other = {**memo._platform(), "numpy": "another numpy"}
+    monkeypatch.setattr(memo, "_platform", lambda: other)
+    assert memo.key("k", base) != k
+    monkeypatch.undo()
+    assert memo.key("k", base) == k
     monkeypatch.setattr(memo, "code_fingerprint", lambda: "another revision of benchfit")
     assert memo.key("k", base) != k
 

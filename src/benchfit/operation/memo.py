@@ -3,12 +3,12 @@
 Each Monte Carlo job (one record, weight, scale and dimension, or one scale search's evaluation) and each RF loop
 assessment is a deterministic function of its inputs: the seeded forces, the cold system, the precision. Its
 result is kept in the exact-response cache's folder (:mod:`benchfit.simulate.cache`: the user's cache directory,
-or ``$BENCHFIT_CACHE_DIR``; ``BENCHFIT_NO_CACHE=1`` turns it off, ``BENCHFIT_NO_CACHE=operation`` this one
-alone), keyed by a SHA-256 of every input (floats by
-their repr, arrays by the SHA-256 of their bytes) and of benchfit's own source code: any change to the code, not
-only to the simulators, makes a new key, so a stored result is always what this code computes from these inputs.
-A rerun of an unchanged campaign (``benchfit run --force``), a campaign with one more weight or record, or a
-report changed, computes only what is new. A file that cannot be read is recomputed.
+or ``$BENCHFIT_CACHE_DIR``; ``BENCHFIT_NO_CACHE=1`` turns it off, ``BENCHFIT_NO_CACHE=operation`` this part
+alone), keyed by a SHA-256 of every input (floats by their repr, arrays by the SHA-256 of their bytes), of
+benchfit's own source code, and of the interpreter's and numpy's, scipy's and numba's versions: any change to the
+code, not only to the simulators, makes a new key, so a stored result is always what this code computes from
+these inputs. A rerun of an unchanged campaign (``benchfit run --force``), a campaign with one more weight or
+record, or a report changed, computes only what is new. A file that cannot be read is recomputed.
 
 Results are stored as JSON (numbers exactly, by repr) beside their arrays (the detuning records the RF loop runs
 on), so a stored result is the computed one bit for bit (tests/test_operation_memo.py).
@@ -66,8 +66,24 @@ def _plain(x):
     raise TypeError(f"cannot key a {type(x).__name__}")
 
 
+@functools.lru_cache(maxsize=1)
+def _platform():
+    """The interpreter and the numerical libraries, whose last bits a result may depend on."""
+    import platform
+
+    import scipy
+
+    try:
+        import numba
+    except ImportError:  # pragma: no cover
+        numba = None
+    return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+            "numba": getattr(numba, "__version__", None)}
+
+
 def key(kind, inputs):
-    doc = {"kind": kind, "inputs": _plain(inputs), "layout": LAYOUT, "code": code_fingerprint()}
+    doc = {"kind": kind, "inputs": _plain(inputs), "layout": LAYOUT, "code": code_fingerprint(),
+           "platform": _platform()}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
