@@ -84,6 +84,30 @@ def test_a_rerun_computes_nothing_it_has_and_a_damaged_file_is_recomputed(tmp_pa
     assert len(calls) == 4
 
 
+def test_the_cache_keeps_below_its_size_the_results_used_last(tmp_path, monkeypatch):
+    """Past BENCHFIT_CACHE_MAX_MB the results used longest ago go first (a hit counts as a use), down to 80 % of
+    it; the exact responses beside them stay."""
+    import os
+
+    monkeypatch.setenv("BENCHFIT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(memo, "PRUNE_EVERY", 1)
+    codec = (lambda r: (memo.encode(None), {"a": r}), lambda _d, a: a["a"])
+    (tmp_path / "master_curve-x.npz").write_bytes(b"\0" * 50_000)
+    for k in range(5):
+        memo.cached_doc("operation-t", {"k": k}, lambda: np.zeros(10_000), *codec)  # 80 kB each
+    paths = {k: memo._path("operation-t", {"k": k}) for k in range(5)}
+    for k, p in paths.items():
+        os.utime(p, (1e9 + k, 1e9 + k))  # stored in order 0..4
+    assert memo.cached_doc("operation-t", {"k": 0}, lambda: np.ones(1), *codec)[1]  # a hit: 0 is now the newest
+    monkeypatch.setenv("BENCHFIT_CACHE_MAX_MB", "0.35")
+    memo.prune()
+    kept = sorted(k for k, p in paths.items() if p.exists())
+    assert kept == [0, 3, 4]  # 5 x 80 kB over 350 kB: down to 280 kB, the oldest first (1 and 2)
+    assert (tmp_path / "master_curve-x.npz").exists()
+    monkeypatch.setenv("BENCHFIT_CACHE_MAX_MB", "not a number")
+    assert memo.max_bytes() == memo.MAX_MB * 1e6
+
+
 def test_the_what_if_from_the_cache_is_the_computed_one(tmp_path, monkeypatch):
     """operate() twice on the example's fit: the second run simulates nothing (every Monte Carlo job and RF loop
     assessment is read back) and gives the same document, bit for bit."""

@@ -27,6 +27,12 @@ from benchfit.simulate import cache
 
 #: what each cached kind holds; bump it when the stored layout changes
 LAYOUT = 1
+#: the what-if's part of the cache is kept below this many megabytes (``$BENCHFIT_CACHE_MAX_MB``), the results
+#: used longest ago removed first
+MAX_MB = 2000.0
+#: the folder's size is checked at a process's first store and every PRUNE_EVERY stores after it
+PRUNE_EVERY = 25
+_stores = 0
 
 
 @functools.lru_cache(maxsize=1)
@@ -137,10 +143,55 @@ def cached_doc(kind, inputs, compute, to_stored, from_stored):
     if found is not None and "doc" in found:
         try:
             doc = json.loads(str(found.pop("doc")))
-            return from_stored(doc, found), True
+            result = from_stored(doc, found)
         except (ValueError, KeyError, TypeError):
             pass  # unreadable: recomputed below
+        else:
+            try:
+                os.utime(path)  # used now: the last to be removed when the folder is pruned
+            except OSError:
+                pass
+            return result, True
     out = compute()
     doc, arrays = to_stored(out)
     cache.store(path, {"doc": np.asarray(json.dumps(doc)), **arrays})
+    global _stores
+    if _stores % PRUNE_EVERY == 0:
+        prune()
+    _stores += 1
     return out, False
+
+
+def max_bytes():
+    text = os.environ.get("BENCHFIT_CACHE_MAX_MB", "").strip()
+    try:
+        mb = float(text) if text else MAX_MB
+    except ValueError:
+        mb = MAX_MB  # a cache setting never stops a run
+    return max(mb, 0.0) * 1e6
+
+
+def prune():
+    """Remove the what-if's stored results used longest ago until they take at most 80 % of :func:`max_bytes`
+    (once they exceed it); the exact responses beside them are left alone. Files another process removes or
+    writes meanwhile are skipped."""
+    files = []
+    for f in cache.cache_dir().glob("operation-*.npz"):
+        if ".part." in f.name:
+            continue  # being written
+        try:
+            st = f.stat()
+        except OSError:
+            continue
+        files.append((st.st_mtime, st.st_size, f))
+    total, limit = sum(size for _, size, _ in files), max_bytes()
+    if total <= limit:
+        return
+    for _, size, f in sorted(files, key=lambda t: (t[0], t[2].name)):
+        if total <= 0.8 * limit:
+            break
+        try:
+            f.unlink()
+        except OSError:
+            continue
+        total -= size
