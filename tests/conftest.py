@@ -33,10 +33,21 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     """With pytest-xdist (``--dist loadgroup``, the project's default), every test that uses the finished example
-    run goes to one worker, so that the session fixture is made once; the other tests spread over every worker."""
+    run goes to one worker, so that the session fixture is made once; the other tests spread over every worker.
+    Those tests, then the ones marked ``long``, run first (xdist hands work out in this order): a minute-long test
+    handed out last would keep one worker busy after the other has finished."""
     for item in items:
         if "finished_example_run" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group("example"))
+
+    def rank(item):
+        if "finished_example_run" in getattr(item, "fixturenames", ()):
+            return 0
+        if item.get_closest_marker("xdist_group"):  # after the example's, in its worker (the guide: its what-if
+            return 1                                # is the finished example's, read back from the cache)
+        return 2 if item.get_closest_marker("long") else 3
+
+    items.sort(key=rank)  # stable: the collection's order within each rank
 
 
 PAPER = {"eps": 0.073, "p": 0.34, "xi1": 0.0013, "xi2": 0.006}

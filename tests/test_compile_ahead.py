@@ -28,6 +28,7 @@ def _run(script, tmp_path):
     return proc.stdout
 
 
+@pytest.mark.long
 def test_a_family_compiled_ahead_is_loaded_from_the_cache(tmp_path):
     out = _run("""
         import numpy as np

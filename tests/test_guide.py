@@ -5,11 +5,14 @@ import re
 from pathlib import Path
 
 import matplotlib
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 GUIDE = ROOT / "docs" / "guide.md"
 
 
+@pytest.mark.long
+@pytest.mark.xdist_group("example")
 def test_guide_code_runs(capsys):
     blocks = re.findall(r"```python\n(.*?)```", GUIDE.read_text(), flags=re.S)
     assert len(blocks) >= 6

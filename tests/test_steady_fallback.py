@@ -211,6 +211,7 @@ def test_the_tabulated_model_at_the_true_parameters_is_within_0_3_percent_of_the
     assert len(tables) == 8 and worst < 3e-3, worst
 
 
+@pytest.mark.long
 def test_the_fit_with_steep_frequency_sweeps_accounts_for_every_point_and_calls_proportional_consistent():
     """The exact fit of that campaign: determined, every model value accounted for (none left untrusted), mu N
     within 3 % of the truth, and the proportionality comparison, judged with the gate's model-form allowance,

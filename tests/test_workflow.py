@@ -21,6 +21,7 @@ def _snakemake(cwd, *extra):
                            "--cores", "1", *extra], cwd=cwd, env=env, capture_output=True, text=True, check=False)
 
 
+@pytest.mark.long
 def test_dry_run_then_real_run_match_benchfit_run(tmp_path, monkeypatch):
     (tmp_path / "bench_configs").mkdir()
     shutil.copytree(ROOT / "bench_configs" / "example_106mhz", tmp_path / "bench_configs" / "example_106mhz")
