@@ -139,11 +139,19 @@ class Linear:
     phase: np.ndarray
     quad: np.ndarray
 
-    @property
+    @functools.cached_property
     def demand(self):
         """|u|^2 holding the field's amplitude: u = (V' + (omega_half - i delta_omega) V) / omega_half with
-        V = exp(i phi) is exp(i phi) (1 + i (w - phi)) to the linear order of w, so |u|^2 = 1 + (w - phi)^2."""
+        V = exp(i phi) is exp(i phi) (1 + i (w - phi)) to the linear order of w, so |u|^2 = 1 + (w - phi)^2.
+        (Computed once: the power searches read it at every stretch.)"""
         return 1.0 + (self.quad - self.phase) ** 2
+
+    def near(self, u_max):
+        """The samples where the demand comes within GUARD of the limit u_max^2 (kept per limit)."""
+        cache = self.__dict__.setdefault("_near", {})
+        if u_max not in cache:
+            cache[u_max] = np.flatnonzero(self.demand > (1.0 - GUARD) * u_max**2)
+        return cache[u_max]
 
 
 def impulse_response(loop: Loop, n_max):
@@ -305,13 +313,14 @@ def stretches(lin: Linear, u_max):
     return out
 
 
-def stretch_loses_lock(det_hz, loop: Loop, lin: Linear, index, rule, scratch, phase_lim_rad):
+def stretch_loses_lock(det_hz, loop: Loop, lin: Linear, index, rule, scratch, phase_lim_rad, det_w=None):
     """Whether the loop loses lock in the stretch of demand near the limit that holds sample ``index`` (stepped
     exactly from a little before it until it has settled, or lost lock by ``rule``), and the samples stepped.
-    ``scratch``: a float array of at least (record length, kernel.N_OUT) to step into."""
-    det_w = _detuning(det_hz)
+    ``scratch``: a float array of at least (record length, kernel.N_OUT) to step into; ``det_w``: the record in
+    rad/s, when already converted (the power search checks many stretches of one record)."""
+    det_w = _detuning(det_hz) if det_w is None else det_w
     n = det_w.size
-    near = np.flatnonzero(lin.demand > (1.0 - GUARD) * loop.u_max**2)
+    near = lin.near(loop.u_max)
     if near.size == 0 or not np.any(near == index):
         return False, (index, index)
     # the stretch's start: the first sample of its run of near indices, with every earlier run whose aftermath may
@@ -321,9 +330,11 @@ def stretch_loses_lock(det_hz, loop: Loop, lin: Linear, index, rule, scratch, ph
     gaps = np.flatnonzero(np.diff(near[: pos + 1]) > MERGE_CHUNKS * chunk + pre)
     first = int(near[gaps[-1] + 1]) if gaps.size else int(near[0])
     start = max(0, first - pre)
-    # at least to the end of the index's own run
+    # at least to the end of the last run of the index's cluster (the runs closer to each other than that): the
+    # loop is stepped through the cluster's later runs as their own checks would step it (from the cluster's start),
+    # so one check holds for all of them, not one per run from the start again
     after = near[pos:]
-    breaks = np.flatnonzero(np.diff(after) > 1)
+    breaks = np.flatnonzero(np.diff(after) > MERGE_CHUNKS * chunk + pre)
     last = int(after[breaks[0]]) if breaks.size else int(after[-1])
     end, lost = _settle(det_w, loop, lin, near, start, n, chunk, (SETTLE_TOL * phase_lim_rad, SETTLE_TOL * rule[1]),
                         scratch[:n], rule,

@@ -158,12 +158,14 @@ def power_needed(real: Realisations, loaded_q, rtol=POWER_RTOL):
         return None, "the loop loses lock with the amplifier never saturating: its gain cannot hold the phase"
     scratch = np.empty((max(d.size for d in real.dets), kernel.N_OUT))
     phase_lim = math.radians(s.lock_phase_deg)
+    dets_w = [2.0 * math.pi * d for d in real.dets]  # in rad/s once, for every stretch checked
 
     held = [[] for _ in lins]  # per realisation, the stretches stepped that held at a power at most today's
 
     def loses(k, index, power):
         loop = make_loop(real.rfc, s, loaded_q, real.fs, amplifier_max_w=power)
-        lost, span = stretch_loses_lock(real.dets[k], loop, lins[k], index, rule, scratch, phase_lim)
+        lost, span = stretch_loses_lock(real.dets[k], loop, lins[k], index, rule, scratch, phase_lim,
+                                        det_w=dets_w[k])
         if not lost:
             held[k].append(span)
         return lost
