@@ -249,6 +249,8 @@ def main():
           f"{figures['variance_reduction']} (median of {figures['variance_reduction_rows']} rows)")
     print(f"example operation stage {figures['example_operation_s']:.1f} s"
           + (f"; 40 records {figures['string40_operation_s']:.0f} s" if "string40_operation_s" in figures else ""))
+    print(f"the example's warm benchfit run --force, the what-if read back from its cache: "
+          f"{figures['example_rerun_s']:.1f} s (the whole command)")
     print(f"2D over 1D, the same record: {figures['twod_over_oned']:.2f}")
     if args.only_issue27:
         if args.json:
