@@ -5,6 +5,7 @@ damper slips in (cav4), 1 kHz, 1000-sample buffers. Every client and server here
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -38,6 +39,14 @@ def loopback(monkeypatch):
     return env
 
 
+#: how long an IOC may take to say it serves (it starts a Python process and reads the campaign)
+START_TIMEOUT_S = 120
+
+
+class _PortTaken(Exception):
+    pass
+
+
 class _Ioc:
     def __init__(self, env, *extra, seconds=60):
         assert is_loopback_only(env), "the IOC must be told to stay on the loopback interface"
@@ -45,7 +54,17 @@ class _Ioc:
                                       "T", "--seconds", str(seconds), "--speed", str(SPEED), *extra],
                                      env={**os.environ, **env}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                      text=True)
-        line = self.proc.stderr.readline()  # the IOC says when it serves
+        # the IOC says when it serves; a test never waits for it without end
+        ready, _, _ = select.select([self.proc.stderr], [], [], START_TIMEOUT_S)
+        if not ready:
+            self.proc.kill()
+            self.proc.wait()
+            pytest.fail(f"the IOC said nothing in {START_TIMEOUT_S} s")
+        line = self.proc.stderr.readline()
+        if "could not start" in line:  # a port taken since it was chosen free (by another test's process)
+            self.proc.wait()
+            self.proc.stderr.close()
+            raise _PortTaken(line)
         assert "serving 16 PVs on 127.0.0.1:" in line, line + self.proc.stderr.read()
 
     def stop(self):
@@ -60,12 +79,22 @@ class _Ioc:
 
 
 @pytest.fixture
-def ioc(loopback):
+def ioc(loopback, monkeypatch):
+    """Start an IOC with the test's loopback environment; where its port was taken meanwhile (ports are chosen free
+    before the IOC binds them), again on new ports, the client's environment moved with it."""
     started = []
 
     def start(*extra, seconds=60):
-        started.append(_Ioc(loopback, *extra, seconds=seconds))
-        return started[-1]
+        for attempt in range(3):
+            try:
+                started.append(_Ioc(loopback, *extra, seconds=seconds))
+                return started[-1]
+            except _PortTaken:
+                if attempt == 2:
+                    raise
+                loopback.update(loopback_environment())
+                for k, v in loopback.items():
+                    monkeypatch.setenv(k, v)
 
     yield start
     for i in started:
@@ -260,3 +289,36 @@ def test_the_disconnect_race_inside_caproto_is_not_an_acquisition_failure():
         assert seen == [("retry", "ValueError"), ("worker", "CaprotoNetworkError")]
     finally:
         threading.excepthook = previous
+
+
+def test_an_ioc_whose_port_is_taken_says_so_in_one_line_and_exits_2(loopback):
+    """A port chosen free can be taken by another process before the IOC binds it: the IOC then exits with one line
+    naming the port (it used to wait for its server without end, and so did the test that started it)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", int(loopback["EPICS_CA_SERVER_PORT"])))
+        done = subprocess.run([sys.executable, "-m", "benchfit.cli", "serve-ioc", str(EXAMPLE), "--prefix", "T",
+                               "--seconds", "5"], env={**os.environ, **loopback}, capture_output=True, text=True,
+                              timeout=START_TIMEOUT_S)
+    assert done.returncode == 2
+    [line] = done.stderr.strip().splitlines()
+    assert "could not start" in line and f"EPICS_CA_SERVER_PORT {loopback['EPICS_CA_SERVER_PORT']}" in line
+    assert "Address already in use" in line
+
+
+def test_the_tests_ioc_moves_to_new_ports_when_its_own_is_taken(ioc, loopback, tmp_path):
+    """The harness above: a port taken before the IOC binds it, and the IOC starts on new ports, the client's
+    environment with it (an acquisition reads the served record)."""
+    import socket
+
+    old = loopback["EPICS_CA_SERVER_PORT"]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", int(old)))
+        ioc("--wait-for-client")
+        assert str(taken.getsockname()[1]) == old
+    assert loopback["EPICS_CA_SERVER_PORT"] != old
+    assert os.environ["EPICS_CA_SERVER_PORT"] == loopback["EPICS_CA_SERVER_PORT"] and is_loopback_only()
+    assert _acquire(tmp_path / "acq", "--sample-rate-hz", "1000", pvs=("T:cav1:PHASE_ERR",), seconds="5") == 0
+    x, _ = _read(tmp_path / "acq" / "T_cav1_PHASE_ERR.h5")
+    np.testing.assert_array_equal(x, np.loadtxt(SOURCE["cav1"])[:5000])

@@ -96,7 +96,16 @@ async def _serve(pvdb, feeds, seconds, speed, buffer, drop, wait_for_client, t_e
         started.set()
 
     server = asyncio.ensure_future(ctx.run(startup_hook=hook))
-    await started.wait()
+    ready = asyncio.ensure_future(started.wait())
+    await asyncio.wait({server, ready}, return_when=asyncio.FIRST_COMPLETED)
+    if not started.is_set():  # the server ended before serving (a port another process took since it was chosen)
+        ready.cancel()
+        if sink is not None:
+            sink.close()
+        exc = server.exception()
+        port = os.environ.get("EPICS_CA_SERVER_PORT", "5064")
+        raise ParameterError(f"the Channel Access server could not start on 127.0.0.1 (EPICS_CA_SERVER_PORT {port}): "
+                             f"{exc if exc is not None else 'it ended without serving'}")
     for w, _, _ in feeds:
         w.subscribed = asyncio.Event() if wait_for_client else None
     tasks = [asyncio.ensure_future(_feed(w, x, fs, t_epics, speed, buffer, drop)) for w, x, fs in feeds]
