@@ -111,7 +111,6 @@ def test_the_cache_keeps_below_its_size_the_results_used_last(tmp_path, monkeypa
 def test_the_what_if_from_the_cache_is_the_computed_one(tmp_path, monkeypatch):
     """operate() twice on the example's fit: the second run simulates nothing (every Monte Carlo job and RF loop
     assessment is read back) and gives the same document, bit for bit."""
-    from benchfit.operation import loop as loop_mod
     from benchfit.operation import whatif
 
     monkeypatch.setenv("BENCHFIT_CACHE_DIR", str(tmp_path))
@@ -124,7 +123,6 @@ def test_the_what_if_from_the_cache_is_the_computed_one(tmp_path, monkeypatch):
         raise AssertionError("computed again")
 
     monkeypatch.setattr(whatif, "_compute", refuse)
-    monkeypatch.setattr(loop_mod, "assess", refuse, raising=False)
     import benchfit.rfloop.need as need
 
     monkeypatch.setattr(need, "assess", refuse)

@@ -147,11 +147,12 @@ class Linear:
         return 1.0 + (self.quad - self.phase) ** 2
 
     def near(self, u_max):
-        """The samples where the demand comes within GUARD of the limit u_max^2 (kept per limit)."""
-        cache = self.__dict__.setdefault("_near", {})
-        if u_max not in cache:
-            cache[u_max] = np.flatnonzero(self.demand > (1.0 - GUARD) * u_max**2)
-        return cache[u_max]
+        """The samples where the demand comes within GUARD of the limit u_max^2 (kept for the last limit asked:
+        the power search checks many stretches at one power before it tries the next)."""
+        last = self.__dict__.get("_near")
+        if last is None or last[0] != u_max:
+            last = self.__dict__["_near"] = (u_max, np.flatnonzero(self.demand > (1.0 - GUARD) * u_max**2))
+        return last[1]
 
 
 def impulse_response(loop: Loop, n_max):
